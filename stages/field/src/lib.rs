@@ -1,0 +1,1 @@
+//! sdt-field (in progress).

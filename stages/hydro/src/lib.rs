@@ -1,0 +1,1 @@
+//! sdt-hydro (in progress).

@@ -1,0 +1,1 @@
+//! sdt-volume (in progress).

@@ -1,0 +1,1 @@
+//! sdt-xray (in progress).
