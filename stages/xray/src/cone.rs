@@ -1,0 +1,227 @@
+//! The cone-beam volume projector: Joseph's method in 3D with an exact, slab-parallel adjoint.
+
+use rayon::prelude::*;
+
+use crate::VolumeGrid;
+use crate::error::XrayError;
+use crate::geometry::{ConeBeam, Geometry, Ray};
+use crate::operator::LinearOperator;
+
+/// A ray in fractional voxel-index coordinates (`index = a + t·b`), stepping along axis `m`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct IndexRay {
+    a: [f64; 3],
+    b: [f64; 3],
+    m: usize,
+    len: f64,
+}
+
+/// Joseph's method on a 3D grid: the ray is sampled on every voxel-centre plane of the axis it
+/// crosses most steeply and interpolated bilinearly in the other two (constant in the outer half
+/// voxels, zero outside), each sample weighted by the ray length between planes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Joseph3 {
+    n: [usize; 3],
+    stride: [usize; 3],
+    lo: [f64; 3],
+    sp: [f64; 3],
+}
+
+impl Joseph3 {
+    pub(crate) fn new(g: &VolumeGrid) -> Self {
+        Self {
+            n: [g.nx, g.ny, g.nz],
+            stride: [1, g.nx, g.nx * g.ny],
+            lo: g.lower(),
+            sp: [g.dx, g.dy, g.dz],
+        }
+    }
+
+    pub(crate) fn index_ray(&self, r: &Ray) -> IndexRay {
+        let mut a = [0.0; 3];
+        let mut b = [0.0; 3];
+        for i in 0..3 {
+            a[i] = (r.origin[i] - self.lo[i]) / self.sp[i] - 0.5;
+            b[i] = r.direction[i] / self.sp[i];
+        }
+        let m = (0..3).fold(0, |m, i| if b[i].abs() > b[m].abs() { i } else { m });
+        IndexRay {
+            a,
+            b,
+            m,
+            len: 1.0 / b[m].abs(),
+        }
+    }
+
+    /// Planes `q0..q1` along `r.m` whose samples can touch index range `[lo, hi]` along axis `axis`.
+    fn plane_range(&self, r: &IndexRay, axis: usize, lo: f64, hi: f64) -> (usize, usize) {
+        let nm = self.n[r.m];
+        if axis == r.m {
+            let q0 = lo.ceil().max(0.0) as usize;
+            let q1 = ((hi.floor() + 1.0).max(0.0) as usize).min(nm);
+            return (q0.min(q1), q1);
+        }
+        let bz = r.b[axis];
+        if bz == 0.0 {
+            let c = r.a[axis];
+            return if c >= lo - 1.0 && c <= hi + 1.0 {
+                (0, nm)
+            } else {
+                (0, 0)
+            };
+        }
+        let qa = r.a[r.m] + (lo - 1.0 - r.a[axis]) * r.b[r.m] / bz;
+        let qb = r.a[r.m] + (hi + 1.0 - r.a[axis]) * r.b[r.m] / bz;
+        let q0 = qa.min(qb).floor().max(0.0);
+        let q1 = (qa.max(qb).ceil() + 1.0).max(0.0);
+        let q1 = (q1 as usize).min(nm);
+        ((q0 as usize).min(q1), q1)
+    }
+
+    /// Calls `f(index, weight)` for every voxel weight of the ray on planes `q0..q1`.
+    #[inline]
+    pub(crate) fn trace(&self, r: &IndexRay, q0: usize, q1: usize, mut f: impl FnMut(usize, f32)) {
+        let m = r.m;
+        let (p1, p2) = match m {
+            0 => (1, 2),
+            1 => (0, 2),
+            _ => (0, 1),
+        };
+        let (n1, n2) = (self.n[p1], self.n[p2]);
+        let (s1, s2) = (self.stride[p1], self.stride[p2]);
+        for q in q0..q1 {
+            let t = (q as f64 - r.a[m]) / r.b[m];
+            let c1 = r.a[p1] + t * r.b[p1];
+            let c2 = r.a[p2] + t * r.b[p2];
+            if !(-0.5..=n1 as f64 - 0.5).contains(&c1) || !(-0.5..=n2 as f64 - 0.5).contains(&c2) {
+                continue;
+            }
+            let c1 = c1.clamp(0.0, (n1 - 1) as f64);
+            let c2 = c2.clamp(0.0, (n2 - 1) as f64);
+            let (i1, i2) = (c1 as usize, c2 as usize);
+            let (w1, w2) = (c1 - i1 as f64, c2 - i2 as f64);
+            let base = q * self.stride[m] + i1 * s1 + i2 * s2;
+            f(base, (r.len * (1.0 - w1) * (1.0 - w2)) as f32);
+            if w1 > 0.0 {
+                f(base + s1, (r.len * w1 * (1.0 - w2)) as f32);
+            }
+            if w2 > 0.0 {
+                f(base + s2, (r.len * (1.0 - w1) * w2) as f32);
+                if w1 > 0.0 {
+                    f(base + s1 + s2, (r.len * w1 * w2) as f32);
+                }
+            }
+        }
+    }
+
+    /// All planes of the ray.
+    pub(crate) fn full_range(&self, r: &IndexRay) -> (usize, usize) {
+        (0, self.n[r.m])
+    }
+}
+
+/// Cone-beam projector `[z, y, x] → [view, v, u]` (Joseph's method along each source–pixel ray).
+///
+/// The adjoint is the transpose of the same weights. It runs in z slabs: every slab walks the
+/// rays (one view at a time) only over the planes that can reach it and keeps the weights that
+/// land in it, so each voxel's sum runs in (view, pixel, plane) order whatever the slabs or threads.
+#[derive(Debug, Clone)]
+pub struct ConeProjector {
+    grid: VolumeGrid,
+    geometry: Geometry,
+    joseph: Joseph3,
+}
+
+impl ConeProjector {
+    /// Builds the projector; `detector.v_centre = None` means the grid's z centre.
+    ///
+    /// # Errors
+    /// An invalid grid or geometry.
+    pub fn new(grid: VolumeGrid, beam: &ConeBeam) -> Result<Self, XrayError> {
+        grid.validate()?;
+        let geometry = Geometry::Cone(beam.clone()).resolved(&grid);
+        geometry.validate()?;
+        Ok(Self {
+            grid,
+            geometry,
+            joseph: Joseph3::new(&grid),
+        })
+    }
+
+    /// The (resolved) geometry; [`Geometry::ray`] on it gives the projector's rays.
+    #[must_use]
+    pub fn geometry(&self) -> &Geometry {
+        &self.geometry
+    }
+
+    fn view_rays(&self, view: usize) -> Vec<IndexRay> {
+        let d = self.geometry.detector();
+        (0..d.nv * d.nu)
+            .into_par_iter()
+            .map(|p| {
+                self.joseph
+                    .index_ray(&self.geometry.ray(view, p / d.nu, p % d.nu))
+            })
+            .collect()
+    }
+}
+
+impl LinearOperator for ConeProjector {
+    fn domain_len(&self) -> usize {
+        self.grid.len()
+    }
+
+    fn range_len(&self) -> usize {
+        self.geometry.num_views() * self.geometry.detector().len()
+    }
+
+    fn forward(&self, x: &[f32], y: &mut [f32]) {
+        assert_eq!(x.len(), self.domain_len());
+        assert_eq!(y.len(), self.range_len());
+        let d = self.geometry.detector();
+        let npix = d.len();
+        y.par_chunks_mut(d.nu).enumerate().for_each(|(row, yr)| {
+            let (view, iv) = (row / d.nv, row % d.nv);
+            debug_assert!(row / d.nv * d.nv + iv == row && npix > 0);
+            for (iu, out) in yr.iter_mut().enumerate() {
+                let r = self.joseph.index_ray(&self.geometry.ray(view, iv, iu));
+                let (q0, q1) = self.joseph.full_range(&r);
+                let mut acc = 0.0f32;
+                self.joseph.trace(&r, q0, q1, |i, w| acc += w * x[i]);
+                *out = acc;
+            }
+        });
+    }
+
+    fn adjoint(&self, y: &[f32], x: &mut [f32]) {
+        assert_eq!(x.len(), self.domain_len());
+        assert_eq!(y.len(), self.range_len());
+        let g = &self.grid;
+        let nxy = g.nx * g.ny;
+        let npix = self.geometry.detector().len();
+        x.fill(0.0);
+        let slab = g.nz.div_ceil(4 * rayon::current_num_threads()).max(1);
+        for view in 0..self.geometry.num_views() {
+            let rays = self.view_rays(view);
+            let yv = &y[view * npix..(view + 1) * npix];
+            x.par_chunks_mut(slab * nxy)
+                .enumerate()
+                .for_each(|(s, xs)| {
+                    let k0 = s * slab;
+                    let k1 = k0 + xs.len() / nxy;
+                    let (lo, hi) = (k0 * nxy, k1 * nxy);
+                    for (r, &val) in rays.iter().zip(yv) {
+                        if val == 0.0 {
+                            continue;
+                        }
+                        let (q0, q1) = self.joseph.plane_range(r, 2, k0 as f64, (k1 - 1) as f64);
+                        self.joseph.trace(r, q0, q1, |i, w| {
+                            if (lo..hi).contains(&i) {
+                                xs[i - lo] += w * val;
+                            }
+                        });
+                    }
+                });
+        }
+    }
+}

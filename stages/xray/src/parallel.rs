@@ -1,0 +1,211 @@
+//! The parallel-beam volume projector: Joseph's method per z slice, applied to all slices at once.
+
+use rayon::prelude::*;
+
+use crate::error::XrayError;
+use crate::geometry::ParallelBeam;
+use crate::operator::{LinearOperator, transpose};
+use crate::{VolumeGrid, z_weights};
+
+/// Detector-row interpolation: row `iv` reads `w0·slice[k0] + w1·slice[k1]`, or nothing.
+pub(crate) type RowWeights = Option<(usize, usize, f32, f32)>;
+
+/// Rows of a detector whose pixels sit at heights `v` interpolate the grid's slices linearly
+/// (constant in the outer half slices, zero outside the grid).
+pub(crate) fn row_weights(grid: &VolumeGrid, v: impl Iterator<Item = f64>) -> Vec<RowWeights> {
+    v.map(|v| z_weights(grid, v).map(|(k0, k1, w)| (k0, k1, (1.0 - w) as f32, w as f32)))
+        .collect()
+}
+
+/// Parallel-beam projector `[z, y, x] → [view, v, u]`.
+///
+/// Parallel rays are horizontal, so the 3D operator factors into a 2D Joseph (linear-interpolation)
+/// projector of each z slice followed by a linear interpolation from slices to detector rows. The
+/// 2D weights of a ray are computed once and applied to every slice at once on a `[y, x, z]` copy
+/// of the volume, so the inner loop is a contiguous, vectorised `acc[z] += w·vol[yx, z]`.
+#[derive(Debug, Clone)]
+pub struct ParallelProjector {
+    grid: VolumeGrid,
+    beam: ParallelBeam,
+    trig: Vec<(f64, f64)>,
+    rows: Vec<RowWeights>,
+}
+
+impl ParallelProjector {
+    /// Builds the projector; `detector.v_centre = None` means the grid's z centre.
+    ///
+    /// # Errors
+    /// An invalid grid or geometry.
+    pub fn new(grid: VolumeGrid, beam: &ParallelBeam) -> Result<Self, XrayError> {
+        grid.validate()?;
+        let mut beam = beam.clone();
+        beam.detector.v_centre = Some(beam.detector.v_centre.unwrap_or(grid.z_mid()));
+        crate::Geometry::Parallel(beam.clone()).validate()?;
+        let trig = beam.angles.iter().map(|a| (a.cos(), a.sin())).collect();
+        let d = &beam.detector;
+        let rows = row_weights(&grid, (0..d.nv).map(|iv| d.v_pixel(iv)));
+        Ok(Self {
+            grid,
+            beam,
+            trig,
+            rows,
+        })
+    }
+
+    /// The grid.
+    #[must_use]
+    pub fn grid(&self) -> &VolumeGrid {
+        &self.grid
+    }
+
+    /// The (resolved) geometry.
+    #[must_use]
+    pub fn beam(&self) -> &ParallelBeam {
+        &self.beam
+    }
+
+    /// The 2D weights `(y·nx + x, w)` of detector column `iu` in view `view` on one slice.
+    ///
+    /// Joseph's method: the ray is sampled on every row (or column, whichever it crosses more
+    /// steeply), linearly interpolated between the two nearest voxel centres, each sample weighted by
+    /// the ray length per row. The field is constant in the outer half voxels and zero outside.
+    pub fn slice_weights(&self, view: usize, iu: usize, buf: &mut Vec<(usize, f32)>) {
+        buf.clear();
+        let g = &self.grid;
+        let (c, s) = self.trig[view];
+        let u = self.beam.detector.u_centre(iu);
+        // Sample along the axis the ray crosses most steeply.
+        let (n_step, n_interp, d_step, d_interp, stride_step, stride_interp, y_major) =
+            if c.abs() >= s.abs() {
+                (g.ny, g.nx, g.dy, g.dx, g.nx, 1, true)
+            } else {
+                (g.nx, g.ny, g.dx, g.dy, 1, g.nx, false)
+            };
+        let len = d_step / if y_major { c.abs() } else { s.abs() };
+        let half = n_interp as f64 / 2.0;
+        for q in 0..n_step {
+            let interp = if y_major {
+                let y = g.y_centre(q);
+                let t = (y - u * s) / c;
+                u * c - t * s
+            } else {
+                let x = g.x_centre(q);
+                let t = (u * c - x) / s;
+                u * s + t * c
+            };
+            let f = interp / d_interp + half;
+            if !(0.0..=n_interp as f64).contains(&f) {
+                continue;
+            }
+            let f = (f - 0.5).clamp(0.0, (n_interp - 1) as f64);
+            let i0 = f as usize;
+            let w1 = f - i0 as f64;
+            let base = q * stride_step + i0 * stride_interp;
+            buf.push((base, (len * (1.0 - w1)) as f32));
+            if w1 > 0.0 {
+                buf.push((base + stride_interp, (len * w1) as f32));
+            }
+        }
+    }
+}
+
+impl LinearOperator for ParallelProjector {
+    fn domain_len(&self) -> usize {
+        self.grid.len()
+    }
+
+    fn range_len(&self) -> usize {
+        self.beam.angles.len() * self.beam.detector.len()
+    }
+
+    fn forward(&self, x: &[f32], y: &mut [f32]) {
+        assert_eq!(x.len(), self.domain_len());
+        assert_eq!(y.len(), self.range_len());
+        let g = &self.grid;
+        let (nz, nyx) = (g.nz, g.ny * g.nx);
+        let (nv, nu) = (self.beam.detector.nv, self.beam.detector.nu);
+        let mut xt = vec![0.0f32; x.len()];
+        transpose(x, nz, nyx, &mut xt);
+        y.par_chunks_mut(nv * nu)
+            .enumerate()
+            .for_each(|(view, yv)| {
+                let mut buf = Vec::with_capacity(2 * (g.nx + g.ny));
+                let mut acc = vec![0.0f32; nz];
+                for iu in 0..nu {
+                    self.slice_weights(view, iu, &mut buf);
+                    acc.fill(0.0);
+                    for &(idx, w) in &buf {
+                        let src = &xt[idx * nz..(idx + 1) * nz];
+                        for (a, &v) in acc.iter_mut().zip(src) {
+                            *a += w * v;
+                        }
+                    }
+                    for (iv, row) in self.rows.iter().enumerate() {
+                        yv[iv * nu + iu] = match *row {
+                            Some((k0, k1, w0, w1)) => w0 * acc[k0] + w1 * acc[k1],
+                            None => 0.0,
+                        };
+                    }
+                }
+            });
+    }
+
+    fn adjoint(&self, y: &[f32], x: &mut [f32]) {
+        assert_eq!(x.len(), self.domain_len());
+        assert_eq!(y.len(), self.range_len());
+        let g = &self.grid;
+        let (nz, nyx) = (g.nz, g.ny * g.nx);
+        let (nv, nu) = (self.beam.detector.nv, self.beam.detector.nu);
+        let nviews = self.beam.angles.len();
+        // Rows → slices: pz[view][u][z].
+        let mut pz = vec![0.0f32; nviews * nu * nz];
+        pz.par_chunks_mut(nu * nz)
+            .enumerate()
+            .for_each(|(view, p)| {
+                for (iv, row) in self.rows.iter().enumerate() {
+                    if let Some((k0, k1, w0, w1)) = *row {
+                        for iu in 0..nu {
+                            let val = y[(view * nv + iv) * nu + iu];
+                            p[iu * nz + k0] += w0 * val;
+                            p[iu * nz + k1] += w1 * val;
+                        }
+                    }
+                }
+            });
+        // Scatter into [y, x, z] in z chunks: each chunk owns its slices, and every element's sum
+        // runs over (view, u, weight) in the same order whatever the chunking, so the result does not
+        // depend on the thread count.
+        let nchunk = rayon::current_num_threads().clamp(1, nz);
+        let zc = nz.div_ceil(nchunk);
+        let parts: Vec<(usize, usize, Vec<f32>)> = (0..nz.div_ceil(zc))
+            .into_par_iter()
+            .map(|c| {
+                let (z0, z1) = (c * zc, ((c + 1) * zc).min(nz));
+                let w = z1 - z0;
+                let mut acc = vec![0.0f32; nyx * w];
+                let mut buf = Vec::with_capacity(2 * (g.nx + g.ny));
+                for view in 0..nviews {
+                    for iu in 0..nu {
+                        self.slice_weights(view, iu, &mut buf);
+                        let base = (view * nu + iu) * nz;
+                        let src = &pz[base + z0..base + z1];
+                        for &(idx, wt) in &buf {
+                            let dst = &mut acc[idx * w..(idx + 1) * w];
+                            for (d, &v) in dst.iter_mut().zip(src) {
+                                *d += wt * v;
+                            }
+                        }
+                    }
+                }
+                (z0, w, acc)
+            })
+            .collect();
+        x.par_chunks_mut(nyx).enumerate().for_each(|(k, xs)| {
+            let (z0, w, acc) = &parts[k / zc];
+            let off = k - z0;
+            for (yx, v) in xs.iter_mut().enumerate() {
+                *v = acc[yx * w + off];
+            }
+        });
+    }
+}
