@@ -24,16 +24,25 @@
 //! `μ(x, y, z) = S(√(x² + y²), z)`, piecewise linear in `r` between nodes `j·dr`, linear in `z`
 //! between rows, zero for `r > R`. Consumers that only need projections of symmetric scenes (the
 //! Abel path in `sdt-xray`) never build voxels; [`LiftedSequence::materialize`] builds them for the
-//! rest.
+//! rest. Perturbations ([`perturb`]) are descriptions ([`FramePerturbation`], serde), not volumes:
+//! they are evaluated lazily at any point ([`FramePerturbation::density`]) or voxelised with
+//! [`materialize_perturbed`], and each declares its support so that projectors ray-march only
+//! where the density differs from the symmetric base.
 
 mod error;
 mod grid;
 mod interp;
 mod lift;
+mod perturb;
 mod validate;
 
 pub use error::{ParamError, VolumeError};
 pub use grid::VolumeGrid;
 pub use interp::{Interpolation, resample};
 pub use lift::{LiftParams, LiftedSequence, ProfileView, lift, z_weights};
+pub use perturb::{
+    Ball, Deformation, DeformationParams, DensityNoise, FramePerturbation, Mode, NoiseParams,
+    PerturbParams, Sphere, SphereParams, Support, Variant, VariantSpec, materialize_perturbed,
+    perturb, stream_seed,
+};
 pub use validate::{validate_frames, validate_volumes};
