@@ -1,0 +1,5 @@
+//! Executors: where nodes run.
+
+pub mod local;
+
+pub use local::LocalExecutor;

@@ -1,0 +1,214 @@
+//! Small stage kinds for testing the engine itself, registered only when `SDT_TEST_KINDS=1`
+//! (or by tests that build their own registry). They make arrays `x` of numbers.
+//!
+//! - `test.source`: `x[i] = value + i·step` (+ seeded noise of amplitude `noise`), length `len`;
+//! - `test.map`: `x = scale·input + offset`, optionally rounded to multiples of `quantum` (so that
+//!   a parameter change can leave the output unchanged: early cutoff);
+//! - `test.sum`: the elementwise sum of every gathered input.
+//!
+//! Each takes `delay_ms` (sleep before writing, for crash tests) and `fail` (fail on purpose).
+
+use serde::{Deserialize, Serialize};
+
+use crate::registry::Registry;
+use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+
+/// Registers the test kinds.
+pub fn register(r: &mut Registry) {
+    r.register(Source);
+    r.register(Map);
+    r.register(Sum);
+}
+
+fn pause(ms: u64, ctx: &StageContext<'_>) -> Result<(), StageError> {
+    let end = std::time::Instant::now() + std::time::Duration::from_millis(ms);
+    while std::time::Instant::now() < end {
+        if ctx.is_cancelled() {
+            return Err(StageError::Cancelled);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    Ok(())
+}
+
+fn read_x(a: &crate::artifact::ArtifactReader) -> Result<Vec<f64>, StageError> {
+    Ok(a.read::<f64>("x")?.into_raw_vec_and_offset().0)
+}
+
+fn write_x(ctx: &mut StageContext<'_>, x: Vec<f64>) -> Result<(), StageError> {
+    ctx.output.array("x", &["i"], ndarray::Array1::from(x).view().into_dyn())?;
+    Ok(())
+}
+
+/// `test.source`.
+pub struct Source;
+/// Parameters of `test.source`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceConfig {
+    /// First value.
+    #[serde(default)]
+    pub value: f64,
+    /// Increment.
+    #[serde(default)]
+    pub step: f64,
+    /// Length (1..=1000000).
+    #[serde(default = "four")]
+    pub len: usize,
+    /// Amplitude of seeded noise.
+    #[serde(default)]
+    pub noise: f64,
+    /// Sleep this long first.
+    #[serde(default)]
+    pub delay_ms: u64,
+    /// Fail on purpose.
+    #[serde(default)]
+    pub fail: bool,
+}
+fn four() -> usize {
+    4
+}
+
+impl Stage for Source {
+    type Config = SourceConfig;
+    const KIND: &'static str = "test.source";
+    const VERSION: u32 = 1;
+    const SEEDED: bool = true;
+    const SUMMARY: &'static str = "test kind: x[i] = value + i*step (+ seeded noise)";
+    fn outputs(&self) -> &'static [&'static str] {
+        &["x"]
+    }
+    fn validate(&self, c: &SourceConfig) -> Result<(), ParamError> {
+        if !(1..=1_000_000).contains(&c.len) {
+            return Err(ParamError::new("len", format!("len = {} is out of range: allowed 1..=1000000", c.len)));
+        }
+        Ok(())
+    }
+    fn run(&self, c: &SourceConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
+        pause(c.delay_ms, ctx)?;
+        if c.fail {
+            return Err(StageError::failed("failing on purpose (fail = true)"));
+        }
+        let mut s = ctx.seed;
+        let x = (0..c.len)
+            .map(|i| {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                let u = (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                c.value + i as f64 * c.step + c.noise * u
+            })
+            .collect();
+        write_x(ctx, x)
+    }
+}
+
+/// `test.map`.
+pub struct Map;
+/// Parameters of `test.map`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MapConfig {
+    /// Factor.
+    #[serde(default = "one")]
+    pub scale: f64,
+    /// Offset.
+    #[serde(default)]
+    pub offset: f64,
+    /// Round to multiples of this (> 0).
+    #[serde(default)]
+    pub quantum: Option<f64>,
+    /// Sleep this long first.
+    #[serde(default)]
+    pub delay_ms: u64,
+    /// Fail on purpose.
+    #[serde(default)]
+    pub fail: bool,
+}
+fn one() -> f64 {
+    1.0
+}
+
+impl Stage for Map {
+    type Config = MapConfig;
+    const KIND: &'static str = "test.map";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str = "test kind: x = scale*input + offset, optionally quantised";
+    fn inputs(&self) -> &'static [InputSlot] {
+        &[InputSlot { name: "x", arity: Arity::One, required: true, accepts: &[], doc: "an artifact with an array `x`" }]
+    }
+    fn outputs(&self) -> &'static [&'static str] {
+        &["x"]
+    }
+    fn validate(&self, c: &MapConfig) -> Result<(), ParamError> {
+        if let Some(q) = c.quantum
+            && q <= 0.0
+        {
+            return Err(ParamError::new("quantum", format!("quantum = {q} must be > 0")));
+        }
+        Ok(())
+    }
+    fn run(&self, c: &MapConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
+        pause(c.delay_ms, ctx)?;
+        if c.fail {
+            return Err(StageError::failed("failing on purpose (fail = true)"));
+        }
+        let x = read_x(ctx.input("x")?)?;
+        let y = x
+            .into_iter()
+            .map(|v| {
+                let y = c.scale * v + c.offset;
+                match c.quantum {
+                    Some(q) => (y / q).round() * q,
+                    None => y,
+                }
+            })
+            .collect();
+        write_x(ctx, y)
+    }
+}
+
+/// `test.sum`.
+pub struct Sum;
+/// Parameters of `test.sum`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SumConfig {
+    /// Sleep this long first.
+    #[serde(default)]
+    pub delay_ms: u64,
+    /// Fail on purpose.
+    #[serde(default)]
+    pub fail: bool,
+}
+
+impl Stage for Sum {
+    type Config = SumConfig;
+    const KIND: &'static str = "test.sum";
+    const VERSION: u32 = 1;
+    const METRICS: bool = true;
+    const SUMMARY: &'static str = "test kind: elementwise sum of all gathered inputs";
+    fn inputs(&self) -> &'static [InputSlot] {
+        &[InputSlot { name: "xs", arity: Arity::Many, required: true, accepts: &[], doc: "artifacts with arrays `x` of one length" }]
+    }
+    fn outputs(&self) -> &'static [&'static str] {
+        &["x"]
+    }
+    fn run(&self, c: &SumConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
+        pause(c.delay_ms, ctx)?;
+        if c.fail {
+            return Err(StageError::failed("failing on purpose (fail = true)"));
+        }
+        let mut total: Option<Vec<f64>> = None;
+        for b in ctx.inputs("xs") {
+            let x = read_x(&b.artifact)?;
+            match &mut total {
+                None => total = Some(x),
+                Some(t) if t.len() == x.len() => t.iter_mut().zip(x).for_each(|(a, b)| *a += b),
+                Some(t) => return Err(StageError::failed(format!("input {} has length {}, expected {}", b.node, x.len(), t.len()))),
+            }
+        }
+        let total = total.unwrap_or_default();
+        let sum: f64 = total.iter().sum();
+        ctx.output.attr("metrics", serde_json::json!({ "sum": sum, "count": ctx.inputs("xs").len() }))?;
+        write_x(ctx, total)
+    }
+}
