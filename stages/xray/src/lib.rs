@@ -48,15 +48,23 @@ mod abel;
 mod cone;
 mod error;
 mod geometry;
+mod noise;
 mod operator;
 mod parallel;
+mod params;
 mod projector;
+mod scene;
 
 pub use abel::{AbelAllViews, AbelOperator, abel_row};
 pub use cone::ConeProjector;
 pub use error::{ParamError, XrayError};
 pub use geometry::{ConeBeam, Detector, Geometry, ParallelBeam, Ray, even_angles};
+pub use noise::{NoiseRecord, apply_detector, blur_image, stream_seed};
 pub use operator::{LinearOperator, adjoint_mismatch, dot_f64};
 pub use parallel::ParallelProjector;
+pub use params::{DetectorSpec, GeometryKind, Method, NoiseModel, Output, ProjectParams};
 pub use projector::VolumeProjector;
+pub use scene::{
+    FrameRecord, ProjectionPath, ProjectionRecord, SceneProjector, march_profile, project_scene,
+};
 pub use sdt_volume::{VolumeGrid, z_weights};
