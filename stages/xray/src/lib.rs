@@ -53,6 +53,7 @@ mod operator;
 mod parallel;
 mod params;
 mod projector;
+mod recon;
 mod scene;
 
 pub use abel::{AbelAllViews, AbelOperator, abel_row};
@@ -64,6 +65,7 @@ pub use operator::{LinearOperator, adjoint_mismatch, dot_f64};
 pub use parallel::ParallelProjector;
 pub use params::{DetectorSpec, GeometryKind, Method, NoiseModel, Output, ProjectParams};
 pub use projector::VolumeProjector;
+pub use recon::{AbelInversion, Filter, IterOptions, cgls, fbp, fdk, rows_to_grid, sart, sirt};
 pub use scene::{
     FrameRecord, ProjectionPath, ProjectionRecord, SceneProjector, march_profile, project_scene,
 };
