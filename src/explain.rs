@@ -107,7 +107,8 @@ fn why(plan: &Plan, cache: &Cache, i: NodeIdx, key: &Key, inputs: &[(String, Vec
         reasons.push(format!("and {} more parameters changed", changed.len() - 8));
     }
     let seed_now = kind.seeded().then_some(node.seed);
-    if rec.seed != seed_now {
+    // Seeds derive from sweep point values, so a changed point explains a changed seed.
+    if rec.seed != seed_now && changed.is_empty() {
         reasons.push("its seed changed".into());
     }
     for (slot, digests) in inputs {
@@ -158,6 +159,12 @@ pub fn diff_json(prefix: &str, old: &Json, new: &Json, out: &mut Vec<(String, St
                     (None, Some(y)) => out.push((p, "(unset)".into(), y.to_string())),
                     (None, None) => {}
                 }
+            }
+        }
+        (Json::Array(a), Json::Array(b)) if a.len() == b.len() => {
+            for (i, (x, y)) in a.iter().zip(b).enumerate() {
+                let p = if prefix.is_empty() { i.to_string() } else { format!("{prefix}.{i}") };
+                diff_json(&p, x, y, out);
             }
         }
         (a, b) if a != b => out.push((prefix.to_string(), a.to_string(), b.to_string())),

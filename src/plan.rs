@@ -197,7 +197,7 @@ impl Plan {
             }
         }
         let order: Vec<usize> = match petgraph::algo::toposort(&g, None) {
-            Ok(o) => o.into_iter().map(|n| g[n]).collect(),
+            Ok(_) => stable_order(&g, s.stages.len()),
             Err(cycle) => {
                 let start = g[cycle.node_id()];
                 let path = find_cycle(s, start);
@@ -437,6 +437,30 @@ impl Plan {
     }
 }
 
+/// A topological order that keeps file order wherever dependencies allow (Kahn's algorithm,
+/// always taking the earliest-declared ready stage).
+fn stable_order(g: &DiGraph<usize, ()>, n: usize) -> Vec<usize> {
+    use std::cmp::Reverse;
+    let mut indeg = vec![0usize; n];
+    for e in g.edge_indices() {
+        let (_, b) = g.edge_endpoints(e).expect("edge");
+        indeg[g[b]] += 1;
+    }
+    let mut heap: std::collections::BinaryHeap<Reverse<usize>> = (0..n).filter(|&i| indeg[i] == 0).map(Reverse).collect();
+    let mut order = Vec::with_capacity(n);
+    while let Some(Reverse(i)) = heap.pop() {
+        order.push(i);
+        for nb in g.neighbors(petgraph::graph::NodeIndex::new(i)) {
+            let j = g[nb];
+            indeg[j] -= 1;
+            if indeg[j] == 0 {
+                heap.push(Reverse(j));
+            }
+        }
+    }
+    order
+}
+
 fn unravel(mut n: usize, axes: &[usize], lens: &[usize]) -> Vec<(usize, usize)> {
     let mut out = vec![(0, 0); axes.len()];
     for k in (0..axes.len()).rev() {
@@ -537,7 +561,31 @@ fn param_error(
     let in_node = if coords.is_empty() { String::new() } else { format!(" (node `{id}`)") };
     let more = if more > 0 { format!("; {more} more node(s) of this stage fail too") } else { String::new() };
     let params_tree = Value::Table(st.params.value.clone());
-    // Where to point: the parameter in `params`, else the sweep column that set it, else the params table.
+    // An unknown field: point at its key, in `params` or in the sweep that sets it.
+    if e.message.starts_with("unknown field") {
+        let key = e.message.split('`').nth(1).unwrap_or_default();
+        let mut path = e.path.clone();
+        if path.last() != Some(&PathSegment::Key(key.to_string())) {
+            path.push(PathSegment::Key(key.to_string()));
+        }
+        let key_span = match path.as_slice() {
+            [PathSegment::Key(k)] => st.params.value.key_span(k),
+            [parents @ .., PathSegment::Key(k)] => match params_tree.find(parents) {
+                Some((Value::Table(t), _)) => t.key_span(k),
+                _ => None,
+            },
+            _ => None,
+        };
+        if let Some(span) = key_span {
+            return err(s, span, format!("stage `{}`: unknown parameter `{dotted}` for kind `{}`", st.name.value, st.kind.value)).label("not a parameter of this kind").help(e.message.clone());
+        }
+        for &a in param_axes {
+            if let Some(span) = axes[a].points.column_span(&dotted) {
+                return err(s, span, format!("stage `{}`: sweep `{}` sets `{dotted}`, which is not a parameter of kind `{}`", st.name.value, axes[a].name, st.kind.value)).label("not a parameter of this kind").help(e.message.clone());
+            }
+        }
+    }
+    // Where to point: the parameter in `params`, else the sweep value that set it.
     if let Some((_, Some(span))) = params_tree.find(&e.path) {
         return err(s, span, format!("stage `{}`{in_node}: parameter `{dotted}`: {}", st.name.value, e.message)).label("invalid value").help(format!("see `sdt kinds {}` for its parameters{more}", st.kind.value));
     }
@@ -547,29 +595,37 @@ fn param_error(
             if !dotted.is_empty() && (dotted == *col || dotted.starts_with(&format!("{col}."))) {
                 let p = coords.iter().find(|(x, _)| *x == a).map_or(0, |x| x.1);
                 let value = &points.rows[p][c];
-                return err(s, points.column_spans[c].clone(), format!("stage `{}`{in_node}: parameter `{dotted}` = {value}: {}", st.name.value, e.message))
+                let span = value_span(s, &points.column_spans[c], value).unwrap_or_else(|| points.column_spans[c].clone());
+                return err(s, span, format!("stage `{}`{in_node}: parameter `{dotted}` = {value}: {}", st.name.value, e.message))
                     .label(format!("set by sweep `{}` (point {p})", axes[a].name))
                     .help(format!("see `sdt kinds {}` for its parameters{more}", st.kind.value));
             }
         }
     }
-    // An unknown field: point at the key if it is written in params.
-    if e.message.starts_with("unknown field") {
-        let key = e.message.split('`').nth(1).unwrap_or_default();
-        let mut path = e.path.clone();
-        path.push(PathSegment::Key(key.to_string()));
-        if let Some(span) = match path.as_slice() {
-            [PathSegment::Key(k)] => st.params.value.key_span(k),
-            _ => params_tree.find(&path).and_then(|(_, s)| s),
-        } {
-            return err(s, span, format!("stage `{}`: unknown parameter `{key}` for kind `{}`", st.name.value, st.kind.value)).label("not a parameter of this kind").help(e.message.clone());
-        }
-        for &a in param_axes {
-            if let Some(span) = axes[a].points.column_span(key) {
-                return err(s, span, format!("stage `{}`: sweep `{}` sets `{key}`, which is not a parameter of kind `{}`", st.name.value, axes[a].name, st.kind.value)).label("not a parameter of this kind").help(e.message.clone());
-            }
-        }
-    }
     let what = if dotted.is_empty() { String::new() } else { format!("parameter `{dotted}`: ") };
     err(s, st.params.span.clone(), format!("stage `{}`{in_node}: {what}{}", st.name.value, e.message)).help(format!("see `sdt kinds {}` for its parameters{more}", st.kind.value))
+}
+
+/// The span of `value` inside the sweep column declared at `key_span`, when the column is a
+/// list that contains it (else `None`: point at the column).
+fn value_span(s: &PipelineSpec, key_span: &Span, value: &Json) -> Option<Span> {
+    fn find<'a>(t: &'a crate::spec::value::Table, key_span: &Span) -> Option<&'a crate::spec::value::Spanned<Value>> {
+        for (k, v) in t.iter() {
+            if k.span == *key_span {
+                return Some(v);
+            }
+            if let Value::Table(inner) = &v.value
+                && let Some(found) = find(inner, key_span)
+            {
+                return Some(found);
+            }
+        }
+        None
+    }
+    let doc = crate::spec::value::parse_document(&s.source.text).ok()?;
+    let v = find(&doc.value, key_span)?;
+    match &v.value {
+        Value::Array(items) => items.iter().find(|x| x.value.to_json() == *value).map(|x| x.span.clone()),
+        _ => Some(v.span.clone()),
+    }
 }

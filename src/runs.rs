@@ -49,7 +49,7 @@ pub struct Totals {
 /// The record of one run, in `CACHE/runs/ID.json` (the pipeline text beside it as `ID.toml`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunRecord {
-    /// Run id: `YYYYMMDD-HHMMSS-xxxx`, sortable by start time.
+    /// Run id: `YYYYMMDD-HHMMSS.mmm-xxxx`, sortable by start time.
     pub id: String,
     /// Pipeline name.
     pub pipeline: String,
@@ -88,7 +88,7 @@ pub fn new_run_id() -> String {
     let now = jiff::Timestamp::now();
     let nanos = now.as_nanosecond();
     let h = blake3::hash(format!("{nanos}-{}", std::process::id()).as_bytes());
-    format!("{}-{}", now.strftime("%Y%m%d-%H%M%S"), &h.to_hex()[..4])
+    format!("{}-{}", now.strftime("%Y%m%d-%H%M%S%.3f"), &h.to_hex()[..4])
 }
 
 impl RunRecord {

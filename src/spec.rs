@@ -135,7 +135,8 @@ impl PipelineSpec {
     pub fn parse(source: Source, default_name: &str) -> Result<Self, SpecError> {
         let src = &source;
         let doc = value::parse_document(&source.text).map_err(|e| {
-            SpecError::new(src, Some(e.span.clone()), format!("invalid TOML: {}", e.message)).label("here")
+            let msg = if e.syntax { format!("invalid TOML: {}", e.message) } else { e.message.clone() };
+            SpecError::new(src, Some(e.span.clone()), msg).label("here")
         })?;
         let top = &doc.value;
         check_keys(src, top, &TOP_KEYS, "a pipeline file")?;

@@ -137,8 +137,10 @@ impl SweepSpec {
         }
         let spec = Self { span, components };
         // Column names must be unique across components.
+        let mut cols: Vec<&Column> = spec.columns().collect();
+        cols.sort_by_key(|c| c.name.span.start);
         let mut seen: Vec<&Spanned<String>> = Vec::new();
-        for c in spec.columns() {
+        for c in cols {
             if let Some(prev) = seen.iter().find(|p| p.value == c.name.value) {
                 let (l, _) = src.line_col(prev.span.start);
                 return Err(SpecError::new(src, Some(c.name.span.clone()), format!("sweep column `{}` is declared twice", c.name.value))

@@ -130,6 +130,8 @@ pub enum PathSegment {
 /// A syntax error, a non-finite float or an integer literal that does not fit.
 #[derive(Debug)]
 pub struct ParseError {
+    /// Whether the text is not TOML at all (rather than TOML that sdt cannot accept).
+    pub syntax: bool,
     /// Where.
     pub span: Span,
     /// What is wrong.
@@ -139,6 +141,7 @@ pub struct ParseError {
 /// Parses TOML text into a spanned tree.
 pub fn parse_document(text: &str) -> Result<Spanned<Table>, ParseError> {
     let doc = DeTable::parse(text).map_err(|e| ParseError {
+        syntax: true,
         span: e.span().unwrap_or(0..0),
         message: e.message().trim().to_string(),
     })?;
@@ -168,7 +171,7 @@ fn convert_value(v: &DeValue<'_>, span: Span, errors: &mut Vec<ParseError>) -> V
         DeValue::Integer(i) => match i64::from_str_radix(i.as_str(), i.radix()) {
             Ok(n) => Value::Integer(n),
             Err(_) => {
-                errors.push(ParseError { span, message: format!("integer {i} does not fit in 64 bits") });
+                errors.push(ParseError { syntax: false, span, message: format!("integer {i} does not fit in 64 bits") });
                 Value::Integer(0)
             }
         },
@@ -176,6 +179,7 @@ fn convert_value(v: &DeValue<'_>, span: Span, errors: &mut Vec<ParseError>) -> V
             Ok(x) if x.is_finite() => Value::Float(x),
             _ => {
                 errors.push(ParseError {
+                    syntax: false,
                     span,
                     message: format!("float `{}` is not finite; sdt parameters must be finite numbers", f.as_str()),
                 });

@@ -6,7 +6,8 @@
 //!   a parameter change can leave the output unchanged: early cutoff);
 //! - `test.sum`: the elementwise sum of every gathered input.
 //!
-//! Each takes `delay_ms` (sleep before writing, for crash tests) and `fail` (fail on purpose).
+//! Each takes `delay_ms` (sleep before writing, for crash tests) and `fail` (fail on purpose);
+//! `test.source` also takes `fail_first` (fail that many attempts, then succeed: for retries).
 
 use serde::{Deserialize, Serialize};
 
@@ -64,6 +65,9 @@ pub struct SourceConfig {
     /// Fail on purpose.
     #[serde(default)]
     pub fail: bool,
+    /// Fail the first this-many attempts (counted in the node's scratch directory), then succeed.
+    #[serde(default)]
+    pub fail_first: u32,
 }
 fn four() -> usize {
     4
@@ -88,6 +92,14 @@ impl Stage for Source {
         pause(c.delay_ms, ctx)?;
         if c.fail {
             return Err(StageError::failed("failing on purpose (fail = true)"));
+        }
+        if c.fail_first > 0 {
+            let counter = ctx.scratch_dir()?.join("attempts");
+            let n: u32 = std::fs::read_to_string(&counter).ok().and_then(|s| s.trim().parse().ok()).unwrap_or(0) + 1;
+            std::fs::write(&counter, n.to_string()).map_err(|e| StageError::failed(format!("writing {}: {e}", counter.display())))?;
+            if n <= c.fail_first {
+                return Err(StageError::failed(format!("failing attempt {n} of the first {} on purpose", c.fail_first)));
+            }
         }
         let mut s = ctx.seed;
         let x = (0..c.len)

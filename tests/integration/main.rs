@@ -1,0 +1,11 @@
+//! sdt's integration tests: one binary, a small fixture helper, one module per concern.
+
+mod fixture;
+
+mod bad_pipelines;
+mod cli;
+mod concurrency;
+mod crash;
+mod determinism;
+mod incremental;
+mod model;
