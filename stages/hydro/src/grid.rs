@@ -20,6 +20,8 @@ pub(crate) struct Grid {
     pub inv_vol: Vec<f64>,
     /// Physical cell volume (2π r Δr Δz or Δx Δz per unit depth), length `nr`.
     pub cell_volume: Vec<f64>,
+    /// 1/r_i for the geometric terms of the predictor (0 in planar geometry), length `nr`.
+    pub inv_r: Vec<f64>,
 }
 
 impl Grid {
@@ -38,7 +40,12 @@ impl Grid {
             ),
             Geometry::Planar => (vec![1.0; nr + 1], vec![1.0 / dr; nr], vec![dr * dz; nr]),
         };
+        let inv_r = match geometry {
+            Geometry::Cylindrical => r.iter().map(|ri| 1.0 / ri).collect(),
+            Geometry::Planar => vec![0.0; nr],
+        };
         Self {
+            inv_r,
             geometry,
             nr,
             nz,

@@ -95,3 +95,11 @@ pub use params::{
     MAX_NR, MAX_NZ, MAX_STEPS, MEMORY_LIMIT_BYTES, MIN_CELLS, ParamError, SimParams, TimeUnit,
 };
 pub use simulate::{FrameDiagnostics, HydroError, Simulation, simulate};
+
+/// Selects the portable build of the solver kernels even where AVX2 is available (`true`), or
+/// the fastest available (`false`, the default). Both give bit-identical results; this exists so
+/// that tests can check it.
+#[doc(hidden)]
+pub fn use_portable_kernels(portable: bool) {
+    solver::PORTABLE_KERNELS.store(portable, std::sync::atomic::Ordering::Relaxed);
+}

@@ -57,28 +57,66 @@ fn star_flux(gas: &Gas, w: &[f64; 5], s: f64, d: f64, s_star: f64) -> [f64; 5] {
     ]
 }
 
-/// HLLC flux (Toro, Spruce and Speares 1994) with Davis wave-speed bounds. Resolves stationary
-/// contacts exactly: with equal pressures and zero normal velocity the mass and energy fluxes are
-/// exactly zero and the momentum flux is exactly the pressure.
+/// HLLC flux (Toro, Spruce and Speares 1994) with Davis wave-speed bounds, written without
+/// branches so that a row of faces vectorises: the upwind side of the contact is selected, and its
+/// outer wave speed is clamped at zero, which turns the star-state flux into the plain physical
+/// flux of that side for supersonic faces. Resolves stationary contacts exactly: with equal
+/// pressures and zero normal velocity the mass and energy fluxes are exactly zero and the momentum
+/// flux is exactly the pressure.
 #[inline(always)]
 pub(crate) fn hllc(gas: &Gas, l: &[f64; 5], r: &[f64; 5]) -> [f64; 5] {
     let cl = gas.sound_speed(l[0], l[3]);
     let cr = gas.sound_speed(r[0], r[3]);
-    let sl = (l[1] - cl).min(r[1] - cr);
-    let sr = (l[1] + cl).max(r[1] + cr);
-    if sl >= 0.0 {
-        return physical_flux(gas, l);
-    }
-    if sr <= 0.0 {
-        return physical_flux(gas, r);
-    }
+    let sl = fmin(l[1] - cl, r[1] - cr);
+    let sr = fmax(l[1] + cl, r[1] + cr);
     let dl = l[0] * (sl - l[1]);
     let dr = r[0] * (sr - r[1]);
     let s_star = ((r[3] - l[3]) + (dl * l[1] - dr * r[1])) / (dl - dr);
-    if s_star >= 0.0 {
-        star_flux(gas, l, sl, dl, s_star)
-    } else {
-        star_flux(gas, r, sr, dr, s_star)
+    let left = s_star >= 0.0;
+    let pick = |a: f64, b: f64| if left { a } else { b };
+    let w = [
+        pick(l[0], r[0]),
+        pick(l[1], r[1]),
+        pick(l[2], r[2]),
+        pick(l[3], r[3]),
+        pick(l[4], r[4]),
+    ];
+    let s = pick(fmin(sl, 0.0), fmax(sr, 0.0));
+    star_flux(gas, &w, s, w[0] * (s - w[1]), s_star)
+}
+
+/// min without NaN handling (inputs are finite), so that it maps to one instruction.
+#[inline(always)]
+fn fmin(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
+}
+
+/// max without NaN handling (inputs are finite).
+#[inline(always)]
+fn fmax(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
+}
+
+/// HLLC fluxes of a row of faces; states and fluxes are given component by component
+/// (`[ρ, u_n, u_t, p, X]` and `[mass, normal momentum, tangential momentum, energy, ρX]`).
+#[inline(always)]
+pub(crate) fn hllc_row(gas: &Gas, l: [&[f64]; 5], r: [&[f64]; 5], out: [&mut [f64]; 5]) {
+    let n = out[0].len();
+    let l = l.map(|s| &s[..n]);
+    let r = r.map(|s| &s[..n]);
+    let [o0, o1, o2, o3, o4] = out;
+    let (o1, o2, o3, o4) = (&mut o1[..n], &mut o2[..n], &mut o3[..n], &mut o4[..n]);
+    for i in 0..n {
+        let f = hllc(
+            gas,
+            &[l[0][i], l[1][i], l[2][i], l[3][i], l[4][i]],
+            &[r[0][i], r[1][i], r[2][i], r[3][i], r[4][i]],
+        );
+        o0[i] = f[0];
+        o1[i] = f[1];
+        o2[i] = f[2];
+        o3[i] = f[3];
+        o4[i] = f[4];
     }
 }
 
@@ -139,13 +177,32 @@ mod tests {
     #[test]
     fn consistency_with_physical_flux() {
         let gas = Gas::new(1.4);
-        let w = [1.3, 0.2, -0.4, 2.5, 0.7];
-        let f = physical_flux(&gas, &w);
-        for solver in [hllc, hll] {
-            let g = solver(&gas, &w, &w);
-            for v in 0..5 {
-                assert!((g[v] - f[v]).abs() < 1e-14 * (1.0 + f[v].abs()), "{v}");
+        // subsonic, and supersonic in both directions (the clamped-speed branch)
+        for w in [
+            [1.3, 0.2, -0.4, 2.5, 0.7],
+            [0.9, 3.1, 0.3, 0.5, 0.2],
+            [0.9, -3.1, 0.3, 0.5, 0.2],
+        ] {
+            let f = physical_flux(&gas, &w);
+            for solver in [hllc, hll] {
+                let g = solver(&gas, &w, &w);
+                for v in 0..5 {
+                    assert!(
+                        (g[v] - f[v]).abs() < 1e-13 * (1.0 + f[v].abs()),
+                        "{v}: {g:?} {f:?}"
+                    );
+                }
             }
+        }
+        // supersonic to the right: the flux is the left state's whatever the right state
+        let l = [1.0, 4.0, 0.1, 1.0, 1.0];
+        let r = [0.5, 3.5, 0.0, 0.8, 0.0];
+        let (f, g) = (physical_flux(&gas, &l), hllc(&gas, &l, &r));
+        for v in 0..5 {
+            assert!(
+                (g[v] - f[v]).abs() < 1e-13 * (1.0 + f[v].abs()),
+                "{v}: {g:?} {f:?}"
+            );
         }
     }
 

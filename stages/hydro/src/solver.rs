@@ -15,7 +15,7 @@
 use rayon::prelude::*;
 
 use crate::grid::Grid;
-use crate::riemann::{Gas, hll, hllc, wall_pressure};
+use crate::riemann::{Gas, hll, hllc_row, wall_pressure};
 
 /// Number of variables.
 pub(crate) const NV: usize = 5;
@@ -25,18 +25,26 @@ const VZ: usize = 2;
 const P: usize = 3;
 const X: usize = 4;
 
-/// Monotonised-central limiter of two one-sided differences.
+/// Monotonised-central limiter of two one-sided differences (branch-free, symmetric in its
+/// arguments and odd, so mirror-image cells get mirror-image slopes bit for bit).
 #[inline(always)]
 fn mc(dl: f64, dr: f64) -> f64 {
-    if dl * dr <= 0.0 {
-        0.0
-    } else {
-        let m = (2.0 * dl.abs())
-            .min(2.0 * dr.abs())
-            .min(0.5 * (dl + dr).abs());
-        m.copysign(dl)
-    }
+    let m = fmin(fmin(2.0 * dl.abs(), 2.0 * dr.abs()), 0.5 * (dl + dr).abs());
+    let s = m.copysign(dl);
+    if dl * dr > 0.0 { s } else { 0.0 }
 }
+
+/// min without NaN handling, one instruction.
+#[inline(always)]
+fn fmin(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
+}
+
+/// Forces the portable (baseline x86-64) build of the kernels even where AVX2 is available.
+/// Only for tests that check that both builds give the same bits.
+#[doc(hidden)]
+pub static PORTABLE_KERNELS: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
 
 /// Why a time step could not be taken.
 #[derive(Debug, Clone, Copy)]
@@ -44,7 +52,7 @@ pub(crate) struct StepFailure {
     pub dt: f64,
 }
 
-/// Face states and fluxes of one row.
+/// Face states, fluxes and scratch of one row, each variable a contiguous run (`[v][i]`).
 struct RowFaces {
     xm: Vec<f64>,
     xp: Vec<f64>,
@@ -53,6 +61,9 @@ struct RowFaces {
     fr: Vec<f64>,
     rhs: Vec<f64>,
     pc: Vec<f64>,
+    sr: Vec<f64>,
+    sz: Vec<f64>,
+    low: Vec<bool>,
 }
 
 impl RowFaces {
@@ -65,8 +76,23 @@ impl RowFaces {
             fr: vec![0.0; NV * (nr + 1)],
             rhs: vec![0.0; NV * nr],
             pc: vec![0.0; nr],
+            sr: vec![0.0; NV * nr],
+            sz: vec![0.0; NV * nr],
+            low: vec![false; nr],
         }
     }
+}
+
+/// The five per-variable runs of length `n` of `buf`.
+fn split5(buf: &mut [f64], n: usize) -> [&mut [f64]; NV] {
+    let mut it = buf.chunks_exact_mut(n);
+    std::array::from_fn(|_| it.next().expect("five variables"))
+}
+
+/// The five per-variable runs of length `n` of `buf`, read-only.
+fn view5(buf: &[f64], n: usize) -> [&[f64]; NV] {
+    let mut it = buf.chunks_exact(n);
+    std::array::from_fn(|_| it.next().expect("five variables"))
 }
 
 /// Read-only context of one step attempt.
@@ -318,7 +344,33 @@ fn fill_ghost_rows(w: &mut [f64], nr: usize, nz: usize, hg: f64) {
 }
 
 impl Ctx<'_> {
+    /// One band of rows, with the kernels compiled for AVX2 where the CPU has it. Both builds
+    /// perform the same IEEE operations (Rust never contracts to FMA), so they give the same bits.
     fn band(&self, j0: usize, j1: usize, u_out: &mut [f64], w_out: &mut [f64]) -> BandResult {
+        #[cfg(target_arch = "x86_64")]
+        if !PORTABLE_KERNELS.load(std::sync::atomic::Ordering::Relaxed)
+            && std::arch::is_x86_feature_detected!("avx2")
+        {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { self.band_avx2(j0, j1, u_out, w_out) };
+        }
+        self.band_kernel(j0, j1, u_out, w_out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn band_avx2(&self, j0: usize, j1: usize, u_out: &mut [f64], w_out: &mut [f64]) -> BandResult {
+        self.band_kernel(j0, j1, u_out, w_out)
+    }
+
+    #[inline(always)]
+    fn band_kernel(
+        &self,
+        j0: usize,
+        j1: usize,
+        u_out: &mut [f64],
+        w_out: &mut [f64],
+    ) -> BandResult {
         let nr = self.grid.nr;
         let nz = self.grid.nz;
         let nc = nr + 2;
@@ -367,87 +419,122 @@ impl Ctx<'_> {
     }
 
     /// Slopes, half-step prediction and face states of row `j`; with `rhs`, also the r fluxes and
-    /// the r part of the update (flux divergence and geometric source).
+    /// the r part of the update (flux divergence and geometric source). The loops run over the
+    /// row, one variable at a time where possible, without branches, so that they vectorise.
+    #[inline(always)]
     fn predict_row(&self, j: usize, out: &mut RowFaces, rhs: bool) {
         let grid = self.grid;
         let nr = grid.nr;
         let nc = nr + 2;
         let wrow = NV * nc;
-        let wc = &self.w[(j + 1) * wrow..(j + 2) * wrow];
-        let wb = &self.w[j * wrow..(j + 1) * wrow];
-        let wt = &self.w[(j + 2) * wrow..(j + 3) * wrow];
+        // Run of variable v in ghost-indexed row jg, starting at ghost column `off`.
+        let run = |jg: usize, v: usize, off: usize| &self.w[jg * wrow + v * nc + off..][..nr];
         let dt = self.dt;
         let a = 0.5 * dt / grid.dr;
         let b = 0.5 * dt / grid.dz;
         let hg = 0.5 * self.g * grid.dz;
         let gamma = self.gas.gamma;
-        let cyl = grid.cylindrical();
-        for i in 0..nr {
-            let ig = i + 1;
-            let c: [f64; NV] = std::array::from_fn(|v| wc[v * nc + ig]);
-            let hyd = hg * c[RHO];
-            let mut good = !self.masked(j, i);
-            if good {
-                let mut sr = [0.0; NV];
-                let mut sz = [0.0; NV];
-                for v in 0..NV {
-                    sr[v] = mc(c[v] - wc[v * nc + ig - 1], wc[v * nc + ig + 1] - c[v]);
-                }
-                for v in [RHO, VR, VZ, X] {
-                    sz[v] = mc(c[v] - wb[v * nc + ig], wt[v * nc + ig] - c[v]);
-                }
-                // Pressure slope relative to the discrete hydrostatic profile: zero at rest.
-                let (rb, rt) = (wb[ig], wt[ig]);
-                sz[P] = mc(
-                    (c[P] - wb[P * nc + ig]) + hg * (rb + c[RHO]),
-                    (wt[P * nc + ig] - c[P]) + hg * (c[RHO] + rt),
-                );
-                let dpz = sz[P] - 2.0 * hyd;
-                let [rho, vr, vz, p, x] = c;
-                let inv_rho = 1.0 / rho;
-                let geo = if cyl { 0.5 * dt * vr / grid.r[i] } else { 0.0 };
-                let h = [
-                    rho - a * (vr * sr[RHO] + rho * sr[VR])
-                        - b * (vz * sz[RHO] + rho * sz[VZ])
-                        - geo * rho,
-                    vr - a * (vr * sr[VR] + sr[P] * inv_rho) - b * (vz * sz[VR]),
-                    vz - a * (vr * sr[VZ]) - b * (vz * sz[VZ] + sz[P] * inv_rho),
-                    p - a * (vr * sr[P] + gamma * p * sr[VR])
-                        - b * (vz * dpz + gamma * p * sz[VZ])
-                        - geo * gamma * p,
-                    x - a * vr * sr[X] - b * vz * sz[X],
-                ];
-                let rho_min = (h[RHO] - 0.5 * sr[RHO].abs()).min(h[RHO] - 0.5 * sz[RHO].abs());
-                let p_min = (h[P] - 0.5 * sr[P].abs()).min(h[P] - 0.5 * dpz.abs());
-                if rho_min > 0.0 && p_min > 0.0 && (h[VR] + h[VZ] + h[X]).is_finite() {
-                    for v in 0..NV {
-                        out.xm[v * nr + i] = h[v] - 0.5 * sr[v];
-                        out.xp[v * nr + i] = h[v] + 0.5 * sr[v];
-                    }
-                    for v in [RHO, VR, VZ, X] {
-                        out.zm[v * nr + i] = h[v] - 0.5 * sz[v];
-                        out.zp[v * nr + i] = h[v] + 0.5 * sz[v];
-                    }
-                    out.zm[P * nr + i] = h[P] - 0.5 * dpz;
-                    out.zp[P * nr + i] = h[P] + 0.5 * dpz;
-                    out.pc[i] = h[P];
-                } else {
-                    good = false;
+        let half_dt = 0.5 * dt;
+        {
+            let sr = split5(&mut out.sr, nr);
+            for (v, s) in sr.into_iter().enumerate() {
+                let (l, c, r) = (run(j + 1, v, 0), run(j + 1, v, 1), run(j + 1, v, 2));
+                for i in 0..nr {
+                    s[i] = mc(c[i] - l[i], r[i] - c[i]);
                 }
             }
-            if !good {
-                // Piecewise-constant states, keeping the hydrostatic pressure shift where positive.
+            let sz = split5(&mut out.sz, nr);
+            for (v, s) in sz.into_iter().enumerate() {
+                let (bl, c, ab) = (run(j, v, 1), run(j + 1, v, 1), run(j + 2, v, 1));
+                if v == P {
+                    // Pressure slope relative to the discrete hydrostatic profile: zero at rest.
+                    let (rb, rc, ra) = (run(j, RHO, 1), run(j + 1, RHO, 1), run(j + 2, RHO, 1));
+                    for i in 0..nr {
+                        s[i] = mc(
+                            (c[i] - bl[i]) + hg * (rb[i] + rc[i]),
+                            (ab[i] - c[i]) + hg * (rc[i] + ra[i]),
+                        );
+                    }
+                } else {
+                    for i in 0..nr {
+                        s[i] = mc(c[i] - bl[i], ab[i] - c[i]);
+                    }
+                }
+            }
+        }
+        let c = [
+            run(j + 1, RHO, 1),
+            run(j + 1, VR, 1),
+            run(j + 1, VZ, 1),
+            run(j + 1, P, 1),
+            run(j + 1, X, 1),
+        ];
+        let inv_r = &grid.inv_r[..nr];
+        {
+            let sr = view5(&out.sr, nr);
+            let sz = view5(&out.sz, nr);
+            let xm = split5(&mut out.xm, nr);
+            let xp = split5(&mut out.xp, nr);
+            let zm = split5(&mut out.zm, nr);
+            let zp = split5(&mut out.zp, nr);
+            let pc = &mut out.pc[..nr];
+            let low = &mut out.low[..nr];
+            for i in 0..nr {
+                let (rho, vr, vz, p, x) = (c[RHO][i], c[VR][i], c[VZ][i], c[P][i], c[X][i]);
+                let s_r = [sr[0][i], sr[1][i], sr[2][i], sr[3][i], sr[4][i]];
+                let s_z = [sz[0][i], sz[1][i], sz[2][i], sz[3][i], sz[4][i]];
+                let dpz = s_z[P] - 2.0 * (hg * rho);
+                let inv_rho = 1.0 / rho;
+                let geo = half_dt * vr * inv_r[i];
+                let h = [
+                    rho - a * (vr * s_r[RHO] + rho * s_r[VR])
+                        - b * (vz * s_z[RHO] + rho * s_z[VZ])
+                        - geo * rho,
+                    vr - a * (vr * s_r[VR] + s_r[P] * inv_rho) - b * (vz * s_z[VR]),
+                    vz - a * (vr * s_r[VZ]) - b * (vz * s_z[VZ] + s_z[P] * inv_rho),
+                    p - a * (vr * s_r[P] + gamma * p * s_r[VR])
+                        - b * (vz * dpz + gamma * p * s_z[VZ])
+                        - geo * gamma * p,
+                    x - a * vr * s_r[X] - b * vz * s_z[X],
+                ];
                 for v in 0..NV {
-                    out.xm[v * nr + i] = c[v];
-                    out.xp[v * nr + i] = c[v];
-                    out.zm[v * nr + i] = c[v];
-                    out.zp[v * nr + i] = c[v];
+                    xm[v][i] = h[v] - 0.5 * s_r[v];
+                    xp[v][i] = h[v] + 0.5 * s_r[v];
                 }
-                out.zm[P * nr + i] = c[P] + hyd;
-                if c[P] - hyd > 0.0 {
-                    out.zp[P * nr + i] = c[P] - hyd;
+                for v in [RHO, VR, VZ, X] {
+                    zm[v][i] = h[v] - 0.5 * s_z[v];
+                    zp[v][i] = h[v] + 0.5 * s_z[v];
                 }
-                out.pc[i] = c[P];
+                zm[P][i] = h[P] - 0.5 * dpz;
+                zp[P][i] = h[P] + 0.5 * dpz;
+                pc[i] = h[P];
+                let rho_min = fmin(h[RHO] - 0.5 * s_r[RHO].abs(), h[RHO] - 0.5 * s_z[RHO].abs());
+                let p_min = fmin(h[P] - 0.5 * s_r[P].abs(), h[P] - 0.5 * dpz.abs());
+                let finite = (h[VR] + h[VZ] + h[X]).abs() < f64::INFINITY;
+                low[i] = !(rho_min > 0.0 && p_min > 0.0 && finite);
+            }
+        }
+        if let Some(mask) = self.mask {
+            for (l, &m) in out.low.iter_mut().zip(&mask[j * nr..(j + 1) * nr]) {
+                *l |= m != 0;
+            }
+        }
+        for i in 0..nr {
+            if out.low[i] {
+                // Piecewise-constant states, keeping the hydrostatic pressure shift where positive.
+                let cv: [f64; NV] = std::array::from_fn(|v| c[v][i]);
+                let hyd = hg * cv[RHO];
+                for v in 0..NV {
+                    out.xm[v * nr + i] = cv[v];
+                    out.xp[v * nr + i] = cv[v];
+                    out.zm[v * nr + i] = cv[v];
+                    out.zp[v * nr + i] = cv[v];
+                }
+                out.zm[P * nr + i] = cv[P] + hyd;
+                if cv[P] - hyd > 0.0 {
+                    out.zp[P * nr + i] = cv[P] - hyd;
+                }
+                out.pc[i] = cv[P];
             }
         }
         if rhs {
@@ -455,95 +542,136 @@ impl Ctx<'_> {
         }
     }
 
+    #[inline(always)]
     fn r_fluxes(&self, j: usize, out: &mut RowFaces) {
         let grid = self.grid;
         let nr = grid.nr;
-        let gas = &self.gas;
-        let fr = &mut out.fr;
         let nf = nr + 1;
-        // Axis (zero area) or left wall.
-        for v in 0..NV {
-            fr[v * nf] = 0.0;
-            fr[v * nf + nr] = 0.0;
-        }
-        if !grid.cylindrical() {
-            let s: [f64; NV] = std::array::from_fn(|v| out.xm[v * nr]);
-            fr[VR * nf] = wall_pressure(gas, &[s[RHO], -s[VR], s[VZ], s[P], s[X]]);
-        }
-        let s: [f64; NV] = std::array::from_fn(|v| out.xp[v * nr + nr - 1]);
-        fr[VR * nf + nr] = wall_pressure(gas, &s);
-        for f in 1..nr {
-            let l: [f64; NV] = std::array::from_fn(|v| out.xp[v * nr + f - 1]);
-            let r: [f64; NV] = std::array::from_fn(|v| out.xm[v * nr + f]);
-            let flux = if self.mask.is_some() && (self.masked(j, f - 1) || self.masked(j, f)) {
-                hll(gas, &l, &r)
+        let gas = &self.gas;
+        {
+            let xm = view5(&out.xm, nr);
+            let xp = view5(&out.xp, nr);
+            let fr = split5(&mut out.fr, nf);
+            let [f0, f1, f2, f3, f4] = fr;
+            hllc_row(
+                gas,
+                xp.map(|s| &s[..nr - 1]),
+                xm.map(|s| &s[1..]),
+                [
+                    &mut f0[1..nr],
+                    &mut f1[1..nr],
+                    &mut f2[1..nr],
+                    &mut f3[1..nr],
+                    &mut f4[1..nr],
+                ],
+            );
+            // Axis (zero area) or left wall, and the outer wall: only a pressure.
+            for f in [&mut *f0, &mut *f2, &mut *f3, &mut *f4] {
+                f[0] = 0.0;
+                f[nr] = 0.0;
+            }
+            f1[0] = if grid.cylindrical() {
+                0.0
             } else {
-                hllc(gas, &l, &r)
+                wall_pressure(
+                    gas,
+                    &[xm[RHO][0], -xm[VR][0], xm[VZ][0], xm[P][0], xm[X][0]],
+                )
             };
-            for v in 0..NV {
-                fr[v * nf + f] = flux[v];
+            let e = nr - 1;
+            f1[nr] = wall_pressure(gas, &[xp[RHO][e], xp[VR][e], xp[VZ][e], xp[P][e], xp[X][e]]);
+        }
+        if self.mask.is_some() {
+            for f in 1..nr {
+                if out.low[f - 1] || out.low[f] {
+                    let l: [f64; NV] = std::array::from_fn(|v| out.xp[v * nr + f - 1]);
+                    let r: [f64; NV] = std::array::from_fn(|v| out.xm[v * nr + f]);
+                    if self.masked(j, f - 1) || self.masked(j, f) {
+                        let flux = hll(gas, &l, &r);
+                        for v in 0..NV {
+                            out.fr[v * nf + f] = flux[v];
+                        }
+                    }
+                }
             }
         }
-        let rhs = &mut out.rhs;
+        let fr = view5(&out.fr, nf);
+        let rhs = split5(&mut out.rhs, nr);
         if grid.cylindrical() {
-            for i in 0..nr {
-                let (al, ar) = (grid.area[i], grid.area[i + 1]);
-                let iv = grid.inv_vol[i];
-                for v in 0..NV {
-                    let (fl, fr_) = (fr[v * nf + i], fr[v * nf + i + 1]);
-                    rhs[v * nr + i] = if v == VR {
-                        // (1/r)∂(r(ρv²+p))/∂r − p/r, with p/r written as a flux difference so a
-                        // uniform pressure gives exactly zero.
-                        let pc = out.pc[i];
-                        -(ar * (fr_ - pc) - al * (fl - pc)) * iv
-                    } else {
-                        -(ar * fr_ - al * fl) * iv
-                    };
+            let area = &grid.area[..nf];
+            let iv = &grid.inv_vol[..nr];
+            let pc = &out.pc[..nr];
+            for (v, r) in rhs.into_iter().enumerate() {
+                let f = fr[v];
+                if v == VR {
+                    // (1/r)∂(r(ρv²+p))/∂r − p/r, with p/r written as a flux difference so a
+                    // uniform pressure gives exactly zero.
+                    for i in 0..nr {
+                        r[i] =
+                            -(area[i + 1] * (f[i + 1] - pc[i]) - area[i] * (f[i] - pc[i])) * iv[i];
+                    }
+                } else {
+                    for i in 0..nr {
+                        r[i] = -(area[i + 1] * f[i + 1] - area[i] * f[i]) * iv[i];
+                    }
                 }
             }
         } else {
             let idr = 1.0 / grid.dr;
-            for v in 0..NV {
+            for (v, r) in rhs.into_iter().enumerate() {
+                let f = fr[v];
                 for i in 0..nr {
-                    rhs[v * nr + i] = -(fr[v * nf + i + 1] - fr[v * nf + i]) * idr;
+                    r[i] = -(f[i + 1] - f[i]) * idr;
                 }
             }
         }
     }
 
     /// z fluxes through the faces between rows `j` and `j + 1`.
+    #[inline(always)]
     fn z_flux(&self, j: usize, lo: &[f64], hi: &[f64], g: &mut [f64]) {
         let nr = self.grid.nr;
         let gas = &self.gas;
-        for i in 0..nr {
-            let l = [
-                lo[i],
-                lo[VZ * nr + i],
-                lo[VR * nr + i],
-                lo[P * nr + i],
-                lo[X * nr + i],
-            ];
-            let r = [
-                hi[i],
-                hi[VZ * nr + i],
-                hi[VR * nr + i],
-                hi[P * nr + i],
-                hi[X * nr + i],
-            ];
-            let f = if self.mask.is_some() && (self.masked(j, i) || self.masked(j + 1, i)) {
-                hll(gas, &l, &r)
-            } else {
-                hllc(gas, &l, &r)
-            };
-            g[i] = f[0];
-            g[VR * nr + i] = f[2];
-            g[VZ * nr + i] = f[1];
-            g[P * nr + i] = f[3];
-            g[X * nr + i] = f[4];
+        let lo5 = view5(lo, nr);
+        let hi5 = view5(hi, nr);
+        let [g0, g1, g2, g3, g4] = split5(g, nr);
+        // Normal = z: states [ρ, v_z, v_r, p, X], fluxes [mass, m_z, m_r, E, ρX].
+        hllc_row(
+            gas,
+            [lo5[RHO], lo5[VZ], lo5[VR], lo5[P], lo5[X]],
+            [hi5[RHO], hi5[VZ], hi5[VR], hi5[P], hi5[X]],
+            [g0, g2, g1, g3, g4],
+        );
+        if self.mask.is_some() {
+            for i in 0..nr {
+                if self.masked(j, i) || self.masked(j + 1, i) {
+                    let l = [
+                        lo[i],
+                        lo[VZ * nr + i],
+                        lo[VR * nr + i],
+                        lo[P * nr + i],
+                        lo[X * nr + i],
+                    ];
+                    let r = [
+                        hi[i],
+                        hi[VZ * nr + i],
+                        hi[VR * nr + i],
+                        hi[P * nr + i],
+                        hi[X * nr + i],
+                    ];
+                    let f = hll(gas, &l, &r);
+                    g[i] = f[0];
+                    g[VR * nr + i] = f[2];
+                    g[VZ * nr + i] = f[1];
+                    g[P * nr + i] = f[3];
+                    g[X * nr + i] = f[4];
+                }
+            }
         }
     }
 
     /// Flux through the bottom (`top == false`) or top wall from the adjacent face states.
+    #[inline(always)]
     fn wall_z(&self, faces: &[f64], top: bool, g: &mut [f64]) {
         let nr = self.grid.nr;
         g.fill(0.0);
@@ -560,6 +688,7 @@ impl Ctx<'_> {
         }
     }
 
+    #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn update_row(
         &self,
@@ -574,45 +703,65 @@ impl Ctx<'_> {
         let grid = self.grid;
         let nr = grid.nr;
         let nc = nr + 2;
-        let u = &self.u[j * NV * nr..(j + 1) * NV * nr];
+        let u = view5(&self.u[j * NV * nr..(j + 1) * NV * nr], nr);
         let dt = self.dt;
         let g = self.g;
         let idz = 1.0 / grid.dz;
         let idr = 1.0 / grid.dr;
         let gm1 = self.gas.gamma - 1.0;
-        let rhs = &faces.rhs;
+        let gamma = self.gas.gamma;
+        let rhs = view5(&faces.rhs, nr);
+        let gb = view5(gb, nr);
+        let gt = view5(gt, nr);
+        let un = split5(u_out, nr);
+        let [wn0, wn1, wn2, wn3, wn4] = split5(w_out, nc);
+        let (wn0, wn1, wn2, wn3, wn4) = (
+            &mut wn0[1..=nr],
+            &mut wn1[1..=nr],
+            &mut wn2[1..=nr],
+            &mut wn3[1..=nr],
+            &mut wn4[1..=nr],
+        );
         let mut rate = result.rate;
+        let mut any_bad = false;
         for i in 0..nr {
-            let k = |v: usize| v * nr + i;
-            let rho0 = u[k(0)];
-            let rho1 = rho0 + dt * (rhs[k(0)] - (gt[k(0)] - gb[k(0)]) * idz);
-            let mr = u[k(1)] + dt * (rhs[k(1)] - (gt[k(1)] - gb[k(1)]) * idz);
-            let mz =
-                u[k(2)] + dt * (rhs[k(2)] - (gt[k(2)] - gb[k(2)]) * idz - g * 0.5 * (rho0 + rho1));
-            let e = u[k(3)]
-                + dt * (rhs[k(3)] - (gt[k(3)] - gb[k(3)]) * idz - g * 0.5 * (gt[k(0)] + gb[k(0)]));
-            let s = u[k(4)] + dt * (rhs[k(4)] - (gt[k(4)] - gb[k(4)]) * idz);
-            u_out[k(0)] = rho1;
-            u_out[k(1)] = mr;
-            u_out[k(2)] = mz;
-            u_out[k(3)] = e;
-            u_out[k(4)] = s;
+            let div = |v: usize| rhs[v][i] - (gt[v][i] - gb[v][i]) * idz;
+            let rho0 = u[0][i];
+            let rho1 = rho0 + dt * div(0);
+            let mr = u[1][i] + dt * div(1);
+            let mz = u[2][i] + dt * (div(2) - g * 0.5 * (rho0 + rho1));
+            let e = u[3][i] + dt * (div(3) - g * 0.5 * (gt[0][i] + gb[0][i]));
+            let s = u[4][i] + dt * div(4);
+            un[0][i] = rho1;
+            un[1][i] = mr;
+            un[2][i] = mz;
+            un[3][i] = e;
+            un[4][i] = s;
             let inv = 1.0 / rho1;
             let vr = mr * inv;
             let vz = mz * inv;
             let p = gm1 * (e - 0.5 * (mr * vr + mz * vz));
             let x = s * inv;
-            let ig = i + 1;
-            w_out[ig] = rho1;
-            w_out[VR * nc + ig] = vr;
-            w_out[VZ * nc + ig] = vz;
-            w_out[P * nc + ig] = p;
-            w_out[X * nc + ig] = x;
-            if rho1 > 0.0 && p > 0.0 && (vr + vz + x + p + rho1).is_finite() {
-                let c = (self.gas.gamma * p * inv).sqrt();
-                rate = rate.max((vr.abs() + c) * idr + (vz.abs() + c) * idz);
-            } else {
-                result.bad.push(j * nr + i);
+            wn0[i] = rho1;
+            wn1[i] = vr;
+            wn2[i] = vz;
+            wn3[i] = p;
+            wn4[i] = x;
+            let ok = rho1 > 0.0 && p > 0.0 && (vr + vz + x + p + rho1).abs() < f64::INFINITY;
+            any_bad |= !ok;
+            let c = (gamma * p.max(0.0) * inv).sqrt();
+            let cell_rate = (vr.abs() + c) * idr + (vz.abs() + c) * idz;
+            rate = if cell_rate > rate { cell_rate } else { rate };
+        }
+        if any_bad {
+            for i in 0..nr {
+                let (rho1, p) = (wn0[i], wn3[i]);
+                let ok = rho1 > 0.0
+                    && p > 0.0
+                    && (wn1[i] + wn2[i] + wn4[i] + p + rho1).abs() < f64::INFINITY;
+                if !ok {
+                    result.bad.push(j * nr + i);
+                }
             }
         }
         result.rate = rate;
