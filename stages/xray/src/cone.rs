@@ -14,6 +14,8 @@ pub(crate) struct IndexRay {
     b: [f64; 3],
     m: usize,
     len: f64,
+    /// `1 / b[m]`, so each plane's parameter is one multiplication (the same in both directions).
+    inv: f64,
 }
 
 /// Joseph's method on a 3D grid: the ray is sampled on every voxel-centre plane of the axis it
@@ -50,6 +52,7 @@ impl Joseph3 {
             b,
             m,
             len: 1.0 / b[m].abs(),
+            inv: 1.0 / b[m],
         }
     }
 
@@ -90,7 +93,7 @@ impl Joseph3 {
         let (n1, n2) = (self.n[p1], self.n[p2]);
         let (s1, s2) = (self.stride[p1], self.stride[p2]);
         for q in q0..q1 {
-            let t = (q as f64 - r.a[m]) / r.b[m];
+            let t = (q as f64 - r.a[m]) * r.inv;
             let c1 = r.a[p1] + t * r.b[p1];
             let c2 = r.a[p2] + t * r.b[p2];
             if !(-0.5..=n1 as f64 - 0.5).contains(&c1) || !(-0.5..=n2 as f64 - 0.5).contains(&c2) {
@@ -114,9 +117,29 @@ impl Joseph3 {
         }
     }
 
-    /// All planes of the ray.
+    /// The planes of the ray that lie in the grid (conservatively: one extra plane each side).
     pub(crate) fn full_range(&self, r: &IndexRay) -> (usize, usize) {
-        (0, self.n[r.m])
+        let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
+        for i in 0..3 {
+            let (lo, hi) = (-0.5, self.n[i] as f64 - 0.5);
+            if r.b[i] == 0.0 {
+                if r.a[i] < lo || r.a[i] > hi {
+                    return (0, 0);
+                }
+            } else {
+                let (ta, tb) = ((lo - r.a[i]) / r.b[i], (hi - r.a[i]) / r.b[i]);
+                t0 = t0.max(ta.min(tb));
+                t1 = t1.min(ta.max(tb));
+            }
+        }
+        if t0 > t1 {
+            return (0, 0);
+        }
+        let m = r.m;
+        let (qa, qb) = (r.a[m] + t0 * r.b[m], r.a[m] + t1 * r.b[m]);
+        let q0 = (qa.min(qb).floor() - 1.0).max(0.0) as usize;
+        let q1 = ((qa.max(qb).ceil() + 2.0).max(0.0) as usize).min(self.n[m]);
+        (q0.min(q1), q1)
     }
 }
 

@@ -24,8 +24,11 @@ pub enum ProjectionPath {
     ProfileMarch,
     /// Symmetric base plus each sphere's exact chord (non-overlapping spheres only).
     Superposition,
-    /// Symmetric base plus the difference ray-marched over the perturbation's support.
+    /// Symmetric base plus the difference ray-marched over the perturbation's (local) support.
     LocalRayMarch,
+    /// Symmetric base plus the voxelised difference (global deformation or noise) projected with
+    /// Joseph's method, plus exact sphere chords.
+    DeltaVoxel,
     /// The whole lazy volume ray-marched along every ray (`method = "ray_march"`).
     RayMarch,
     /// Voxelised and projected with Joseph's method (`method = "voxel"`).
@@ -266,21 +269,58 @@ impl<'a> SceneProjector<'a> {
             segments += rows(&f, out, nviews);
             return Ok((ProjectionPath::Superposition, segments));
         }
-        // Ray-march the difference only where it can be non-zero.
         let global = pert.support() == sdt_volume::Support::Global;
+        if global {
+            // The difference is everywhere: voxelise it (without the spheres) and project it.
+            let smooth = FramePerturbation {
+                spheres: Vec::new(),
+                ..pert.clone()
+            };
+            let g = self.seq.grid;
+            let mut delta = vec![0.0f32; g.len()];
+            delta
+                .par_chunks_mut(g.nx * g.ny)
+                .enumerate()
+                .for_each(|(k, slice)| {
+                    for j in 0..g.ny {
+                        for i in 0..g.nx {
+                            let p = [g.x_centre(i), g.y_centre(j), g.z_centre(k)];
+                            slice[j * g.nx + i] = (smooth.density(&prof, p) - prof.eval(p)) as f32;
+                        }
+                    }
+                });
+            let a = VolumeProjector::new(g, &self.geometry)?;
+            let mut dp = vec![0.0f32; out.len()];
+            a.forward(&delta, &mut dp);
+            out.par_iter_mut().zip(&dp).for_each(|(o, d)| *o += d);
+            let f = |view, iv, iu| {
+                let r = self.geometry.ray(view, iv, iu);
+                let mut v = 0.0;
+                let mut n = 0;
+                for s in &pert.spheres {
+                    if let Some((a, b)) = ball_segment(&r, s.centre, s.radius) {
+                        v += s.density * (b - a)
+                            - march(&r, a, b, step, |p| smooth.density(&prof, p));
+                        n += 1;
+                    }
+                }
+                (v, n)
+            };
+            if !pert.spheres.is_empty() {
+                segments += rows(&f, out, nviews);
+            }
+            return Ok((ProjectionPath::DeltaVoxel, segments));
+        }
+        // Ray-march the difference only where it can be non-zero.
         let balls = pert.support_balls();
         let f = |view, iv, iu| {
             let r = self.geometry.ray(view, iv, iu);
-            let mut segs: Vec<(f64, f64)> = Vec::new();
-            if global {
-                segs.extend(r.clip_cylinder(radius, zlo, zhi));
-            }
-            segs.extend(
+            let segs = merge(
                 balls
                     .iter()
-                    .filter_map(|b| ball_segment(&r, b.centre, b.radius)),
+                    .filter_map(|b| ball_segment(&r, b.centre, b.radius))
+                    .collect(),
             );
-            let segs = merge(segs);
             let v: f64 = segs
                 .iter()
                 .map(|&(a, b)| march(&r, a, b, step, |p| pert.density(&prof, p) - prof.eval(p)))

@@ -395,3 +395,35 @@ fn bad_parameters_are_named() {
     let perts = vec![sdt_volume::FramePerturbation::identity(3)];
     assert!(project_scene(&seq, &perts, &ProjectParams::default(), 0).is_err());
 }
+
+#[test]
+fn global_perturbations_take_the_delta_voxel_path_and_agree_with_ray_marching() {
+    let seq = rt_seq(1, 32);
+    let mut pp = PerturbParams {
+        variant: VariantSpec::Many(vec![Variant::Deformation, Variant::Noise]),
+        ..PerturbParams::default()
+    };
+    pp.noise.correlation_length = 0.3;
+    pp.noise.amplitude = 0.1;
+    let perts = perturb(&seq, &pp, 8, 0).unwrap();
+    let p = ProjectParams {
+        angles_deg: Some(vec![0.0, 71.0]),
+        ..ProjectParams::default()
+    };
+    let (auto, rec) = project_scene(&seq, &perts, &p, 0).unwrap();
+    assert_eq!(rec.frames[0].path, ProjectionPath::DeltaVoxel);
+    let fine = ProjectParams {
+        method: Method::RayMarch,
+        step: Some(seq.grid.dx / 8.0),
+        ..p.clone()
+    };
+    let (full, _) = project_scene(&seq, &perts, &fine, 0).unwrap();
+    let (sym, _) = project_scene(&seq, &[], &p, 0).unwrap();
+    let e = max_rel(auto.as_slice().unwrap(), full.as_slice().unwrap());
+    let visible = max_rel(full.as_slice().unwrap(), sym.as_slice().unwrap());
+    println!("delta-voxel vs ray march {e}, perturbation {visible}");
+    assert!(
+        e < 4e-3 && visible > 10.0 * e,
+        "delta-voxel vs ray march {e}, perturbation {visible}"
+    );
+}
