@@ -40,13 +40,14 @@ fn physical_flux(gas: &Gas, w: &[f64; 5]) -> [f64; 5] {
     [m, m * w[1] + w[3], m * w[2], w[1] * (e + w[3]), m * w[4]]
 }
 
-/// Flux through the HLLC star state on side K (wave speed `s`, `d = ρ_K (s − u_K)`).
+/// Flux through the HLLC star state on side K (wave speed `s`, `d = ρ_K (s − u_K)`,
+/// `inv_rho = 1/ρ_K`).
 #[inline(always)]
-fn star_flux(gas: &Gas, w: &[f64; 5], s: f64, d: f64, s_star: f64) -> [f64; 5] {
+fn star_flux(gas: &Gas, w: &[f64; 5], inv_rho: f64, s: f64, d: f64, s_star: f64) -> [f64; 5] {
     let rho_star = d / (s - s_star);
     let p_star = w[3] + d * (s_star - w[1]);
-    let e = gas.energy(w);
-    let e_star = rho_star * (e / w[0] + (s_star - w[1]) * (s_star + w[3] / d));
+    let e_specific = w[3] * inv_rho * gas.inv_gm1 + 0.5 * (w[1] * w[1] + w[2] * w[2]);
+    let e_star = rho_star * (e_specific + (s_star - w[1]) * (s_star + w[3] / d));
     let m = rho_star * s_star;
     [
         m,
@@ -65,8 +66,9 @@ fn star_flux(gas: &Gas, w: &[f64; 5], s: f64, d: f64, s_star: f64) -> [f64; 5] {
 /// flux is exactly the pressure.
 #[inline(always)]
 pub(crate) fn hllc(gas: &Gas, l: &[f64; 5], r: &[f64; 5]) -> [f64; 5] {
-    let cl = gas.sound_speed(l[0], l[3]);
-    let cr = gas.sound_speed(r[0], r[3]);
+    let (il, ir) = (1.0 / l[0], 1.0 / r[0]);
+    let cl = (gas.gamma * l[3] * il).sqrt();
+    let cr = (gas.gamma * r[3] * ir).sqrt();
     let sl = fmin(l[1] - cl, r[1] - cr);
     let sr = fmax(l[1] + cl, r[1] + cr);
     let dl = l[0] * (sl - l[1]);
@@ -82,7 +84,7 @@ pub(crate) fn hllc(gas: &Gas, l: &[f64; 5], r: &[f64; 5]) -> [f64; 5] {
         pick(l[4], r[4]),
     ];
     let s = pick(fmin(sl, 0.0), fmax(sr, 0.0));
-    star_flux(gas, &w, s, w[0] * (s - w[1]), s_star)
+    star_flux(gas, &w, pick(il, ir), s, w[0] * (s - w[1]), s_star)
 }
 
 /// min without NaN handling (inputs are finite), so that it maps to one instruction.

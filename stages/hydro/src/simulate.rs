@@ -184,7 +184,12 @@ pub fn simulate(
     let mut out = Output::new(frames, nz, nr, params.velocities);
     let context = DiagContext::new(params, &grid);
     out.record(0, &solver, &context, 0.0);
-    progress(0.0);
+    let mut done = 0.0f64;
+    let mut report = |fraction: f64| {
+        done = done.max(fraction.min(1.0));
+        progress(done);
+    };
+    report(0.0);
     let mut t = 0.0;
     for (k, &target) in times.iter().enumerate().skip(1) {
         while t < target {
@@ -198,11 +203,11 @@ pub fn simulate(
                 })?;
             t = if dt >= remaining { target } else { t + dt };
             if solver.steps.is_multiple_of(64) {
-                progress((t / t_end).min(1.0));
+                report(t / t_end);
             }
         }
         out.record(k, &solver, &context, target);
-        progress(k as f64 / (frames - 1) as f64);
+        report(k as f64 / (frames - 1) as f64);
     }
     Ok(Simulation {
         params: params.clone(),

@@ -378,6 +378,7 @@ impl Ctx<'_> {
         let mut next = RowFaces::new(nr);
         let mut g_below = vec![0.0; NV * nr];
         let mut g_above = vec![0.0; NV * nr];
+        let mut rates = vec![0.0; nr];
         let mut result = BandResult {
             rate: 0.0,
             bad: Vec::new(),
@@ -405,6 +406,7 @@ impl Ctx<'_> {
                 &g_above,
                 &mut u_out[lj * NV * nr..(lj + 1) * NV * nr],
                 &mut w_out[lj * NV * nc..(lj + 1) * NV * nc],
+                &mut rates,
                 &mut result,
             );
             std::mem::swap(&mut cur, &mut next);
@@ -698,6 +700,7 @@ impl Ctx<'_> {
         gt: &[f64],
         u_out: &mut [f64],
         w_out: &mut [f64],
+        scratch: &mut [f64],
         result: &mut BandResult,
     ) {
         let grid = self.grid;
@@ -724,6 +727,7 @@ impl Ctx<'_> {
         );
         let mut rate = result.rate;
         let mut any_bad = false;
+        let rates = &mut scratch[..nr];
         for i in 0..nr {
             let div = |v: usize| rhs[v][i] - (gt[v][i] - gb[v][i]) * idz;
             let rho0 = u[0][i];
@@ -750,8 +754,11 @@ impl Ctx<'_> {
             let ok = rho1 > 0.0 && p > 0.0 && (vr + vz + x + p + rho1).abs() < f64::INFINITY;
             any_bad |= !ok;
             let c = (gamma * p.max(0.0) * inv).sqrt();
-            let cell_rate = (vr.abs() + c) * idr + (vz.abs() + c) * idz;
-            rate = if cell_rate > rate { cell_rate } else { rate };
+            rates[i] = (vr.abs() + c) * idr + (vz.abs() + c) * idz;
+        }
+        // The max-reduction in its own loop, so that the update loop above vectorises.
+        for &r in rates.iter() {
+            rate = if r > rate { r } else { rate };
         }
         if any_bad {
             for i in 0..nr {
