@@ -5,8 +5,8 @@ Needs numpy and astra-toolbox in a venv outside the repository, e.g.
     python3 -m venv $HOME/.cache/sdt-py-xray && $HOME/.cache/sdt-py-xray/bin/pip install astra-toolbox numpy
 Run from the repository root:
     $HOME/.cache/sdt-py-xray/bin/python stages/xray/benches/astra_compare.py
-It builds the sdt bench binary (release, portable) and calls its `project` mode on the very volumes
-it hands to ASTRA, so both see identical f32 voxels.
+It builds the sdt bench binary (release, portable; or takes it from $SDT_XRAY_BENCH_BIN) and calls
+its `project` mode on the very volumes it hands to ASTRA, so both see identical f32 voxels.
 
 Tables:
 1. timing: 128^3 -> 72 views x 128^2, medians of interleaved rounds, and the sdt/ASTRA sinogram
@@ -28,6 +28,8 @@ ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", "..")
 
 
 def bench_binary():
+    if os.environ.get("SDT_XRAY_BENCH_BIN"):
+        return os.environ["SDT_XRAY_BENCH_BIN"]
     env = dict(os.environ)
     out = subprocess.run(
         ["cargo", "bench", "-p", "sdt-xray", "--bench", "projectors", "--no-run", "--message-format=json"],

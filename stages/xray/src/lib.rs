@@ -43,6 +43,30 @@
 //!   integral has a closed form ([`abel_row`]), so [`AbelOperator`] is the exact projection of the
 //!   lazy volume, with no voxels and no ray marching; since the rotation axis is the symmetry axis
 //!   the same projection serves every view ([`AbelAllViews`]).
+//! - **The scene projector skips what a scene does not need** ([`SceneProjector`],
+//!   [`project_scene`]). Per frame it takes the cheapest path that is exact or converged:
+//!   symmetric frames use the Abel projection (parallel) or the profile integrated along one
+//!   view's rays (cone), copied to every view; spheres are added by superposition, replacing the
+//!   base along each analytic chord (`ρ_s·L − ∫_chord ρ_base`, the second term marched over the
+//!   chord only); local deformations and noise add the difference `ρ − ρ_base` ray-marched over
+//!   their support balls only; global ones add the voxelised difference projected with Joseph's
+//!   method. [`ProjectionRecord`] says which path each frame took.
+//!
+//! ## Projecting a scene
+//! ```
+//! use ndarray::Array3;
+//! use sdt_volume::{LiftParams, PerturbParams, Variant, VariantSpec, lift, perturb};
+//! use sdt_xray::{ProjectParams, ProjectionPath, project_scene};
+//! let r: Vec<f64> = (0..8).map(|j| (j as f64 + 0.5) / 8.0).collect();
+//! let z: Vec<f64> = (0..8).map(|k| (k as f64 + 0.5) / 4.0).collect();
+//! let frames = Array3::from_shape_fn((2, 8, 8), |(t, k, _)| if k < 4 + t { 0.5 } else { 1.5 });
+//! let seq = lift(frames.view(), &r, &z, 1.0, 2.0, &LiftParams { size: 16, ..Default::default() }).unwrap();
+//! let perts = perturb(&seq, &PerturbParams { variant: VariantSpec::One(Variant::Sphere), ..Default::default() }, 7, 0).unwrap();
+//! let params = ProjectParams { num_views: 12, ..Default::default() };
+//! let (proj, record) = project_scene(&seq, &perts, &params, 7).unwrap();
+//! assert_eq!(proj.dim(), (2, 12, 16, 16)); // [t, view, v, u]
+//! assert_eq!(record.frames[0].path, ProjectionPath::Superposition);
+//! ```
 
 mod abel;
 mod cone;

@@ -22,13 +22,17 @@ pub(crate) fn row_weights(grid: &VolumeGrid, v: impl Iterator<Item = f64>) -> Ve
 /// Parallel rays are horizontal, so the 3D operator factors into a 2D Joseph (linear-interpolation)
 /// projector of each z slice followed by a linear interpolation from slices to detector rows. The
 /// 2D weights of a ray are computed once and applied to every slice at once on a `[y, x, z]` copy
-/// of the volume, so the inner loop is a contiguous, vectorised `acc[z] += w·vol[yx, z]`.
+/// of the volume, so the inner loop is a contiguous, vectorised `acc[z] += w·vol[yx, z]`. A view
+/// 180° from another (with the detector centred in u) is that view mirrored in u, so it is copied,
+/// not recomputed; the adjoint folds it back before the scatter, keeping the transpose exact.
 #[derive(Debug, Clone)]
 pub struct ParallelProjector {
     grid: VolumeGrid,
     beam: ParallelBeam,
     trig: Vec<(f64, f64)>,
     rows: Vec<RowWeights>,
+    /// `mirror[b] = Some(a)`: view b is view a turned by 180°, i.e. view a mirrored in u.
+    mirror: Vec<Option<usize>>,
 }
 
 impl ParallelProjector {
@@ -44,11 +48,13 @@ impl ParallelProjector {
         let trig = beam.angles.iter().map(|a| (a.cos(), a.sin())).collect();
         let d = &beam.detector;
         let rows = row_weights(&grid, (0..d.nv).map(|iv| d.v_pixel(iv)));
+        let mirror = mirror_pairs(&beam);
         Ok(Self {
             grid,
             beam,
             trig,
             rows,
+            mirror,
         })
     }
 
@@ -109,6 +115,84 @@ impl ParallelProjector {
     }
 }
 
+/// Views that are an earlier view turned by 180° (the same lines, so the view mirrored in u).
+/// Only when the detector is centred in u, so that pixel `iu` mirrors onto pixel `nu − 1 − iu`.
+fn mirror_pairs(beam: &ParallelBeam) -> Vec<Option<usize>> {
+    let n = beam.angles.len();
+    let mut mirror = vec![None; n];
+    if beam.detector.offset_u != 0.0 {
+        return mirror;
+    }
+    let tau = 2.0 * std::f64::consts::PI;
+    for b in 0..n {
+        mirror[b] = (0..b).find(|&a| {
+            mirror[a].is_none() && {
+                let d = (beam.angles[b] - beam.angles[a] - std::f64::consts::PI).rem_euclid(tau);
+                d.min(tau - d) < 1e-9
+            }
+        });
+    }
+    mirror
+}
+
+/// Register block along z: 32 f32 lanes stay in registers across a ray's weights.
+const BLOCK: usize = 32;
+
+/// `acc[z] = Σ_(idx, w) w·src[idx·nz + z]`, blocked along z. Each element sums the weights in
+/// order, as the plain loop would, so blocking does not change a bit.
+#[inline]
+fn gather_rows(weights: &[(usize, f32)], src: &[f32], nz: usize, acc: &mut [f32]) {
+    let mut z0 = 0;
+    while z0 + BLOCK <= nz {
+        let mut a = [0.0f32; BLOCK];
+        for &(idx, w) in weights {
+            let s: &[f32; BLOCK] = src[idx * nz + z0..idx * nz + z0 + BLOCK]
+                .try_into()
+                .expect("block");
+            for (ak, &sk) in a.iter_mut().zip(s) {
+                *ak += w * sk;
+            }
+        }
+        acc[z0..z0 + BLOCK].copy_from_slice(&a);
+        z0 += BLOCK;
+    }
+    if z0 < nz {
+        let rest = &mut acc[z0..nz];
+        rest.fill(0.0);
+        for &(idx, w) in weights {
+            for (a, &v) in rest.iter_mut().zip(&src[idx * nz + z0..(idx + 1) * nz]) {
+                *a += w * v;
+            }
+        }
+    }
+}
+
+/// `dst[idx·w + z] += wt·src[z]` for every weight, blocked along z (the source block stays in
+/// registers); per element the order of additions is the weights' order.
+#[inline]
+fn scatter_rows(weights: &[(usize, f32)], src: &[f32], w: usize, dst: &mut [f32]) {
+    let mut z0 = 0;
+    while z0 + BLOCK <= w {
+        let s: [f32; BLOCK] = src[z0..z0 + BLOCK].try_into().expect("block");
+        for &(idx, wt) in weights {
+            let d: &mut [f32; BLOCK] = (&mut dst[idx * w + z0..idx * w + z0 + BLOCK])
+                .try_into()
+                .expect("block");
+            for (dk, &sk) in d.iter_mut().zip(&s) {
+                *dk += wt * sk;
+            }
+        }
+        z0 += BLOCK;
+    }
+    if z0 < w {
+        for &(idx, wt) in weights {
+            for (d, &v) in dst[idx * w + z0..(idx + 1) * w].iter_mut().zip(&src[z0..w]) {
+                *d += wt * v;
+            }
+        }
+    }
+}
+
 impl LinearOperator for ParallelProjector {
     fn domain_len(&self) -> usize {
         self.grid.len()
@@ -129,17 +213,14 @@ impl LinearOperator for ParallelProjector {
         y.par_chunks_mut(nv * nu)
             .enumerate()
             .for_each(|(view, yv)| {
+                if self.mirror[view].is_some() {
+                    return;
+                }
                 let mut buf = Vec::with_capacity(2 * (g.nx + g.ny));
                 let mut acc = vec![0.0f32; nz];
                 for iu in 0..nu {
                     self.slice_weights(view, iu, &mut buf);
-                    acc.fill(0.0);
-                    for &(idx, w) in &buf {
-                        let src = &xt[idx * nz..(idx + 1) * nz];
-                        for (a, &v) in acc.iter_mut().zip(src) {
-                            *a += w * v;
-                        }
-                    }
+                    gather_rows(&buf, &xt, nz, &mut acc);
                     for (iv, row) in self.rows.iter().enumerate() {
                         yv[iv * nu + iu] = match *row {
                             Some((k0, k1, w0, w1)) => w0 * acc[k0] + w1 * acc[k1],
@@ -148,6 +229,22 @@ impl LinearOperator for ParallelProjector {
                     }
                 }
             });
+        // Views half a turn from a computed one are its mirror image.
+        let view_len = nv * nu;
+        for (b, a) in self.mirror.iter().enumerate() {
+            if let Some(a) = *a {
+                let (head, tail) = y.split_at_mut(b * view_len);
+                let src = &head[a * view_len..(a + 1) * view_len];
+                tail[..view_len]
+                    .par_chunks_mut(nu)
+                    .zip(src.par_chunks(nu))
+                    .for_each(|(d, s)| {
+                        for (dv, sv) in d.iter_mut().zip(s.iter().rev()) {
+                            *dv = *sv;
+                        }
+                    });
+            }
+        }
     }
 
     fn adjoint(&self, y: &[f32], x: &mut [f32]) {
@@ -162,12 +259,26 @@ impl LinearOperator for ParallelProjector {
         pz.par_chunks_mut(nu * nz)
             .enumerate()
             .for_each(|(view, p)| {
-                for (iv, row) in self.rows.iter().enumerate() {
-                    if let Some((k0, k1, w0, w1)) = *row {
-                        for iu in 0..nu {
-                            let val = y[(view * nv + iv) * nu + iu];
-                            p[iu * nz + k0] += w0 * val;
-                            p[iu * nz + k1] += w1 * val;
+                if self.mirror[view].is_some() {
+                    return;
+                }
+                // This view and, mirrored in u, every view that copies it (the transpose of the copy).
+                let sources = std::iter::once((view, false)).chain(
+                    self.mirror
+                        .iter()
+                        .enumerate()
+                        .filter(|&(_, &m)| m == Some(view))
+                        .map(|(b, _)| (b, true)),
+                );
+                for (src, flip) in sources {
+                    for (iv, row) in self.rows.iter().enumerate() {
+                        if let Some((k0, k1, w0, w1)) = *row {
+                            let yr = &y[(src * nv + iv) * nu..(src * nv + iv + 1) * nu];
+                            for iu in 0..nu {
+                                let val = if flip { yr[nu - 1 - iu] } else { yr[iu] };
+                                p[iu * nz + k0] += w0 * val;
+                                p[iu * nz + k1] += w1 * val;
+                            }
                         }
                     }
                 }
@@ -184,17 +295,11 @@ impl LinearOperator for ParallelProjector {
                 let w = z1 - z0;
                 let mut acc = vec![0.0f32; nyx * w];
                 let mut buf = Vec::with_capacity(2 * (g.nx + g.ny));
-                for view in 0..nviews {
+                for view in (0..nviews).filter(|&v| self.mirror[v].is_none()) {
                     for iu in 0..nu {
                         self.slice_weights(view, iu, &mut buf);
                         let base = (view * nu + iu) * nz;
-                        let src = &pz[base + z0..base + z1];
-                        for &(idx, wt) in &buf {
-                            let dst = &mut acc[idx * w..(idx + 1) * w];
-                            for (d, &v) in dst.iter_mut().zip(src) {
-                                *d += wt * v;
-                            }
-                        }
+                        scatter_rows(&buf, &pz[base + z0..base + z1], w, &mut acc);
                     }
                 }
                 (z0, w, acc)

@@ -62,6 +62,29 @@ fn parallel_adjoint_identity() {
 }
 
 #[test]
+fn parallel_adjoint_identity_with_mirrored_views() {
+    // Views half a turn apart are copied as mirror images; the adjoint must fold them back.
+    let grid = odd_grid();
+    let pi = std::f64::consts::PI;
+    let det = Detector {
+        offset_u: 0.0,
+        ..odd_detector()
+    };
+    let g = Geometry::Parallel(ParallelBeam {
+        angles: vec![0.0, 1.0, pi, 1.0 + pi, 2.0, 1.0 - pi],
+        detector: det,
+    });
+    let a = VolumeProjector::new(grid, &g).unwrap();
+    let x = noise(a.domain_len(), 11);
+    let y = noise(a.range_len(), 12);
+    let m = adjoint_mismatch(&a, &x, &y);
+    assert!(m < 1e-6, "mismatch {m}");
+    let r1 = run_in_pool(1, || (a.project(&x), a.backproject(&y)));
+    let r3 = run_in_pool(3, || (a.project(&x), a.backproject(&y)));
+    assert!(r1 == r3, "differs across thread counts");
+}
+
+#[test]
 fn cone_adjoint_identity() {
     let grid = odd_grid();
     let g = Geometry::Cone(ConeBeam {
