@@ -1,0 +1,364 @@
+//! Typed configurations of the `train`, `finetune` and `evaluate` stages.
+//!
+//! Every struct denies unknown keys and has defaults, so a pipeline file names only what it
+//! changes:
+//! ```
+//! let cfg: sdt_field::TrainConfig = serde_json::from_str(r#"{"model": "paper", "iterations": 50,
+//!     "paper": {"width": 32}}"#).unwrap();
+//! cfg.validate().unwrap();
+//! assert_eq!(cfg.paper.depth, 4);
+//! let bad: sdt_field::TrainConfig = serde_json::from_str(r#"{"iterations": 0}"#).unwrap();
+//! assert_eq!(bad.validate().unwrap_err().parameter, "iterations");
+//! ```
+
+use serde::{Deserialize, Serialize};
+
+use crate::ParamError;
+
+fn check_range<T: PartialOrd + std::fmt::Display + Copy>(
+    name: &str,
+    v: T,
+    lo: T,
+    hi: T,
+) -> Result<(), ParamError> {
+    if v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(ParamError::new(name, v, format!("{lo}..={hi}")))
+    }
+}
+
+fn check_pos(name: &str, v: f64, hi: f64) -> Result<(), ParamError> {
+    if v.is_finite() && v > 0.0 && v <= hi {
+        Ok(())
+    } else {
+        Err(ParamError::new(name, v, format!("a number in (0, {hi}]")))
+    }
+}
+
+fn check_nonneg(name: &str, v: f64, hi: f64) -> Result<(), ParamError> {
+    if v.is_finite() && (0.0..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(ParamError::new(name, v, format!("a number in [0, {hi}]")))
+    }
+}
+
+/// Which field model to train.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// MedNeRF-style positional-encoding MLP rendered by sampling along the rays (paper parity).
+    Paper,
+    /// sdt's physics-informed field: axisymmetric profile + 3D residual through the projector.
+    #[default]
+    Default,
+}
+
+/// Settings of the paper-parity MLP (`[paper]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PaperConfig {
+    /// Hidden width (MedNeRF: 256). Default 64, range 8..=1024.
+    pub width: usize,
+    /// Hidden layers (MedNeRF: 8). Default 4, range 2..=16; a skip connection re-enters the input
+    /// at the middle layer.
+    pub depth: usize,
+    /// Positional-encoding frequencies per coordinate (MedNeRF: 10). Default 6, range 0..=16.
+    pub frequencies: usize,
+    /// Samples per ray (MedNeRF: 64). Default 32, range 2..=1024.
+    pub samples_per_ray: usize,
+    /// Side of the square pixel patch rendered per image (the SSIM term needs ≥ 11). Default 16,
+    /// range 11..=512; clipped to the detector.
+    pub patch: usize,
+    /// Images (sequence, frame, view) per batch. Default 2, range 1..=256.
+    pub images_per_batch: usize,
+    /// Shape latent size (MedNeRF: 128). Default 32, range 1..=1024.
+    pub shape_latent: usize,
+    /// Appearance latent size (MedNeRF: 128). Default 32, range 1..=1024.
+    pub appearance_latent: usize,
+    /// Adam learning rate of the network. Default 1e-3, range (0, 1].
+    pub lr_network: f64,
+    /// Adam learning rate of the latent codes. Default 1e-2, range (0, 10].
+    pub lr_latent: f64,
+}
+
+impl Default for PaperConfig {
+    fn default() -> Self {
+        Self {
+            width: 64,
+            depth: 4,
+            frequencies: 6,
+            samples_per_ray: 32,
+            patch: 16,
+            images_per_batch: 2,
+            shape_latent: 32,
+            appearance_latent: 32,
+            lr_network: 1e-3,
+            lr_latent: 1e-2,
+        }
+    }
+}
+
+impl PaperConfig {
+    /// MedNeRF's published sizes (8 × 256, 10 frequencies, 64 samples, 128 + 128 latents).
+    pub fn mednerf() -> Self {
+        Self {
+            width: 256,
+            depth: 8,
+            frequencies: 10,
+            samples_per_ray: 64,
+            shape_latent: 128,
+            appearance_latent: 128,
+            ..Self::default()
+        }
+    }
+
+    fn validate(&self) -> Result<(), ParamError> {
+        check_range("paper.width", self.width, 8, 1024)?;
+        check_range("paper.depth", self.depth, 2, 16)?;
+        check_range("paper.frequencies", self.frequencies, 0, 16)?;
+        check_range("paper.samples_per_ray", self.samples_per_ray, 2, 1024)?;
+        check_range("paper.patch", self.patch, 11, 512)?;
+        check_range("paper.images_per_batch", self.images_per_batch, 1, 256)?;
+        check_range("paper.shape_latent", self.shape_latent, 1, 1024)?;
+        check_range("paper.appearance_latent", self.appearance_latent, 1, 1024)?;
+        check_pos("paper.lr_network", self.lr_network, 1.0)?;
+        check_pos("paper.lr_latent", self.lr_latent, 10.0)
+    }
+}
+
+/// Settings of sdt's physics-informed field (`[physics]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PhysicsConfig {
+    /// Radial nodes of the axisymmetric profile; 0 = `nx/2 + 1` (one per voxel pitch). Range
+    /// 0 or 2..=4096.
+    pub radial_nodes: usize,
+    /// Time nodes of the field; 0 = one per distinct training frame time (at most 256). Range
+    /// 0..=256 (1 = static).
+    pub time_nodes: usize,
+    /// Coarsening of the 3D residual grid relative to the volume grid; 0 disables the residual.
+    /// Default 2, range 0..=16.
+    pub residual_stride: usize,
+    /// Appearance latent size. Default 8, range 1..=1024.
+    pub appearance_latent: usize,
+    /// Weight of the residual's L2 penalty (keeps it to what symmetry cannot explain). Default
+    /// 1e-3, range [0, 1e6].
+    pub residual_weight: f64,
+    /// Frames (sequence, frame) per batch, each with all its usable views. Default 4, range
+    /// 1..=4096.
+    pub frames_per_batch: usize,
+    /// Adam learning rate of the shared network (base field, appearance decoder, sharpness).
+    /// Default 0.05, range (0, 10].
+    pub lr_network: f64,
+    /// Adam learning rate of the latent codes. Default 0.1, range (0, 10].
+    pub lr_latent: f64,
+    /// Ray-marching step for cone beams, as a fraction of the smallest voxel size. Default 0.5,
+    /// range (0, 2].
+    pub step_fraction: f64,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        Self {
+            radial_nodes: 0,
+            time_nodes: 0,
+            residual_stride: 2,
+            appearance_latent: 8,
+            residual_weight: 1e-3,
+            frames_per_batch: 4,
+            lr_network: 0.05,
+            lr_latent: 0.1,
+            step_fraction: 0.5,
+        }
+    }
+}
+
+impl PhysicsConfig {
+    fn validate(&self) -> Result<(), ParamError> {
+        if self.radial_nodes == 1 || self.radial_nodes > 4096 {
+            return Err(ParamError::new("physics.radial_nodes", self.radial_nodes, "0 (auto) or 2..=4096"));
+        }
+        check_range("physics.time_nodes", self.time_nodes, 0, 256)?;
+        check_range("physics.residual_stride", self.residual_stride, 0, 16)?;
+        check_range("physics.appearance_latent", self.appearance_latent, 1, 1024)?;
+        check_nonneg("physics.residual_weight", self.residual_weight, 1e6)?;
+        check_range("physics.frames_per_batch", self.frames_per_batch, 1, 4096)?;
+        check_pos("physics.lr_network", self.lr_network, 10.0)?;
+        check_pos("physics.lr_latent", self.lr_latent, 10.0)?;
+        check_pos("physics.step_fraction", self.step_fraction, 2.0)
+    }
+}
+
+/// The `train` stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// `"paper"` or `"default"` (physics-informed). Default `"default"`.
+    pub model: ModelKind,
+    /// Optimisation steps. Default 300, range 1..=10_000_000.
+    pub iterations: usize,
+    /// Seed of every random choice (initialisation, batches, ray jitter). Default 0.
+    pub seed: u64,
+    /// Weight of the MSE term (on projections normalised by the training peak). Default 1,
+    /// range [0, 1e6].
+    pub mse_weight: f64,
+    /// Weight of the `1 − SSIM` term. Default 0.01, range [0, 1e6].
+    pub ssim_weight: f64,
+    /// Write a checkpoint every this many iterations (with a scratch directory). Default 100,
+    /// range 1..=10_000_000.
+    pub checkpoint_every: usize,
+    /// Report progress every this many iterations. Default 10, range 1..=10_000_000.
+    pub report_every: usize,
+    /// Paper-parity model settings.
+    pub paper: PaperConfig,
+    /// Physics-informed model settings.
+    pub physics: PhysicsConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelKind::Default,
+            iterations: 300,
+            seed: 0,
+            mse_weight: 1.0,
+            ssim_weight: 0.01,
+            checkpoint_every: 100,
+            report_every: 10,
+            paper: PaperConfig::default(),
+            physics: PhysicsConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The quick preset: a paper or default model small enough for the quick pipeline.
+    pub fn quick(model: ModelKind) -> Self {
+        match model {
+            ModelKind::Paper => Self { model, iterations: 300, ..Self::default() },
+            ModelKind::Default => Self { model, iterations: 150, ..Self::default() },
+        }
+    }
+
+    /// Checks every value.
+    ///
+    /// # Errors
+    /// A [`ParamError`] naming the TOML key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        check_range("iterations", self.iterations, 1, 10_000_000)?;
+        check_nonneg("mse_weight", self.mse_weight, 1e6)?;
+        check_nonneg("ssim_weight", self.ssim_weight, 1e6)?;
+        if self.mse_weight == 0.0 && self.ssim_weight == 0.0 {
+            return Err(ParamError::new("mse_weight", 0, "mse_weight and ssim_weight not both 0"));
+        }
+        check_range("checkpoint_every", self.checkpoint_every, 1, 10_000_000)?;
+        check_range("report_every", self.report_every, 1, 10_000_000)?;
+        self.paper.validate()?;
+        self.physics.validate()
+    }
+}
+
+/// The `finetune` stage: fit only the latent codes of a new sequence, network frozen.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FinetuneConfig {
+    /// Optimisation steps. Default 300, range 1..=1_000_000.
+    pub iterations: usize,
+    /// Views per frame used (the first usable ones, in view order). Default 1, range 1..=100_000.
+    pub num_views: usize,
+    /// Adam learning rate of the latents; 0 = the model's training `lr_latent`. Default 0, range
+    /// [0, 10].
+    pub lr: f64,
+    /// Weight of the `|z|²/2` penalty on the latent codes (MedNeRF's fine-tuning prior).
+    /// Default 1e-4, range [0, 1e6].
+    pub latent_penalty: f64,
+    /// Record PSNR/SSIM of the fitted views every this many iterations. Default 10, range
+    /// 1..=1_000_000.
+    pub record_every: usize,
+    /// Seed (ray jitter, patches). Default 0.
+    pub seed: u64,
+}
+
+impl Default for FinetuneConfig {
+    fn default() -> Self {
+        Self { iterations: 300, num_views: 1, lr: 0.0, latent_penalty: 1e-4, record_every: 10, seed: 0 }
+    }
+}
+
+impl FinetuneConfig {
+    /// Checks every value.
+    ///
+    /// # Errors
+    /// A [`ParamError`] naming the TOML key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        check_range("iterations", self.iterations, 1, 1_000_000)?;
+        check_range("num_views", self.num_views, 1, 100_000)?;
+        check_nonneg("lr", self.lr, 10.0)?;
+        check_nonneg("latent_penalty", self.latent_penalty, 1e6)?;
+        check_range("record_every", self.record_every, 1, 1_000_000)
+    }
+}
+
+/// A classical reconstruction run beside the fields.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Baseline {
+    /// Conjugate gradients on the normal equations, 3D voxels through the projector.
+    Cgls,
+    /// Simultaneous iterative reconstruction, 3D voxels, non-negative.
+    Sirt,
+    /// Abel inversion (least squares on the exact Abel operator; parallel beam only).
+    Abel,
+}
+
+/// The `evaluate` stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvaluateConfig {
+    /// Angles (degrees) of the angular table; each row uses the nearest view. Default
+    /// `[0, 90, 180, 270, 360]`.
+    pub angles_deg: Vec<f64>,
+    /// Classical baselines. Default `["cgls", "sirt", "abel"]`.
+    pub baselines: Vec<Baseline>,
+    /// Iterations of the iterative baselines. Default 30, range 1..=10_000.
+    pub baseline_iterations: usize,
+    /// Region radius as a multiple of each perturbation's radius. Default 1.5, range (0, 100].
+    pub region_scale: f64,
+    /// Threshold ε of the bubble and spike fronts. Default 0.05, range (0, 0.5).
+    pub descriptor_epsilon: f64,
+    /// Produce PNG figures. Default true.
+    pub figures: bool,
+}
+
+impl Default for EvaluateConfig {
+    fn default() -> Self {
+        Self {
+            angles_deg: vec![0.0, 90.0, 180.0, 270.0, 360.0],
+            baselines: vec![Baseline::Cgls, Baseline::Sirt, Baseline::Abel],
+            baseline_iterations: 30,
+            region_scale: 1.5,
+            descriptor_epsilon: 0.05,
+            figures: true,
+        }
+    }
+}
+
+impl EvaluateConfig {
+    /// Checks every value.
+    ///
+    /// # Errors
+    /// A [`ParamError`] naming the TOML key.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if let Some(a) = self.angles_deg.iter().find(|a| !a.is_finite()) {
+            return Err(ParamError::new("angles_deg", a, "finite angles in degrees"));
+        }
+        check_range("baseline_iterations", self.baseline_iterations, 1, 10_000)?;
+        check_pos("region_scale", self.region_scale, 100.0)?;
+        if !(self.descriptor_epsilon > 0.0 && self.descriptor_epsilon < 0.5) {
+            return Err(ParamError::new("descriptor_epsilon", self.descriptor_epsilon, "(0, 0.5)"));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,34 @@
+//! Time nodes: fields are stored at `n` nodes spread evenly over the training times and
+//! interpolated linearly between them (clamped outside).
+
+use serde::{Deserialize, Serialize};
+
+/// Evenly spaced time nodes over `[t_min, t_max]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TimeAxis {
+    /// First node.
+    pub t_min: f64,
+    /// Last node.
+    pub t_max: f64,
+    /// Number of nodes (≥ 1).
+    pub nodes: usize,
+}
+
+impl TimeAxis {
+    /// `(i0, i1, w)` with the value at `t` equal to `(1 − w)·f[i0] + w·f[i1]`.
+    pub fn weights(&self, t: f64) -> (usize, usize, f64) {
+        if self.nodes <= 1 || self.t_max <= self.t_min {
+            return (0, 0, 0.0);
+        }
+        let f = ((t - self.t_min) / (self.t_max - self.t_min) * (self.nodes - 1) as f64)
+            .clamp(0.0, (self.nodes - 1) as f64);
+        let i0 = (f.floor() as usize).min(self.nodes - 1);
+        let i1 = (i0 + 1).min(self.nodes - 1);
+        (i0, i1, f - i0 as f64)
+    }
+
+    /// `t` mapped to `[−1, 1]` over the node range (0 for a static axis).
+    pub fn normalised(&self, t: f64) -> f64 {
+        if self.t_max <= self.t_min { 0.0 } else { 2.0 * (t - self.t_min) / (self.t_max - self.t_min) - 1.0 }
+    }
+}
