@@ -335,11 +335,11 @@ fn cmd_run(args: RunArgs, registry: &Registry, quiet: bool) -> Result<i32, Error
 
     let scope = if tgt.is_empty() { plan.nodes.len() } else { plan.closure(&tgt).iter().filter(|&&b| b).count() };
     let bars = progress::RunBars::new(scope, quiet || args.json);
+    let run_id = new_run_id();
     let mut exec: Box<dyn Executor> = match args.executor {
         ExecutorKind::Local => Box::new(executor::LocalExecutor::new(jobs, bars.clone()).map_err(Error::Failed)?),
-        ExecutorKind::Slurm => return Err(Error::User("the Slurm executor is not available in this build".into())),
+        ExecutorKind::Slurm => Box::new(executor::SlurmExecutor::new(&cache, &run_id, bars.clone()).map_err(Error::Failed)?),
     };
-    let run_id = new_run_id();
     let started = jiff::Timestamp::now().to_string();
     let mut record = RunRecord {
         id: run_id.clone(),
@@ -440,8 +440,10 @@ fn cmd_plan(args: PlanArgs, registry: &Registry) -> Result<i32, Error> {
     let cache = Cache::open(&args.cache.cache)?;
     let scope = if tgt.is_empty() { vec![true; plan.nodes.len()] } else { plan.closure(&tgt) };
     let nodes = explain(&plan, &cache, &scope);
-    if args.executor == ExecutorKind::Slurm {
-        return Err(Error::User("the Slurm executor is not available in this build".into()));
+    if args.executor == ExecutorKind::Slurm
+        && let Some(code) = slurm_plan(&plan, &cache, &scope, &nodes, args.json)?
+    {
+        return Ok(code);
     }
     let would_run = nodes.iter().filter(|n| !n.cached).count();
     if args.json {
@@ -824,4 +826,19 @@ fn cmd_exec_node(pipeline: &Path, nodes: &[String], array_index: Option<usize>, 
         println!("{id} {:?} {} {}", o.status, key, o.digest);
     }
     Ok(0)
+}
+
+/// `sdt plan --executor slurm`: the sbatch calls of the first submission round, before the plan
+/// (text), or the whole plan with them as JSON (then `Some(0)`: nothing more to print).
+fn slurm_plan(plan: &Plan, cache: &Cache, scope: &[bool], nodes: &[crate::explain::PlannedNode], json: bool) -> Result<Option<i32>, Error> {
+    let rounds = executor::slurm::first_round(plan, cache, scope).map_err(Error::Failed)?;
+    if json {
+        let would_run = nodes.iter().filter(|n| !n.cached).count();
+        let slurm = json!({ "first_round": rounds, "note": "downstream nodes are submitted as their inputs land" });
+        let v = json!({ "pipeline": plan.spec.name, "nodes": nodes, "cached": nodes.len() - would_run, "would_run": would_run, "slurm": slurm });
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+        return Ok(Some(0));
+    }
+    print!("{}", executor::slurm::render_first_round(&rounds));
+    Ok(None)
 }

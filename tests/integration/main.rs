@@ -9,3 +9,4 @@ mod crash;
 mod determinism;
 mod incremental;
 mod model;
+mod slurm;

@@ -1,0 +1,581 @@
+//! The Slurm executor against a real Slurm: a single-node cluster on loopback that `.ci/run`
+//! starts (`/work/shared/slurm/start-local-slurm.sh`) and names with `SDT_SLURM_CONF` (or
+//! `SLURM_CONF`). With `SDT_REQUIRE_SLURM=1` a missing or dead cluster fails every test here;
+//! without it they print a loud `SKIPPED` line (past the test harness's capture) and pass.
+//!
+//! The tests share the cluster's two CPUs, so they take turns.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use sdt::executor::slurm::parse::{JobState, parse_squeue};
+use serde_json::Value;
+
+use crate::fixture::{array_bytes, sdt, write};
+
+static CLUSTER: Mutex<()> = Mutex::new(());
+
+/// The cluster's `slurm.conf`, or `None` (after saying so loudly) if there is no Slurm to test.
+fn slurm() -> Option<PathBuf> {
+    let conf = std::env::var_os("SDT_SLURM_CONF")
+        .or_else(|| std::env::var_os("SLURM_CONF"))
+        .map(PathBuf::from);
+    let required = std::env::var("SDT_REQUIRE_SLURM").is_ok_and(|v| v == "1");
+    let problem = match &conf {
+        None => Some("neither SDT_SLURM_CONF nor SLURM_CONF is set".to_string()),
+        Some(c) => {
+            let mut cmd = Command::new("sinfo");
+            cmd.env("SLURM_CONF", c).args(["--noheader", "--format=%T"]);
+            match cmd.output() {
+                Ok(o)
+                    if o.status.success()
+                        && !String::from_utf8_lossy(&o.stdout).trim().is_empty() =>
+                {
+                    None
+                }
+                Ok(o) => Some(format!(
+                    "`sinfo` with SLURM_CONF={} failed: {}{}",
+                    c.display(),
+                    String::from_utf8_lossy(&o.stderr),
+                    String::from_utf8_lossy(&o.stdout)
+                )),
+                Err(e) => Some(format!("cannot run `sinfo`: {e}")),
+            }
+        }
+    };
+    match problem {
+        None => conf,
+        Some(p) if required => panic!("SDT_REQUIRE_SLURM=1 but there is no working Slurm: {p}"),
+        Some(p) => {
+            // Straight to the process's stderr: libtest captures only the print macros.
+            let _ = writeln!(
+                std::io::stderr(),
+                "\n*** SKIPPED: no Slurm ({p}); start one with /work/shared/slurm/start-local-slurm.sh and set SDT_SLURM_CONF ***\n"
+            );
+            None
+        }
+    }
+}
+
+/// `sdt` talking to the cluster at `conf`, polling fast.
+fn sdt_on(conf: &Path) -> Command {
+    let mut c = sdt();
+    c.env("SLURM_CONF", conf).env("SDT_SLURM_POLL", "0.2");
+    c
+}
+
+fn json_of(out: &Output) -> Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "not JSON ({e}): {}\nstderr: {}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
+}
+
+fn node<'a>(run: &'a Value, id: &str) -> &'a Value {
+    run["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["id"] == id)
+        .unwrap_or_else(|| panic!("no node {id} in {run}"))
+}
+
+/// The run's Slurm directory, and the job ids and stages of `jobs.tsv` in it.
+fn submissions(cache: &Path, run: &Value) -> (PathBuf, Vec<(u64, String, usize)>) {
+    let dir = cache.join("slurm").join(run["run"].as_str().unwrap());
+    let text = std::fs::read_to_string(dir.join("jobs.tsv")).unwrap_or_default();
+    let jobs = text
+        .lines()
+        .map(|l| {
+            let c: Vec<&str> = l.split('\t').collect();
+            (
+                c[0].parse().unwrap(),
+                c[2].to_string(),
+                c[3].parse().unwrap(),
+            )
+        })
+        .collect();
+    (dir, jobs)
+}
+
+/// Task states of array jobs `ids` as `squeue --states=all` shows them.
+fn queue_states(conf: &Path, ids: &[u64]) -> Vec<(String, JobState)> {
+    let list: Vec<String> = ids.iter().map(u64::to_string).collect();
+    let out = Command::new("squeue")
+        .env("SLURM_CONF", conf)
+        .args(["--noheader", "--array", "--states=all", "--format=%i|%T"])
+        .arg(format!("--jobs={}", list.join(",")))
+        .output()
+        .unwrap();
+    let (entries, _) = parse_squeue(&String::from_utf8_lossy(&out.stdout));
+    entries
+        .into_iter()
+        .map(|e| (format!("{}{:?}", e.job, e.tasks), e.state))
+        .collect()
+}
+
+fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !ok() {
+        assert!(
+            t0.elapsed() < timeout,
+            "timed out after {timeout:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+const SWEEP: &str = r#"
+[pipeline]
+name = "slurm-sweep"
+[resources]
+time = "10"
+memory = "200M"
+array_throttle = 3
+[stages.params]
+kind = "sweep"
+sweep.grid.value = [1, 2, 3, 4]
+[stages.src]
+kind = "test.source"
+foreach = "params"
+params = { len = 2000, step = 0.5, noise = 0.25 }
+[stages.map]
+kind = "test.map"
+inputs = { x = "src" }
+params = { scale = 3.0, offset = 1.0 }
+[stages.total]
+kind = "test.sum"
+inputs = { xs = "map[*]" }
+"#;
+
+#[test]
+fn slurm_runs_are_bit_identical_to_local_runs() {
+    let Some(conf) = slurm() else { return };
+    let _turn = CLUSTER.lock().unwrap_or_else(|p| p.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let file = write(tmp.path(), "sweep.toml", SWEEP);
+    let (on_slurm, local) = (
+        tmp.path().join("slurm-cache"),
+        tmp.path().join("local-cache"),
+    );
+
+    // The plan shows the first round's sbatch calls: the sweep node and one array for `src`.
+    let out = sdt_on(&conf)
+        .args(["plan", "--executor", "slurm", "--json", "--cache"])
+        .arg(&on_slurm)
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let plan = json_of(&out);
+    let round = plan["slurm"]["first_round"].as_array().unwrap();
+    let stages: Vec<&str> = round.iter().map(|r| r["stage"].as_str().unwrap()).collect();
+    assert_eq!(stages, ["params", "src"], "{plan}");
+    assert_eq!(round[1]["nodes"].as_array().unwrap().len(), 4);
+    let argv: Vec<&str> = round[1]["argv"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap())
+        .collect();
+    for want in [
+        "sbatch",
+        "--parsable",
+        "--job-name=sdt-src",
+        "--array=0-3%3",
+        "--cpus-per-task=1",
+        "--mem=200M",
+        "--time=10",
+        "--export=ALL",
+    ] {
+        assert!(argv.contains(&want), "{want} not in {argv:?}");
+    }
+    let text = sdt_on(&conf)
+        .args(["plan", "--executor", "slurm", "--cache"])
+        .arg(&on_slurm)
+        .arg(&file)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("sbatch --parsable --job-name=sdt-src --array=0-3%3")
+            && text.contains("submitted as their inputs land"),
+        "{text}"
+    );
+
+    let exec_log = tmp.path().join("exec.log");
+    let out = sdt_on(&conf)
+        .env("SDT_EXEC_LOG", &exec_log)
+        .args(["run", "--executor", "slurm", "--json", "--cache"])
+        .arg(&on_slurm)
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = json_of(&out);
+    assert_eq!(
+        (run["ran"].as_u64(), run["failed"].as_u64()),
+        (Some(10), Some(0)),
+        "{run}"
+    );
+    // The stages ran in the jobs (the exec log is appended by the process that runs a stage).
+    assert_eq!(
+        std::fs::read_to_string(&exec_log).unwrap().lines().count(),
+        10
+    );
+    let (dir, jobs) = submissions(&on_slurm, &run);
+    let src: Vec<_> = jobs.iter().filter(|j| j.1 == "src").collect();
+    assert_eq!(
+        src.len(),
+        1,
+        "the four src nodes go as one job array: {jobs:?}"
+    );
+    assert_eq!(src[0].2, 4);
+    assert_eq!(
+        jobs.iter().map(|j| j.2).sum::<usize>(),
+        10,
+        "every node submitted once: {jobs:?}"
+    );
+    for (job, stage, n) in &jobs {
+        for i in 0..*n {
+            let log = dir.join("logs").join(format!("{job}_{i}.out"));
+            let text = std::fs::read_to_string(&log)
+                .unwrap_or_else(|e| panic!("{stage}: {}: {e}", log.display()));
+            assert!(text.contains(" Ran "), "{}: {text}", log.display());
+            assert_eq!(
+                std::fs::read_to_string(dir.join("exit").join(format!("{job}_{i}")))
+                    .unwrap()
+                    .trim(),
+                "0"
+            );
+        }
+    }
+
+    let out = sdt()
+        .args(["run", "--json", "--cache"])
+        .arg(&local)
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let here = json_of(&out);
+    let bytes = array_bytes(&on_slurm);
+    assert_eq!(
+        bytes.keys().filter(|(_, a)| a == "x").count(),
+        9,
+        "one array `x` per non-sweep node: {:?}",
+        bytes.keys()
+    );
+    assert_eq!(
+        bytes,
+        array_bytes(&local),
+        "Slurm and local artifacts differ"
+    );
+    for n in here["nodes"].as_array().unwrap() {
+        assert_eq!(
+            node(&run, n["id"].as_str().unwrap())["digest"],
+            n["digest"],
+            "{}",
+            n["id"]
+        );
+    }
+
+    // A rerun submits nothing.
+    let out = sdt_on(&conf)
+        .args(["run", "--executor", "slurm", "--json", "--cache"])
+        .arg(&on_slurm)
+        .arg(&file)
+        .output()
+        .unwrap();
+    let again = json_of(&out);
+    assert_eq!(
+        (again["ran"].as_u64(), again["cached"].as_u64()),
+        (Some(0), Some(10))
+    );
+    assert!(submissions(&on_slurm, &again).1.is_empty());
+
+    // The embedded quick pipeline, the same way.
+    let (q_slurm, q_local) = (
+        tmp.path().join("quick-slurm"),
+        tmp.path().join("quick-local"),
+    );
+    let out = sdt_on(&conf)
+        .args(["run", "--executor", "slurm", "--json", "--cache"])
+        .arg(&q_slurm)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let quick = json_of(&out);
+    assert!(quick["ran"].as_u64().unwrap() > 0);
+    assert!(
+        sdt()
+            .args(["run", "-q", "--cache"])
+            .arg(&q_local)
+            .status()
+            .unwrap()
+            .success()
+    );
+    assert_eq!(array_bytes(&q_slurm), array_bytes(&q_local));
+}
+
+#[test]
+fn a_failed_node_is_reported_with_its_job_id_state_and_log() {
+    let Some(conf) = slurm() else { return };
+    let _turn = CLUSTER.lock().unwrap_or_else(|p| p.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let file = write(
+        tmp.path(),
+        "fail.toml",
+        r#"
+[pipeline]
+name = "slurm-fail"
+[stages.params]
+kind = "sweep"
+sweep.grid.value = [1, 2]
+[stages.flaky]
+kind = "test.source"
+foreach = "params"
+retries = 1
+params = { len = 8, fail_first = 1 }
+[stages.bad]
+kind = "test.source"
+params = { fail = true }
+[stages.after]
+kind = "test.map"
+inputs = { x = "bad" }
+"#,
+    );
+    let cache = tmp.path().join("cache");
+    let out = sdt_on(&conf)
+        .args([
+            "run",
+            "--executor",
+            "slurm",
+            "--keep-going",
+            "--json",
+            "--cache",
+        ])
+        .arg(&cache)
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = json_of(&out);
+    let (_, jobs) = submissions(&cache, &run);
+
+    let bad = node(&run, "bad");
+    assert_eq!(bad["status"], "failed");
+    let err = bad["error"].as_str().unwrap();
+    // `slurm job JOB_0 (sdt-bad) FAILED (exit code 1); log PATH: error: node bad: failing on purpose`
+    let rest = err
+        .strip_prefix("slurm job ")
+        .unwrap_or_else(|| panic!("{err}"));
+    let (task, rest) = rest.split_once(' ').unwrap();
+    let job: u64 = task
+        .strip_suffix("_0")
+        .unwrap_or_else(|| panic!("{err}"))
+        .parse()
+        .unwrap();
+    assert!(
+        jobs.iter().any(|j| j.0 == job && j.1 == "bad"),
+        "job {job} is not bad's submission: {jobs:?}"
+    );
+    assert!(
+        rest.starts_with("(sdt-bad) FAILED (exit code 1); log "),
+        "{err}"
+    );
+    let log = rest
+        .split("; log ")
+        .nth(1)
+        .unwrap()
+        .split(": ")
+        .next()
+        .unwrap();
+    assert!(log.ends_with(&format!("{job}_0.out")), "{err}");
+    assert!(
+        std::fs::read_to_string(log)
+            .unwrap()
+            .contains("failing on purpose"),
+        "{log}"
+    );
+    assert!(err.ends_with("failing on purpose (fail = true)"), "{err}");
+    assert_eq!(node(&run, "after")["status"], "skipped");
+
+    // Retries resubmit: each flaky node failed once on Slurm, then ran.
+    for id in ["flaky[params=0]", "flaky[params=1]"] {
+        let n = node(&run, id);
+        assert_eq!(
+            (n["status"].as_str(), n["attempts"].as_u64()),
+            (Some("ran"), Some(2)),
+            "{n}"
+        );
+    }
+    assert_eq!(
+        jobs.iter()
+            .filter(|j| j.1 == "flaky")
+            .map(|j| j.2)
+            .sum::<usize>(),
+        4,
+        "{jobs:?}"
+    );
+}
+
+/// A task killed outside sdt leaves no exit file; the queue says how it ended.
+#[test]
+fn a_job_killed_outside_sdt_fails_with_its_slurm_state() {
+    let Some(conf) = slurm() else { return };
+    let _turn = CLUSTER.lock().unwrap_or_else(|p| p.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let file = write(
+        tmp.path(),
+        "slow.toml",
+        "[pipeline]\nname = \"slurm-killed\"\n[stages.slow]\nkind = \"test.source\"\nparams = { delay_ms = 120000 }\n",
+    );
+    let cache = tmp.path().join("cache");
+    let child = sdt_on(&conf)
+        .args(["run", "--executor", "slurm", "--json", "--cache"])
+        .arg(&cache)
+        .arg(&file)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let slurm_dir = cache.join("slurm");
+    let mut job = 0;
+    wait_for("the job to run", Duration::from_secs(30), || {
+        let Some(tsv) = std::fs::read_dir(&slurm_dir)
+            .ok()
+            .and_then(|mut d| d.next())
+            .and_then(|e| std::fs::read_to_string(e.ok()?.path().join("jobs.tsv")).ok())
+        else {
+            return false;
+        };
+        job = tsv.split('\t').next().unwrap().parse().unwrap();
+        queue_states(&conf, &[job])
+            .iter()
+            .any(|(_, s)| *s == JobState::Running)
+    });
+    assert!(
+        Command::new("scancel")
+            .env("SLURM_CONF", &conf)
+            .arg(job.to_string())
+            .status()
+            .unwrap()
+            .success()
+    );
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = json_of(&out);
+    let err = node(&run, "slow")["error"].as_str().unwrap().to_string();
+    assert!(
+        err.starts_with(&format!("slurm job {job}_0 (sdt-slow) CANCELLED; log ")),
+        "{err}"
+    );
+    assert!(!run["cancelled"].as_bool().unwrap());
+}
+
+#[test]
+fn ctrl_c_cancels_every_job_the_run_submitted() {
+    let Some(conf) = slurm() else { return };
+    let _turn = CLUSTER.lock().unwrap_or_else(|p| p.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    // Three one-CPU tasks on a two-CPU cluster: two run, one waits.
+    let file = write(
+        tmp.path(),
+        "sleepy.toml",
+        "[pipeline]\nname = \"slurm-cancel\"\n[stages.params]\nkind = \"sweep\"\nsweep.grid.value = [1, 2, 3]\n[stages.sleepy]\nkind = \"test.source\"\nforeach = \"params\"\nparams = { delay_ms = 120000 }\n",
+    );
+    let cache = tmp.path().join("cache");
+    let child = sdt_on(&conf)
+        .args(["run", "--executor", "slurm", "--json", "--cache"])
+        .arg(&cache)
+        .arg(&file)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let slurm_dir = cache.join("slurm");
+    let mut jobs: Vec<u64> = Vec::new();
+    wait_for("the sleepy tasks to run", Duration::from_secs(30), || {
+        let Some(tsv) = std::fs::read_dir(&slurm_dir)
+            .ok()
+            .and_then(|mut d| d.next())
+            .and_then(|e| std::fs::read_to_string(e.ok()?.path().join("jobs.tsv")).ok())
+        else {
+            return false;
+        };
+        jobs = tsv
+            .lines()
+            .map(|l| l.split('\t').next().unwrap().parse().unwrap())
+            .collect();
+        tsv.contains("\tsleepy\t")
+            && queue_states(&conf, &jobs)
+                .iter()
+                .any(|(_, s)| *s == JobState::Running)
+    });
+    assert!(
+        Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let t0 = Instant::now();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        t0.elapsed() < Duration::from_secs(30),
+        "sdt took {:?} to stop",
+        t0.elapsed()
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = json_of(&out);
+    assert_eq!(run["cancelled"], true);
+    let states = queue_states(&conf, &jobs);
+    let live: Vec<_> = states.iter().filter(|(_, s)| !s.is_final()).collect();
+    assert!(live.is_empty(), "jobs still live after Ctrl-C: {live:?}");
+    let sleepy: Vec<_> = states
+        .iter()
+        .filter(|(_, s)| *s == JobState::Cancelled)
+        .collect();
+    assert_eq!(
+        sleepy.len(),
+        3,
+        "all three sleepy tasks cancelled: {states:?}"
+    );
+    for i in 0..3 {
+        assert_ne!(node(&run, &format!("sleepy[params={i}]"))["status"], "ran");
+    }
+}
