@@ -31,22 +31,47 @@ fn pyro_like(nx: usize, ny: usize, t_end: f64) -> SimParams {
     p
 }
 
-/// Runs `params` in a pool of `threads` threads; returns (cell-updates per second, steps).
-fn sdt_rate(params: &SimParams, threads: usize, portable: bool) -> (f64, u64) {
+/// CPU time (user + system, all threads) of this process in seconds, from /proc (Linux).
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0) // USER_HZ is 100 on Linux
+}
+
+/// A measured rate: cell-updates per wall-clock second and per CPU second.
+#[derive(Clone, Copy)]
+struct Rate {
+    wall: f64,
+    cpu: f64,
+}
+
+/// Runs `params` in a pool of `threads` threads; returns the rate and the steps.
+fn sdt_rate(params: &SimParams, threads: usize, portable: bool) -> (Rate, u64) {
     use_portable_kernels(portable);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .expect("thread pool");
+    let cpu0 = cpu_seconds().unwrap_or(f64::NAN);
     let start = Instant::now();
     let sim = pool.install(|| simulate(params, &mut |_| {}).expect("run"));
     let secs = start.elapsed().as_secs_f64();
+    let cpu = cpu_seconds().unwrap_or(f64::NAN) - cpu0;
     use_portable_kernels(false);
-    let cells = (params.nr * params.nz) as f64;
-    (cells * sim.steps as f64 / secs, sim.steps)
+    let work = (params.nr * params.nz) as f64 * sim.steps as f64;
+    (
+        Rate {
+            wall: work / secs,
+            cpu: work / cpu,
+        },
+        sim.steps,
+    )
 }
 
-fn pyro_rate(python: &str, nx: usize, ny: usize, steps: usize) -> Option<f64> {
+fn pyro_rate(python: &str, nx: usize, ny: usize, steps: usize) -> Option<Rate> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/pyro2_rt.py");
     let out = Command::new(python)
         .arg(script)
@@ -57,7 +82,10 @@ fn pyro_rate(python: &str, nx: usize, ny: usize, steps: usize) -> Option<f64> {
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().rev().find(|l| l.starts_with('{'))?;
     let v: serde_json::Value = serde_json::from_str(line).ok()?;
-    v["cell_updates_per_s"].as_f64()
+    Some(Rate {
+        wall: v["cell_updates_per_s"].as_f64()?,
+        cpu: v["cell_updates_per_cpu_s"].as_f64()?,
+    })
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -85,7 +113,10 @@ fn main() {
         (128, 384, 0.25),
         (256, 768, 0.05),
     ];
-    println!("# sdt-hydro throughput, {repeats} interleaved repeats, medians (Mcell-updates/s)");
+    println!(
+        "# sdt-hydro throughput, {repeats} interleaved repeats, medians; Mcell-updates per wall-clock \
+         second (and per CPU second of the process)"
+    );
     for &(nx, ny, t_end) in &grids {
         let params = pyro_like(nx, ny, t_end);
         let contenders: Vec<(&str, usize, bool)> = vec![
@@ -93,7 +124,7 @@ fn main() {
             ("sdt 2 threads", 2, false),
             ("sdt 1 thread portable", 1, true),
         ];
-        let mut rates: Vec<Vec<f64>> = vec![Vec::new(); contenders.len() + 1];
+        let mut rates: Vec<Vec<Rate>> = vec![Vec::new(); contenders.len() + 1];
         let mut steps = 0;
         for _ in 0..repeats {
             for (k, &(_, threads, portable)) in contenders.iter().enumerate() {
@@ -107,20 +138,33 @@ fn main() {
                 rates[contenders.len()].push(r);
             }
         }
+        let med = |v: &[Rate]| Rate {
+            wall: median(v.iter().map(|r| r.wall).collect()),
+            cpu: median(v.iter().map(|r| r.cpu).collect()),
+        };
         println!("grid {nx} x {ny} ({steps} sdt steps per run)");
-        let pyro =
-            (!rates[contenders.len()].is_empty()).then(|| median(rates[contenders.len()].clone()));
+        let pyro = (!rates[contenders.len()].is_empty()).then(|| med(&rates[contenders.len()]));
         for (k, (name, _, _)) in contenders.iter().enumerate() {
-            let m = median(rates[k].clone());
-            let ratio = pyro.map_or(String::new(), |p| format!("  {:7.1}x pyro2", m / p));
-            println!("  {name:<24} {:8.2}{ratio}", m / 1e6);
+            let m = med(&rates[k]);
+            let ratio = pyro.map_or(String::new(), |p| {
+                format!(
+                    "  {:6.1}x pyro2 ({:6.1}x per CPU s)",
+                    m.wall / p.wall,
+                    m.cpu / p.cpu
+                )
+            });
+            println!(
+                "  {name:<24} {:8.2} ({:6.2}){ratio}",
+                m.wall / 1e6,
+                m.cpu / 1e6
+            );
         }
         if let Some(p) = pyro {
             println!(
-                "  {:<24} {:8.3}  ({} steps per run)",
+                "  {:<24} {:8.3} ({:6.3})  ({pyro_steps} steps per run)",
                 "pyro2 compressible rt",
-                p / 1e6,
-                pyro_steps
+                p.wall / 1e6,
+                p.cpu / 1e6
             );
         }
     }

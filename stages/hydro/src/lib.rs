@@ -38,6 +38,36 @@
 //! assert_eq!(err.to_string(), "parameter `atwood` = 1.2 is out of range: allowed 0 < atwood < 1");
 //! ```
 //!
+//! ## Recommended settings
+//! In incompressible flow g only rescales time, and with the default `p0` (∝ g) the compressible
+//! problem scales the same way; so a sweep over (A, g) reaches the same stage of growth only if
+//! `t_end` is measured in e-folding times. Both configurations below use `time_unit = "growth"`,
+//! height 4R (interface at mid-height) and the default `p0`.
+//!
+//! - Quick pipeline (seconds for a few sequences): `nr = 16`, `nz = 64`, `t_end = 6`,
+//!   `frames = 13` — about 0.2–0.4 s per run on one core (26 cells per wavelength: growth rate
+//!   ~13% low, fine for smoke tests).
+//! - Paper sweep (54 sequences, A ∈ {0.1, 0.2, 0.33, 0.5, 0.7, 0.9} × g ∈ {0.5, 1, 2} ×
+//!   k·a0 ∈ {0.02, 0.05, 0.1}): `nr = 64`, `nz = 256`, `t_end = 6`, `frames = 25` — 105 cells
+//!   per wavelength (linear growth rate within ~3% of sqrt(A g k)); every run is nonlinear by the
+//!   last frames (k·h_b > 2 even for A = 0.1, k·a0 = 0.02) and the fastest spikes (A = 0.9,
+//!   k·a0 = 0.1) stay inside the domain. About 10–20 s per run on one core.
+//!
+//! ```
+//! let paper: sdt_hydro::SimParams = toml::from_str(r#"
+//!     atwood = 0.9
+//!     g = 2.0
+//!     ka0 = 0.1
+//!     nr = 64
+//!     nz = 256
+//!     height = 4.0
+//!     t_end = 6.0
+//!     time_unit = "growth"
+//!     frames = 25
+//! "#).unwrap();
+//! paper.validate().unwrap();
+//! ```
+//!
 //! ## Design
 //! **Equations.** Conserved variables (ρ, ρv_r, ρv_z, E, ρX) with
 //! ∂U/∂t + (1/r^α) ∂(r^α F)/∂r + ∂G/∂z = S, α = 1 (cylindrical) or 0 (planar). The sources are

@@ -111,6 +111,8 @@ struct Ctx<'a> {
 struct BandResult {
     rate: f64,
     bad: Vec<usize>,
+    /// Cells of the band whose face states fell back to first order.
+    low_cells: u64,
 }
 
 /// The evolving state of a simulation.
@@ -131,8 +133,12 @@ pub(crate) struct Solver {
     rate: f64,
     /// Accepted steps.
     pub steps: u64,
-    /// Cell-steps that used the low-order fallback.
+    /// Cell-steps that used first-order face states (predicted states not positive, or cells
+    /// flagged by a failed update).
     pub fallback_cells: u64,
+    /// Step attempts redone because an update was not positive (with HLL and first-order states
+    /// near the offending cells, or a halved time step).
+    pub retries: u64,
 }
 
 impl Solver {
@@ -169,6 +175,7 @@ impl Solver {
             rate: 0.0,
             steps: 0,
             fallback_cells: 0,
+            retries: 0,
             grid,
             gas,
             g,
@@ -223,17 +230,16 @@ impl Solver {
         }
         let mut redo = 0;
         for _ in 0..40 {
-            let (rate, bad) = self.try_step(dt);
+            let (rate, bad, low) = self.try_step(dt);
             if bad.is_empty() {
                 std::mem::swap(&mut self.u, &mut self.u_new);
                 std::mem::swap(&mut self.w, &mut self.w_new);
                 self.rate = rate;
                 self.steps += 1;
-                if self.masked {
-                    self.fallback_cells += self.mask.iter().filter(|&&m| m != 0).count() as u64;
-                }
+                self.fallback_cells += low;
                 return Ok(dt);
             }
+            self.retries += 1;
             if redo < 3 {
                 self.flag(&bad);
                 redo += 1;
@@ -272,9 +278,10 @@ impl Solver {
         (2 * threads).min(self.grid.nz / 16).max(1)
     }
 
-    /// One step of size `dt` into the `*_new` buffers: the largest wave rate of the new state and
-    /// the cells (j·nr + i) whose density or pressure would not be positive and finite.
-    fn try_step(&mut self, dt: f64) -> (f64, Vec<usize>) {
+    /// One step of size `dt` into the `*_new` buffers: the largest wave rate of the new state, the
+    /// cells (j·nr + i) whose density or pressure would not be positive and finite, and the number
+    /// of cells that used first-order face states.
+    fn try_step(&mut self, dt: f64) -> (f64, Vec<usize>, u64) {
         let (nr, nz) = (self.grid.nr, self.grid.nz);
         let nc = nr + 2;
         let bands = self.bands();
@@ -305,11 +312,12 @@ impl Solver {
                 .collect()
         };
         let rate = results.iter().fold(0.0f64, |a, r| a.max(r.rate));
+        let low: u64 = results.iter().map(|r| r.low_cells).sum();
         let bad: Vec<usize> = results.into_iter().flat_map(|r| r.bad).collect();
         fill_ghost_rows(&mut w_new, nr, nz, 0.5 * self.g * self.grid.dz);
         self.u_new = u_new;
         self.w_new = w_new;
-        (rate, bad)
+        (rate, bad, low)
     }
 }
 
@@ -382,18 +390,23 @@ impl Ctx<'_> {
         let mut result = BandResult {
             rate: 0.0,
             bad: Vec::new(),
+            low_cells: 0,
         };
         if j0 == 0 {
-            self.predict_row(0, &mut cur, true);
+            result.low_cells += self.predict_row(0, &mut cur, true);
             self.wall_z(&cur.zm, false, &mut g_below);
         } else {
             self.predict_row(j0 - 1, &mut next, false);
-            self.predict_row(j0, &mut cur, true);
+            result.low_cells += self.predict_row(j0, &mut cur, true);
             self.z_flux(j0 - 1, &next.zp, &cur.zm, &mut g_below);
         }
         for j in j0..j1 {
             if j + 1 < nz {
-                self.predict_row(j + 1, &mut next, j + 1 < j1);
+                let own = j + 1 < j1;
+                let low = self.predict_row(j + 1, &mut next, own);
+                if own {
+                    result.low_cells += low;
+                }
                 self.z_flux(j, &cur.zp, &next.zm, &mut g_above);
             } else {
                 self.wall_z(&cur.zp, true, &mut g_above);
@@ -424,7 +437,7 @@ impl Ctx<'_> {
     /// the r part of the update (flux divergence and geometric source). The loops run over the
     /// row, one variable at a time where possible, without branches, so that they vectorise.
     #[inline(always)]
-    fn predict_row(&self, j: usize, out: &mut RowFaces, rhs: bool) {
+    fn predict_row(&self, j: usize, out: &mut RowFaces, rhs: bool) -> u64 {
         let grid = self.grid;
         let nr = grid.nr;
         let nc = nr + 2;
@@ -542,6 +555,7 @@ impl Ctx<'_> {
         if rhs {
             self.r_fluxes(j, out);
         }
+        out.low.iter().filter(|&&l| l).count() as u64
     }
 
     #[inline(always)]
@@ -756,9 +770,20 @@ impl Ctx<'_> {
             let c = (gamma * p.max(0.0) * inv).sqrt();
             rates[i] = (vr.abs() + c) * idr + (vz.abs() + c) * idz;
         }
-        // The max-reduction in its own loop, so that the update loop above vectorises.
-        for &r in rates.iter() {
+        // The max-reduction in its own loop, so that the update loop above vectorises, with four
+        // independent lanes (max is exact, so the result does not depend on the order).
+        let mut lanes = [rate; 4];
+        let chunks = rates.chunks_exact(4);
+        for &r in chunks.remainder() {
             rate = if r > rate { r } else { rate };
+        }
+        for ch in chunks {
+            for k in 0..4 {
+                lanes[k] = if ch[k] > lanes[k] { ch[k] } else { lanes[k] };
+            }
+        }
+        for l in lanes {
+            rate = if l > rate { l } else { rate };
         }
         if any_bad {
             for i in 0..nr {
@@ -854,5 +879,87 @@ impl Solver {
     pub fn prim(&self, v: usize, j: usize, i: usize) -> f64 {
         let nc = self.grid.nr + 2;
         self.w[(j + 1) * NV * nc + v * nc + i + 1]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::Geometry;
+
+    /// Two slabs flying apart at Mach 50 into a near-vacuum: the second-order update would make
+    /// density or pressure negative; the fallback keeps both positive, conserves mass, and stays
+    /// local (cells far from the gap keep the high-order update).
+    #[test]
+    fn positivity_fallback_on_a_near_vacuum_rarefaction() {
+        for geometry in [Geometry::Planar, Geometry::Cylindrical] {
+            let (nr, nz) = (64, 8);
+            let grid = Grid::new(geometry, nr, nz, 1.0, 0.125);
+            let n = nr * nz;
+            let rho = vec![1.0; n];
+            let p = vec![1e-8; n];
+            let x = vec![0.5; n];
+            let vz = vec![0.0; n];
+            let vr: Vec<f64> = (0..n)
+                .map(|c| if c % nr < nr / 2 { -2.0 } else { 2.0 })
+                .collect();
+            let mut solver = Solver::new(grid, 1.4, 1e-9, 0.8, [&rho, &vr, &vz, &p, &x]);
+            let m0 = solver.totals().mass;
+            let mut t = 0.0;
+            while t < 0.3 {
+                t += solver.advance(0.3 - t).expect("positivity kept");
+                let totals = solver.totals();
+                assert!(
+                    totals.min_density > 0.0 && totals.min_pressure > 0.0,
+                    "{geometry:?} t = {t}"
+                );
+                assert!(((totals.mass - m0) / m0).abs() < 1e-12, "{geometry:?} mass");
+            }
+            assert!(
+                solver.fallback_cells > 0,
+                "{geometry:?}: the fallback was not exercised"
+            );
+            println!(
+                "{geometry:?}: {} fallback cell-steps, {} retries",
+                solver.fallback_cells, solver.retries
+            );
+            let cell_steps = (nr * nz) as u64 * solver.steps;
+            assert!(
+                solver.fallback_cells * 4 < cell_steps,
+                "{geometry:?}: fallback not local ({} of {cell_steps})",
+                solver.fallback_cells
+            );
+        }
+    }
+
+    /// With a Courant number far beyond stability the update goes negative: the step is redone
+    /// with HLL and first-order states near the bad cells and then with halved time steps, and
+    /// still ends positive and conservative.
+    #[test]
+    fn failed_updates_are_redone_with_smaller_steps() {
+        let (nr, nz) = (32, 8);
+        let grid = Grid::new(Geometry::Planar, nr, nz, 1.0, 0.25);
+        let n = nr * nz;
+        let rho: Vec<f64> = (0..n)
+            .map(|c| if c % nr < nr / 2 { 1.0 } else { 0.01 })
+            .collect();
+        let p: Vec<f64> = (0..n)
+            .map(|c| if c % nr < nr / 2 { 1.0 } else { 1e-3 })
+            .collect();
+        let zero = vec![0.0; n];
+        let x = vec![1.0; n];
+        let mut solver = Solver::new(grid, 1.4, 1e-9, 6.0, [&rho, &zero, &zero, &p, &x]);
+        let m0 = solver.totals().mass;
+        let mut t = 0.0;
+        while t < 0.05 {
+            t += solver.advance(0.05 - t).expect("recovers by halving");
+            let totals = solver.totals();
+            assert!(
+                totals.min_density > 0.0 && totals.min_pressure > 0.0,
+                "t = {t}"
+            );
+            assert!(((totals.mass - m0) / m0).abs() < 1e-12);
+        }
+        assert!(solver.retries > 0, "the redo path was not exercised");
     }
 }
