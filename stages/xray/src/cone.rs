@@ -224,9 +224,13 @@ impl LinearOperator for ConeProjector {
         let npix = self.geometry.detector().len();
         x.fill(0.0);
         let slab = g.nz.div_ceil(4 * rayon::current_num_threads()).max(1);
-        for view in 0..self.geometry.num_views() {
-            let rays = self.view_rays(view);
-            let yv = &y[view * npix..(view + 1) * npix];
+        // Rays of a few views at a time, so each parallel pass over the slabs has enough work.
+        const GROUP: usize = 8;
+        let nviews = self.geometry.num_views();
+        for v0 in (0..nviews).step_by(GROUP) {
+            let v1 = (v0 + GROUP).min(nviews);
+            let rays: Vec<IndexRay> = (v0..v1).flat_map(|view| self.view_rays(view)).collect();
+            let yv = &y[v0 * npix..v1 * npix];
             x.par_chunks_mut(slab * nxy)
                 .enumerate()
                 .for_each(|(s, xs)| {
