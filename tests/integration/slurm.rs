@@ -11,7 +11,7 @@ use std::process::{Command, Output, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use sdt::executor::slurm::parse::{JobState, parse_squeue};
+use sdt::executor::slurm::parse::{JobState, parse_squeue, state_of};
 use serde_json::Value;
 
 use crate::fixture::{array_bytes, sdt, write};
@@ -104,20 +104,16 @@ fn submissions(cache: &Path, run: &Value) -> (PathBuf, Vec<(u64, String, usize)>
     (dir, jobs)
 }
 
-/// Task states of array jobs `ids` as `squeue --states=all` shows them.
-fn queue_states(conf: &Path, ids: &[u64]) -> Vec<(String, JobState)> {
-    let list: Vec<String> = ids.iter().map(u64::to_string).collect();
+/// The state of each of the `tasks` tasks of array job `job`, as `squeue --states=all` shows it.
+fn task_states(conf: &Path, job: u64, tasks: u32) -> Vec<Option<JobState>> {
     let out = Command::new("squeue")
         .env("SLURM_CONF", conf)
         .args(["--noheader", "--array", "--states=all", "--format=%i|%T"])
-        .arg(format!("--jobs={}", list.join(",")))
+        .arg(format!("--jobs={job}"))
         .output()
         .unwrap();
     let (entries, _) = parse_squeue(&String::from_utf8_lossy(&out.stdout));
-    entries
-        .into_iter()
-        .map(|e| (format!("{}{:?}", e.job, e.tasks), e.state))
-        .collect()
+    (0..tasks).map(|i| state_of(&entries, i).cloned()).collect()
 }
 
 fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) {
@@ -474,9 +470,7 @@ fn a_job_killed_outside_sdt_fails_with_its_slurm_state() {
             return false;
         };
         job = tsv.split('\t').next().unwrap().parse().unwrap();
-        queue_states(&conf, &[job])
-            .iter()
-            .any(|(_, s)| *s == JobState::Running)
+        task_states(&conf, job, 1)[0] == Some(JobState::Running)
     });
     assert!(
         Command::new("scancel")
@@ -523,7 +517,7 @@ fn ctrl_c_cancels_every_job_the_run_submitted() {
         .spawn()
         .unwrap();
     let slurm_dir = cache.join("slurm");
-    let mut jobs: Vec<u64> = Vec::new();
+    let mut jobs: Vec<(u64, String, u32)> = Vec::new();
     wait_for("the sleepy tasks to run", Duration::from_secs(30), || {
         let Some(tsv) = std::fs::read_dir(&slurm_dir)
             .ok()
@@ -534,12 +528,18 @@ fn ctrl_c_cancels_every_job_the_run_submitted() {
         };
         jobs = tsv
             .lines()
-            .map(|l| l.split('\t').next().unwrap().parse().unwrap())
+            .map(|l| {
+                let c: Vec<&str> = l.split('\t').collect();
+                (
+                    c[0].parse().unwrap(),
+                    c[2].to_string(),
+                    c[3].parse().unwrap(),
+                )
+            })
             .collect();
-        tsv.contains("\tsleepy\t")
-            && queue_states(&conf, &jobs)
-                .iter()
-                .any(|(_, s)| *s == JobState::Running)
+        jobs.iter().any(|(job, stage, n)| {
+            stage == "sleepy" && task_states(&conf, *job, *n).contains(&Some(JobState::Running))
+        })
     });
     assert!(
         Command::new("kill")
@@ -563,19 +563,80 @@ fn ctrl_c_cancels_every_job_the_run_submitted() {
     );
     let run = json_of(&out);
     assert_eq!(run["cancelled"], true);
-    let states = queue_states(&conf, &jobs);
-    let live: Vec<_> = states.iter().filter(|(_, s)| !s.is_final()).collect();
-    assert!(live.is_empty(), "jobs still live after Ctrl-C: {live:?}");
-    let sleepy: Vec<_> = states
-        .iter()
-        .filter(|(_, s)| *s == JobState::Cancelled)
-        .collect();
-    assert_eq!(
-        sleepy.len(),
-        3,
-        "all three sleepy tasks cancelled: {states:?}"
-    );
+    // Every job the run submitted has ended; the sleepy tasks were cancelled.
+    for (job, stage, n) in &jobs {
+        let states = task_states(&conf, *job, *n);
+        assert!(
+            states
+                .iter()
+                .all(|s| s.as_ref().is_some_and(JobState::is_final)),
+            "job {job} ({stage}) still live after Ctrl-C: {states:?}"
+        );
+        if stage == "sleepy" {
+            assert_eq!(states, vec![Some(JobState::Cancelled); 3], "job {job}");
+        }
+    }
     for i in 0..3 {
         assert_ne!(node(&run, &format!("sleepy[params={i}]"))["status"], "ran");
     }
+}
+
+/// Without `--keep-going`, a failure stops the run as locally: what has not started is cancelled,
+/// what runs finishes.
+#[test]
+fn a_failure_cancels_pending_tasks_and_lets_running_ones_finish() {
+    let Some(conf) = slurm() else { return };
+    let _turn = CLUSTER.lock().unwrap_or_else(|p| p.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    // Two CPUs: `bad` and then one or two `slow` tasks run; at least one `slow` task waits.
+    let file = write(
+        tmp.path(),
+        "stop.toml",
+        "[pipeline]\nname = \"slurm-stop\"\n[stages.bad]\nkind = \"test.source\"\nparams = { fail = true, delay_ms = 1500 }\n[stages.params]\nkind = \"sweep\"\nsweep.grid.value = [1, 2, 3]\n[stages.slow]\nkind = \"test.source\"\nforeach = \"params\"\nparams = { delay_ms = 4000 }\n",
+    );
+    let cache = tmp.path().join("cache");
+    let out = sdt_on(&conf)
+        .args(["run", "--executor", "slurm", "--json", "--cache"])
+        .arg(&cache)
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = json_of(&out);
+    assert_eq!(node(&run, "bad")["status"], "failed");
+    let (_, jobs) = submissions(&cache, &run);
+    let slow_job = jobs.iter().find(|j| j.1 == "slow").unwrap().0;
+    // A task's script exits just after its exit file is written: let the queue catch up.
+    let mut states = Vec::new();
+    wait_for("the slow tasks to end", Duration::from_secs(20), || {
+        states = task_states(&conf, slow_job, 3);
+        states
+            .iter()
+            .all(|s| s.as_ref().is_some_and(JobState::is_final))
+    });
+    let (mut ran, mut skipped) = (0, 0);
+    for (i, state) in states.iter().enumerate() {
+        let n = node(&run, &format!("slow[params={i}]"));
+        let state = state.clone();
+        match n["status"].as_str().unwrap() {
+            "ran" => {
+                ran += 1;
+                assert_eq!(state, Some(JobState::Completed), "{n}");
+            }
+            "skipped" => {
+                skipped += 1;
+                assert_eq!(state, Some(JobState::Cancelled), "{n}");
+            }
+            other => panic!("slow[params={i}] {other}: {n}"),
+        }
+    }
+    assert!(
+        ran >= 1 && skipped >= 1,
+        "ran {ran}, skipped {skipped}: {states:?}"
+    );
 }

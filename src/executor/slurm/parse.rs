@@ -254,6 +254,19 @@ pub fn parse_squeue(stdout: &str) -> (Vec<QueueEntry>, Vec<String>) {
     (entries, junk)
 }
 
+/// The state of task `index` among the entries of its array job. A line about that task (or a
+/// range holding it) wins over a line about the whole job: Slurm shows the tasks that have not
+/// been split off the array yet as the bare job id (`123|CANCELLED` beside `123_0|COMPLETED`).
+pub fn state_of(entries: &[QueueEntry], index: u32) -> Option<&JobState> {
+    let specific = entries
+        .iter()
+        .rev()
+        .find(|e| matches!(&e.tasks, Tasks::Some(v) if v.contains(&index)));
+    specific
+        .or_else(|| entries.iter().rev().find(|e| e.tasks == Tasks::All))
+        .map(|e| &e.state)
+}
+
 /// The `--format` [`parse_sacct`] reads.
 pub const SACCT_FORMAT: &str = "JobID,State,ExitCode";
 
@@ -412,6 +425,18 @@ mod tests {
             (8, &Tasks::All, &JobState::Completing)
         );
         assert_eq!(e[6].state, JobState::OutOfMemory);
+    }
+
+    #[test]
+    fn a_task_line_wins_over_the_array_line() {
+        // Captured: task 0 ran; tasks 1 and 2 were cancelled before they were split off.
+        let (e, _) = parse_squeue("77|CANCELLED\n77_0|COMPLETED\n");
+        assert_eq!(state_of(&e, 0), Some(&JobState::Completed));
+        assert_eq!(state_of(&e, 1), Some(&JobState::Cancelled));
+        let (e, _) = parse_squeue("5_[3-4]|PENDING\n5_1|RUNNING\n");
+        assert_eq!(state_of(&e, 4), Some(&JobState::Pending));
+        assert_eq!(state_of(&e, 1), Some(&JobState::Running));
+        assert_eq!(state_of(&e, 0), None);
     }
 
     #[test]
