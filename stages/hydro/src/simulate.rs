@@ -119,8 +119,10 @@ pub struct Simulation {
     pub interface_height: f64,
     /// Accepted time steps.
     pub steps: u64,
-    /// Cell-steps that used the low-order positivity fallback.
+    /// Cell-steps that used first-order face states (the positivity fallback).
     pub fallback_cells: u64,
+    /// Step attempts that were redone because an update was not positive.
+    pub retries: u64,
 }
 
 impl Simulation {
@@ -139,6 +141,7 @@ impl Simulation {
             "interface_height": self.interface_height,
             "steps": self.steps,
             "fallback_cells": self.fallback_cells,
+            "retries": self.retries,
             "times": self.times,
             "diagnostics": self.diagnostics,
         })
@@ -228,6 +231,7 @@ pub fn simulate(
         interface_height: params.interface_z(),
         steps: solver.steps,
         fallback_cells: solver.fallback_cells,
+        retries: solver.retries,
     })
 }
 
