@@ -95,7 +95,10 @@ pub fn execute_node(engine: &Engine, n: NodeIdx, key: Key, input_keys: &[(String
     let node = &plan.nodes[n];
     let stage = plan.stage_of(n);
     let cache = &engine.cache;
+    let span = tracing::info_span!("node", id = %node.id, kind = stage.kind.kind(), key = %key.short());
+    let _entered = span.enter();
     if let Some(digest) = cache.digest_of(&key) {
+        tracing::info!("cache hit");
         return Ok(Outcome { status: Status::Cached, digest, seconds: 0.0 });
     }
     let _lock = cache
@@ -105,8 +108,10 @@ pub fn execute_node(engine: &Engine, n: NodeIdx, key: Key, input_keys: &[(String
         })
         .map_err(|e| e.to_string())?;
     if let Some(digest) = cache.digest_of(&key) {
+        tracing::info!("cache hit after waiting: another process computed it");
         return Ok(Outcome { status: Status::Cached, digest, seconds: 0.0 });
     }
+    tracing::info!("cache miss: running");
 
     // Bind inputs.
     let mut bound: Vec<(String, Vec<BoundInput>)> = Vec::with_capacity(input_keys.len());
@@ -180,9 +185,11 @@ pub fn execute_node(engine: &Engine, n: NodeIdx, key: Key, input_keys: &[(String
         Ok(p) => p,
         Err(e) => {
             let _ = std::fs::remove_dir_all(&tmp);
+            tracing::warn!("failed: {e}");
             return Err(e);
         }
     };
+    tracing::info!(seconds = prov.wall_seconds, digest = %prov.digest.short(), "published");
     cache.publish(&tmp, &key).map_err(|e| e.to_string())?;
     let _ = std::fs::remove_dir_all(cache.scratch_dir(&key));
     record_index(engine, n, key, prov.digest, records);

@@ -31,52 +31,59 @@ pub struct Resolved {
     pub digests: Vec<Option<Digest>>,
 }
 
-/// Walks the nodes in `scope` in plan order, keying each whose inputs are cached.
+/// Walks the nodes in `scope` stage by stage (the nodes of one stage are independent, so they are
+/// keyed in parallel), keying each whose inputs are cached.
 pub fn resolve(plan: &Plan, cache: &Cache, scope: &[bool]) -> Resolved {
-    let n = plan.nodes.len();
-    let mut keys = vec![None; n];
-    let mut digests = vec![None; n];
-    for i in 0..n {
-        if !scope[i] {
-            continue;
-        }
-        if let Some(inputs) = plan.input_digests(i, &digests) {
-            let key = plan.key(i, &inputs);
-            digests[i] = cache.digest_of(&key);
-            keys[i] = Some(key);
-        }
-    }
+    let (keys, digests, _) = walk(plan, cache, scope, false);
     Resolved { keys, digests }
 }
 
 /// Resolves every key that can be known without running anything and explains each node.
 pub fn explain(plan: &Plan, cache: &Cache, scope: &[bool]) -> Vec<PlannedNode> {
+    walk(plan, cache, scope, true).2
+}
+
+type Walk = (Vec<Option<Key>>, Vec<Option<Digest>>, Vec<PlannedNode>);
+
+fn walk(plan: &Plan, cache: &Cache, scope: &[bool], reasons: bool) -> Walk {
+    use rayon::prelude::*;
     let n = plan.nodes.len();
+    let mut keys: Vec<Option<Key>> = vec![None; n];
     let mut digests: Vec<Option<Digest>> = vec![None; n];
-    let mut out = Vec::with_capacity(n);
-    for i in 0..n {
-        if !scope[i] {
-            continue;
+    let mut out = Vec::new();
+    for stage in &plan.stages {
+        let range = stage.first..stage.first + stage.count;
+        let kind = stage.kind.kind().to_string();
+        let results: Vec<(usize, Option<Key>, Option<Digest>, Option<PlannedNode>)> = range
+            .into_par_iter()
+            .filter(|&i| scope[i])
+            .map(|i| {
+                let node = &plan.nodes[i];
+                let Some(inputs) = plan.input_digests(i, &digests) else {
+                    let explained = reasons.then(|| {
+                        let waits: Vec<&str> = node.inputs.iter().flat_map(|(_, u)| u.iter()).filter(|&&u| digests[u].is_none()).map(|&u| plan.nodes[u].id.as_str()).collect();
+                        let first = waits.first().copied().unwrap_or("?");
+                        let more = if waits.len() > 1 { format!(" and {} more", waits.len() - 1) } else { String::new() };
+                        PlannedNode { id: node.id.clone(), kind: kind.clone(), key: None, cached: false, reason: Some(format!("its input {first}{more} will be (re)computed first; its key depends on the result")) }
+                    });
+                    return (i, None, None, explained);
+                };
+                let key = plan.key(i, &inputs);
+                let digest = cache.digest_of(&key);
+                let explained = reasons.then(|| {
+                    let reason = if digest.is_some() { None } else { Some(why(plan, cache, i, &key, &inputs)) };
+                    PlannedNode { id: node.id.clone(), kind: kind.clone(), key: Some(key), cached: digest.is_some(), reason }
+                });
+                (i, Some(key), digest, explained)
+            })
+            .collect();
+        for (i, k, d, p) in results {
+            keys[i] = k;
+            digests[i] = d;
+            out.extend(p);
         }
-        let node = &plan.nodes[i];
-        let kind = plan.stage_of(i).kind.kind().to_string();
-        let Some(inputs) = plan.input_digests(i, &digests) else {
-            let waits: Vec<&str> = node.inputs.iter().flat_map(|(_, u)| u.iter()).filter(|&&u| digests[u].is_none()).map(|&u| plan.nodes[u].id.as_str()).collect();
-            let first = waits.first().copied().unwrap_or("?");
-            let more = if waits.len() > 1 { format!(" and {} more", waits.len() - 1) } else { String::new() };
-            out.push(PlannedNode { id: node.id.clone(), kind, key: None, cached: false, reason: Some(format!("its input {first}{more} will be (re)computed first; its key depends on the result")) });
-            continue;
-        };
-        let key = plan.key(i, &inputs);
-        if let Some(d) = cache.digest_of(&key) {
-            digests[i] = Some(d);
-            out.push(PlannedNode { id: node.id.clone(), kind, key: Some(key), cached: true, reason: None });
-            continue;
-        }
-        let reason = why(plan, cache, i, &key, &inputs);
-        out.push(PlannedNode { id: node.id.clone(), kind, key: Some(key), cached: false, reason: Some(reason) });
     }
-    out
+    (keys, digests, out)
 }
 
 fn why(plan: &Plan, cache: &Cache, i: NodeIdx, key: &Key, inputs: &[(String, Vec<Digest>)]) -> String {

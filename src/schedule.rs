@@ -162,6 +162,7 @@ pub fn run(engine: &Arc<Engine>, executor: &mut dyn Executor, opts: &RunOptions,
             let key = plan.key(n, &inputs);
             keys[n] = Some(key);
             if let Some(d) = engine.cache.digest_of(&key) {
+                tracing::info!(node = %plan.nodes[n].id, key = %key.short(), "cache hit");
                 let recs = input_records(engine, n, &digests);
                 record_index(engine, n, key, d, recs);
                 let r = report_of(n, Status::Cached, Some(key), Some(d), 0.0, None, 0);

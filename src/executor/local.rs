@@ -31,19 +31,33 @@ impl LocalExecutor {
             .build()
             .map_err(|e| format!("starting {jobs} worker threads: {e}"))?;
         let (tx, rx) = channel();
-        Ok(Self { pool: Arc::new(pool), max_parallel: jobs, queue: VecDeque::new(), running: 0, tx, rx, progress })
+        Ok(Self {
+            pool: Arc::new(pool),
+            max_parallel: jobs,
+            queue: VecDeque::new(),
+            running: 0,
+            tx,
+            rx,
+            progress,
+        })
     }
 
     fn launch(&mut self, engine: &Arc<Engine>) {
         while self.running < self.max_parallel {
-            let Some(job) = self.queue.pop_front() else { break };
+            let Some(job) = self.queue.pop_front() else {
+                break;
+            };
             self.running += 1;
             let tx = self.tx.clone();
             let engine = engine.clone();
             let progress = self.progress.clone();
             self.pool.spawn(move || {
-                let result = execute_node(&engine, job.node, job.key, &job.inputs, progress.as_ref());
-                let _ = tx.send(Completion { node: job.node, result });
+                let result =
+                    execute_node(&engine, job.node, job.key, &job.inputs, progress.as_ref());
+                let _ = tx.send(Completion {
+                    node: job.node,
+                    result,
+                });
             });
         }
     }
