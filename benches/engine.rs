@@ -11,7 +11,7 @@ use sdt::executor::LocalExecutor;
 use sdt::explain::explain;
 use sdt::schedule::RunOptions;
 use sdt::spec::Source;
-use sdt::{Plan, PipelineSpec, Registry};
+use sdt::{PipelineSpec, Plan, Registry};
 
 fn registry() -> Registry {
     let mut r = Registry::standard();
@@ -60,7 +60,11 @@ fn noop_rerun(c: &mut Criterion) {
         let spec = PipelineSpec::parse(Source::new("small.toml", text.clone()), "small").unwrap();
         let plan = Arc::new(Plan::build(spec, &reg).unwrap());
         let cache = Cache::open(tmp.path()).unwrap();
-        let engine = Arc::new(Engine { plan, cache, cancel: Arc::new(AtomicBool::new(false)) });
+        let engine = Arc::new(Engine {
+            plan,
+            cache,
+            cancel: Arc::new(AtomicBool::new(false)),
+        });
         let mut exec = LocalExecutor::new(2, Arc::new(NoProgress)).unwrap();
         sdt::schedule::run(&engine, &mut exec, &RunOptions::default(), &mut |_| {})
     };

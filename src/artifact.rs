@@ -87,7 +87,10 @@ pub enum ArtifactError {
 
 fn zerr(context: impl Into<String>) -> impl FnOnce(&dyn std::fmt::Display) -> ArtifactError {
     let context = context.into();
-    move |e| ArtifactError::Zarr { context, message: e.to_string() }
+    move |e| ArtifactError::Zarr {
+        context,
+        message: e.to_string(),
+    }
 }
 
 fn ioerr(context: impl Into<String>) -> impl FnOnce(std::io::Error) -> ArtifactError {
@@ -96,7 +99,9 @@ fn ioerr(context: impl Into<String>) -> impl FnOnce(std::io::Error) -> ArtifactE
 }
 
 /// Element types that artifacts store.
-pub trait Elem: zarrs::array::Element + zarrs::array::ElementOwned + bytemuck::Pod + Send + Sync + 'static {
+pub trait Elem:
+    zarrs::array::Element + zarrs::array::ElementOwned + bytemuck::Pod + Send + Sync + 'static
+{
     /// The Zarr data type name (`float32`, …).
     const NAME: &'static str;
     /// The Zarr data type.
@@ -205,8 +210,14 @@ fn check_name(name: &str) -> Result<(), ArtifactError> {
         && name != "files"
         && name != "sdt"
         && !name.starts_with('.')
-        && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
-    if ok { Ok(()) } else { Err(ArtifactError::BadName(name.to_string())) }
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+    if ok {
+        Ok(())
+    } else {
+        Err(ArtifactError::BadName(name.to_string()))
+    }
 }
 
 /// Chunk shape: whole trailing axes, leading axes cut until a chunk is about
@@ -222,7 +233,13 @@ pub fn chunk_shape(shape: &[u64], elem_bytes: usize) -> Vec<u64> {
     chunk
 }
 
-fn array_digest<T: Elem>(name: &str, shape: &[u64], dims: &[String], attrs: &serde_json::Map<String, Json>, data: &[T]) -> Digest {
+fn array_digest<T: Elem>(
+    name: &str,
+    shape: &[u64],
+    dims: &[String],
+    attrs: &serde_json::Map<String, Json>,
+    data: &[T],
+) -> Digest {
     let mut h = blake3::Hasher::new();
     h.update(b"sdt-array\0");
     h.update(&(name.len() as u64).to_le_bytes());
@@ -271,7 +288,11 @@ fn file_digest(name: &str, bytes: &[u8]) -> Digest {
 }
 
 /// The artifact digest from its parts (see the module docs).
-pub fn artifact_digest(attrs: &serde_json::Map<String, Json>, arrays: &BTreeMap<String, ArrayRecord>, files: &BTreeMap<String, Digest>) -> Digest {
+pub fn artifact_digest(
+    attrs: &serde_json::Map<String, Json>,
+    arrays: &BTreeMap<String, ArrayRecord>,
+    files: &BTreeMap<String, Digest>,
+) -> Digest {
     let mut h = blake3::Hasher::new();
     h.update(b"sdt-artifact\0");
     h.update(&ARTIFACT_FORMAT.to_le_bytes());
@@ -297,8 +318,18 @@ impl ArtifactWriter {
     /// Starts an artifact in `dir` (created if missing; it should be empty).
     pub fn create(dir: &Path) -> Result<Self, ArtifactError> {
         std::fs::create_dir_all(dir).map_err(ioerr(format!("creating {}", dir.display())))?;
-        let store = Arc::new(FilesystemStore::new(dir).map_err(|e| zerr(format!("opening store {}", dir.display()))(&e))?);
-        Ok(Self { dir: dir.to_path_buf(), store, arrays: BTreeMap::new(), files: BTreeMap::new(), attrs: serde_json::Map::new(), zstd_level: 3 })
+        let store = Arc::new(
+            FilesystemStore::new(dir)
+                .map_err(|e| zerr(format!("opening store {}", dir.display()))(&e))?,
+        );
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            store,
+            arrays: BTreeMap::new(),
+            files: BTreeMap::new(),
+            attrs: serde_json::Map::new(),
+            zstd_level: 3,
+        })
     }
 
     /// The directory being written.
@@ -307,7 +338,12 @@ impl ArtifactWriter {
     }
 
     /// Writes an array with dimension names (one per axis).
-    pub fn array<T: Elem>(&mut self, name: &str, dims: &[&str], data: ArrayViewD<'_, T>) -> Result<&mut Self, ArtifactError> {
+    pub fn array<T: Elem>(
+        &mut self,
+        name: &str,
+        dims: &[&str],
+        data: ArrayViewD<'_, T>,
+    ) -> Result<&mut Self, ArtifactError> {
         self.array_with_attrs(name, dims, data, serde_json::Map::new())
     }
 
@@ -320,12 +356,20 @@ impl ArtifactWriter {
         attrs: serde_json::Map<String, Json>,
     ) -> Result<&mut Self, ArtifactError> {
         check_name(name)?;
-        let bad = |message: String| ArtifactError::BadArray { path: self.dir.display().to_string(), name: name.to_string(), message };
+        let bad = |message: String| ArtifactError::BadArray {
+            path: self.dir.display().to_string(),
+            name: name.to_string(),
+            message,
+        };
         if self.arrays.contains_key(name) {
             return Err(bad("written twice".into()));
         }
         if dims.len() != data.ndim() {
-            return Err(bad(format!("{} dimension names for {} axes", dims.len(), data.ndim())));
+            return Err(bad(format!(
+                "{} dimension names for {} axes",
+                dims.len(),
+                data.ndim()
+            )));
         }
         let shape: Vec<u64> = data.shape().iter().map(|&s| s as u64).collect();
         let std = data.as_standard_layout();
@@ -336,25 +380,43 @@ impl ArtifactWriter {
         let chunks = chunk_shape(&shape, std::mem::size_of::<T>());
         let mut builder = ArrayBuilder::new(shape.clone(), chunks, T::data_type(), T::fill());
         builder
-            .bytes_to_bytes_codecs(vec![Arc::new(zarrs::array::codec::ZstdCodec::new(self.zstd_level, false))])
+            .bytes_to_bytes_codecs(vec![Arc::new(zarrs::array::codec::ZstdCodec::new(
+                self.zstd_level,
+                false,
+            ))])
             .dimension_names(Some(dims.to_vec()))
             .attributes(attrs);
         let path = format!("/{name}");
-        let array = builder.build(self.store.clone(), &path).map_err(|e| zerr(format!("creating array {name}"))(&e))?;
+        let array = builder
+            .build(self.store.clone(), &path)
+            .map_err(|e| zerr(format!("creating array {name}"))(&e))?;
         let opts = zarrs::array::ArrayMetadataOptions::default().with_include_zarrs_metadata(false);
-        array.store_metadata_opt(&opts).map_err(|e| zerr(format!("writing metadata of {name}"))(&e))?;
+        array
+            .store_metadata_opt(&opts)
+            .map_err(|e| zerr(format!("writing metadata of {name}"))(&e))?;
         if !slice.is_empty() {
             array
                 .store_array_subset(&array.subset_all(), slice)
                 .map_err(|e| zerr(format!("writing array {name}"))(&e))?;
         }
-        self.arrays.insert(name.to_string(), ArrayRecord { dtype: T::NAME.into(), shape, dims: dim_names, digest });
+        self.arrays.insert(
+            name.to_string(),
+            ArrayRecord {
+                dtype: T::NAME.into(),
+                shape,
+                dims: dim_names,
+                digest,
+            },
+        );
         Ok(self)
     }
 
     /// Sets a content attribute (part of the digest).
     pub fn attr(&mut self, key: &str, value: impl Serialize) -> Result<&mut Self, ArtifactError> {
-        let v = serde_json::to_value(value).map_err(|e| ArtifactError::BadMetadata { path: self.dir.display().to_string(), message: e.to_string() })?;
+        let v = serde_json::to_value(value).map_err(|e| ArtifactError::BadMetadata {
+            path: self.dir.display().to_string(),
+            message: e.to_string(),
+        })?;
         if key == "sdt" {
             return Err(ArtifactError::BadName(key.into()));
         }
@@ -364,13 +426,19 @@ impl ArtifactWriter {
 
     /// Attaches a file (a figure, a report) under `files/NAME`.
     pub fn file(&mut self, name: &str, bytes: &[u8]) -> Result<&mut Self, ArtifactError> {
-        if name.is_empty() || name.starts_with('.') || !name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.')) {
+        if name.is_empty()
+            || name.starts_with('.')
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+        {
             return Err(ArtifactError::BadName(name.to_string()));
         }
         let dir = self.dir.join("files");
         std::fs::create_dir_all(&dir).map_err(ioerr("creating files/"))?;
         std::fs::write(dir.join(name), bytes).map_err(ioerr(format!("writing files/{name}")))?;
-        self.files.insert(name.to_string(), file_digest(name, bytes));
+        self.files
+            .insert(name.to_string(), file_digest(name, bytes));
         Ok(self)
     }
 
@@ -386,16 +454,31 @@ impl ArtifactWriter {
 
     /// Writes the root group metadata with provenance, completing the store. `fill` receives the
     /// arrays, files and digest and returns the full provenance record.
-    pub fn finish(self, fill: impl FnOnce(&BTreeMap<String, ArrayRecord>, &BTreeMap<String, Digest>, Digest) -> Provenance) -> Result<Provenance, ArtifactError> {
+    pub fn finish(
+        self,
+        fill: impl FnOnce(
+            &BTreeMap<String, ArrayRecord>,
+            &BTreeMap<String, Digest>,
+            Digest,
+        ) -> Provenance,
+    ) -> Result<Provenance, ArtifactError> {
         let digest = self.digest();
         let prov = fill(&self.arrays, &self.files, digest);
         let mut attrs = self.attrs.clone();
-        attrs.insert("sdt".into(), serde_json::to_value(&prov).map_err(|e| ArtifactError::BadMetadata { path: self.dir.display().to_string(), message: e.to_string() })?);
+        attrs.insert(
+            "sdt".into(),
+            serde_json::to_value(&prov).map_err(|e| ArtifactError::BadMetadata {
+                path: self.dir.display().to_string(),
+                message: e.to_string(),
+            })?,
+        );
         let group = GroupBuilder::new()
             .attributes(attrs)
             .build(self.store.clone(), "/")
             .map_err(|e| zerr("creating root group")(&e))?;
-        group.store_metadata().map_err(|e| zerr("writing root group metadata")(&e))?;
+        group
+            .store_metadata()
+            .map_err(|e| zerr("writing root group metadata")(&e))?;
         Ok(prov)
     }
 }
@@ -411,7 +494,10 @@ pub struct ArtifactReader {
 
 impl std::fmt::Debug for ArtifactReader {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ArtifactReader").field("dir", &self.dir).field("node", &self.provenance.node).finish()
+        f.debug_struct("ArtifactReader")
+            .field("dir", &self.dir)
+            .field("node", &self.provenance.node)
+            .finish()
     }
 }
 
@@ -419,12 +505,29 @@ impl ArtifactReader {
     /// Opens the artifact in `dir`.
     pub fn open(dir: &Path) -> Result<Self, ArtifactError> {
         let path = dir.display().to_string();
-        let store = Arc::new(FilesystemStore::new(dir).map_err(|e| zerr(format!("opening store {path}"))(&e))?);
-        let group = Group::open(store.clone(), "/").map_err(|e| zerr(format!("opening {path}"))(&e))?;
+        let store = Arc::new(
+            FilesystemStore::new(dir).map_err(|e| zerr(format!("opening store {path}"))(&e))?,
+        );
+        let group =
+            Group::open(store.clone(), "/").map_err(|e| zerr(format!("opening {path}"))(&e))?;
         let mut attrs = group.attributes().clone();
-        let sdt = attrs.remove("sdt").ok_or_else(|| ArtifactError::BadMetadata { path: path.clone(), message: "no `sdt` attribute".into() })?;
-        let provenance: Provenance = serde_json::from_value(sdt).map_err(|e| ArtifactError::BadMetadata { path: path.clone(), message: e.to_string() })?;
-        Ok(Self { dir: dir.to_path_buf(), store, attrs, provenance })
+        let sdt = attrs
+            .remove("sdt")
+            .ok_or_else(|| ArtifactError::BadMetadata {
+                path: path.clone(),
+                message: "no `sdt` attribute".into(),
+            })?;
+        let provenance: Provenance =
+            serde_json::from_value(sdt).map_err(|e| ArtifactError::BadMetadata {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            store,
+            attrs,
+            provenance,
+        })
     }
 
     /// The directory.
@@ -445,8 +548,17 @@ impl ArtifactReader {
     }
     /// One content attribute, deserialised.
     pub fn attr<T: serde::de::DeserializeOwned>(&self, key: &str) -> Result<T, ArtifactError> {
-        let v = self.attrs.get(key).ok_or_else(|| ArtifactError::BadMetadata { path: self.dir.display().to_string(), message: format!("no attribute `{key}`") })?;
-        serde_json::from_value(v.clone()).map_err(|e| ArtifactError::BadMetadata { path: self.dir.display().to_string(), message: format!("attribute `{key}`: {e}") })
+        let v = self
+            .attrs
+            .get(key)
+            .ok_or_else(|| ArtifactError::BadMetadata {
+                path: self.dir.display().to_string(),
+                message: format!("no attribute `{key}`"),
+            })?;
+        serde_json::from_value(v.clone()).map_err(|e| ArtifactError::BadMetadata {
+            path: self.dir.display().to_string(),
+            message: format!("attribute `{key}`: {e}"),
+        })
     }
     /// Whether it has an array called `name`.
     pub fn has_array(&self, name: &str) -> bool {
@@ -454,19 +566,33 @@ impl ArtifactReader {
     }
     /// The record of an array.
     pub fn array_record(&self, name: &str) -> Result<&ArrayRecord, ArtifactError> {
-        self.provenance.arrays.get(name).ok_or_else(|| ArtifactError::MissingArray {
-            path: self.dir.display().to_string(),
-            name: name.to_string(),
-            have: self.provenance.arrays.keys().cloned().collect::<Vec<_>>().join(", "),
-        })
+        self.provenance
+            .arrays
+            .get(name)
+            .ok_or_else(|| ArtifactError::MissingArray {
+                path: self.dir.display().to_string(),
+                name: name.to_string(),
+                have: self
+                    .provenance
+                    .arrays
+                    .keys()
+                    .cloned()
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
     }
 
     fn open_array<T: Elem>(&self, name: &str) -> Result<Array<FilesystemStore>, ArtifactError> {
         let rec = self.array_record(name)?;
         if rec.dtype != T::NAME {
-            return Err(ArtifactError::BadArray { path: self.dir.display().to_string(), name: name.into(), message: format!("is {}, not {}", rec.dtype, T::NAME) });
+            return Err(ArtifactError::BadArray {
+                path: self.dir.display().to_string(),
+                name: name.into(),
+                message: format!("is {}, not {}", rec.dtype, T::NAME),
+            });
         }
-        Array::open(self.store.clone(), &format!("/{name}")).map_err(|e| zerr(format!("opening array {name}"))(&e))
+        Array::open(self.store.clone(), &format!("/{name}"))
+            .map_err(|e| zerr(format!("opening array {name}"))(&e))
     }
 
     /// Reads a whole array.
@@ -476,33 +602,69 @@ impl ArtifactReader {
         if shape.iter().product::<usize>() == 0 {
             return Ok(ArrayD::from_shape_vec(IxDyn(&shape), Vec::new()).expect("empty"));
         }
-        let v: Vec<T> = array.retrieve_array_subset(&array.subset_all()).map_err(|e| zerr(format!("reading array {name}"))(&e))?;
-        ArrayD::from_shape_vec(IxDyn(&shape), v).map_err(|e| ArtifactError::BadArray { path: self.dir.display().to_string(), name: name.into(), message: e.to_string() })
+        let v: Vec<T> = array
+            .retrieve_array_subset(&array.subset_all())
+            .map_err(|e| zerr(format!("reading array {name}"))(&e))?;
+        ArrayD::from_shape_vec(IxDyn(&shape), v).map_err(|e| ArtifactError::BadArray {
+            path: self.dir.display().to_string(),
+            name: name.into(),
+            message: e.to_string(),
+        })
     }
 
     /// Reads the part of an array given by one index range per axis.
-    pub fn read_subset<T: Elem>(&self, name: &str, ranges: &[std::ops::Range<u64>]) -> Result<ArrayD<T>, ArtifactError> {
+    pub fn read_subset<T: Elem>(
+        &self,
+        name: &str,
+        ranges: &[std::ops::Range<u64>],
+    ) -> Result<ArrayD<T>, ArtifactError> {
         let array = self.open_array::<T>(name)?;
-        if ranges.len() != array.shape().len() || ranges.iter().zip(array.shape()).any(|(r, &s)| r.end > s || r.start > r.end) {
-            return Err(ArtifactError::BadArray { path: self.dir.display().to_string(), name: name.into(), message: format!("subset {ranges:?} is outside shape {:?}", array.shape()) });
+        if ranges.len() != array.shape().len()
+            || ranges
+                .iter()
+                .zip(array.shape())
+                .any(|(r, &s)| r.end > s || r.start > r.end)
+        {
+            return Err(ArtifactError::BadArray {
+                path: self.dir.display().to_string(),
+                name: name.into(),
+                message: format!("subset {ranges:?} is outside shape {:?}", array.shape()),
+            });
         }
         let shape: Vec<usize> = ranges.iter().map(|r| (r.end - r.start) as usize).collect();
         let subset = zarrs::array::ArraySubset::new_with_ranges(ranges);
-        let v: Vec<T> = array.retrieve_array_subset(&subset).map_err(|e| zerr(format!("reading array {name}"))(&e))?;
-        ArrayD::from_shape_vec(IxDyn(&shape), v).map_err(|e| ArtifactError::BadArray { path: self.dir.display().to_string(), name: name.into(), message: e.to_string() })
+        let v: Vec<T> = array
+            .retrieve_array_subset(&subset)
+            .map_err(|e| zerr(format!("reading array {name}"))(&e))?;
+        ArrayD::from_shape_vec(IxDyn(&shape), v).map_err(|e| ArtifactError::BadArray {
+            path: self.dir.display().to_string(),
+            name: name.into(),
+            message: e.to_string(),
+        })
     }
 
     /// An attached file's bytes.
     pub fn file(&self, name: &str) -> Result<Vec<u8>, ArtifactError> {
-        std::fs::read(self.dir.join("files").join(name)).map_err(ioerr(format!("reading files/{name} of {}", self.dir.display())))
+        std::fs::read(self.dir.join("files").join(name)).map_err(ioerr(format!(
+            "reading files/{name} of {}",
+            self.dir.display()
+        )))
     }
 
     /// Array-level attributes.
     pub fn array_attrs(&self, name: &str) -> Result<serde_json::Map<String, Json>, ArtifactError> {
         self.array_record(name)?;
-        let meta = std::fs::read(self.dir.join(name).join("zarr.json")).map_err(ioerr(format!("reading {name}/zarr.json")))?;
-        let v: Json = serde_json::from_slice(&meta).map_err(|e| ArtifactError::BadMetadata { path: self.dir.display().to_string(), message: e.to_string() })?;
-        let mut attrs = v.get("attributes").and_then(Json::as_object).cloned().unwrap_or_default();
+        let meta = std::fs::read(self.dir.join(name).join("zarr.json"))
+            .map_err(ioerr(format!("reading {name}/zarr.json")))?;
+        let v: Json = serde_json::from_slice(&meta).map_err(|e| ArtifactError::BadMetadata {
+            path: self.dir.display().to_string(),
+            message: e.to_string(),
+        })?;
+        let mut attrs = v
+            .get("attributes")
+            .and_then(Json::as_object)
+            .cloned()
+            .unwrap_or_default();
         // Written by zarrs itself in some configurations; not part of the content.
         attrs.remove("_zarrs");
         Ok(attrs)
@@ -521,11 +683,51 @@ impl ArtifactReader {
                 }
             };
             let d = match rec.dtype.as_str() {
-                "float32" => self.read::<f32>(name).map(|a| array_digest(name, &rec.shape, &rec.dims, &attrs, a.as_slice().expect("std"))),
-                "float64" => self.read::<f64>(name).map(|a| array_digest(name, &rec.shape, &rec.dims, &attrs, a.as_slice().expect("std"))),
-                "int64" => self.read::<i64>(name).map(|a| array_digest(name, &rec.shape, &rec.dims, &attrs, a.as_slice().expect("std"))),
-                "uint32" => self.read::<u32>(name).map(|a| array_digest(name, &rec.shape, &rec.dims, &attrs, a.as_slice().expect("std"))),
-                "uint8" => self.read::<u8>(name).map(|a| array_digest(name, &rec.shape, &rec.dims, &attrs, a.as_slice().expect("std"))),
+                "float32" => self.read::<f32>(name).map(|a| {
+                    array_digest(
+                        name,
+                        &rec.shape,
+                        &rec.dims,
+                        &attrs,
+                        a.as_slice().expect("std"),
+                    )
+                }),
+                "float64" => self.read::<f64>(name).map(|a| {
+                    array_digest(
+                        name,
+                        &rec.shape,
+                        &rec.dims,
+                        &attrs,
+                        a.as_slice().expect("std"),
+                    )
+                }),
+                "int64" => self.read::<i64>(name).map(|a| {
+                    array_digest(
+                        name,
+                        &rec.shape,
+                        &rec.dims,
+                        &attrs,
+                        a.as_slice().expect("std"),
+                    )
+                }),
+                "uint32" => self.read::<u32>(name).map(|a| {
+                    array_digest(
+                        name,
+                        &rec.shape,
+                        &rec.dims,
+                        &attrs,
+                        a.as_slice().expect("std"),
+                    )
+                }),
+                "uint8" => self.read::<u8>(name).map(|a| {
+                    array_digest(
+                        name,
+                        &rec.shape,
+                        &rec.dims,
+                        &attrs,
+                        a.as_slice().expect("std"),
+                    )
+                }),
                 other => {
                     problems.push(format!("array `{name}` has unknown type {other}"));
                     continue;
@@ -533,7 +735,11 @@ impl ArtifactReader {
             };
             match d {
                 Ok(d) if d == rec.digest => {}
-                Ok(d) => problems.push(format!("array `{name}` digest {} does not match recorded {}", d.short(), rec.digest.short())),
+                Ok(d) => problems.push(format!(
+                    "array `{name}` digest {} does not match recorded {}",
+                    d.short(),
+                    rec.digest.short()
+                )),
                 Err(e) => problems.push(e.to_string()),
             }
             arrays.insert(name.clone(), rec.clone());
@@ -547,7 +753,11 @@ impl ArtifactReader {
         }
         let d = artifact_digest(&self.attrs, &self.provenance.arrays, &self.provenance.files);
         if d != self.provenance.digest {
-            problems.push(format!("content digest {} does not match recorded {}", d.short(), self.provenance.digest.short()));
+            problems.push(format!(
+                "content digest {} does not match recorded {}",
+                d.short(),
+                self.provenance.digest.short()
+            ));
         }
         problems
     }
@@ -557,7 +767,11 @@ impl ArtifactReader {
 mod tests {
     use super::*;
 
-    fn prov(arrays: &BTreeMap<String, ArrayRecord>, files: &BTreeMap<String, Digest>, digest: Digest) -> Provenance {
+    fn prov(
+        arrays: &BTreeMap<String, ArrayRecord>,
+        files: &BTreeMap<String, Digest>,
+        digest: Digest,
+    ) -> Provenance {
         Provenance {
             format: ARTIFACT_FORMAT,
             node: "n".into(),
@@ -583,9 +797,17 @@ mod tests {
 
     fn write(dir: &Path, scale: f32) -> Provenance {
         let mut w = ArtifactWriter::create(dir).unwrap();
-        let a = ndarray::Array3::<f32>::from_shape_fn((3, 4, 5), |(t, z, r)| scale * (t * 100 + z * 10 + r) as f32);
-        w.array("density", &["t", "z", "r"], a.view().into_dyn()).unwrap();
-        w.array("times", &["t"], ndarray::arr1(&[0.0f64, 0.5, 1.0]).view().into_dyn()).unwrap();
+        let a = ndarray::Array3::<f32>::from_shape_fn((3, 4, 5), |(t, z, r)| {
+            scale * (t * 100 + z * 10 + r) as f32
+        });
+        w.array("density", &["t", "z", "r"], a.view().into_dyn())
+            .unwrap();
+        w.array(
+            "times",
+            &["t"],
+            ndarray::arr1(&[0.0f64, 0.5, 1.0]).view().into_dyn(),
+        )
+        .unwrap();
         w.attr("note", "hello").unwrap();
         w.file("fig.png", b"not really a png").unwrap();
         w.finish(prov).unwrap()
@@ -623,17 +845,27 @@ mod tests {
         let problems = r.verify();
         assert_eq!(problems.len(), 1, "{problems:?}");
         // Corrupt a chunk of an array too.
-        let chunk = walk(&dir.join("density")).into_iter().find(|p| p.components().any(|c| c.as_os_str() == "c")).unwrap();
+        let chunk = walk(&dir.join("density"))
+            .into_iter()
+            .find(|p| p.components().any(|c| c.as_os_str() == "c"))
+            .unwrap();
         std::fs::write(&chunk, b"garbage").unwrap();
         let problems = ArtifactReader::open(&dir).unwrap().verify();
-        assert!(problems.iter().any(|p| p.contains("density")), "{problems:?}");
+        assert!(
+            problems.iter().any(|p| p.contains("density")),
+            "{problems:?}"
+        );
     }
 
     fn walk(dir: &Path) -> Vec<PathBuf> {
         let mut out = Vec::new();
         for e in std::fs::read_dir(dir).unwrap() {
             let p = e.unwrap().path();
-            if p.is_dir() { out.extend(walk(&p)) } else { out.push(p) }
+            if p.is_dir() {
+                out.extend(walk(&p))
+            } else {
+                out.push(p)
+            }
         }
         out
     }

@@ -23,9 +23,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 use serde::{Deserialize, Serialize};
 
+use crate::Error;
 use crate::artifact::{ArtifactReader, InputRecord};
 use crate::key::{Digest, Key};
-use crate::Error;
 
 /// A cache directory.
 #[derive(Debug, Clone)]
@@ -104,9 +104,14 @@ impl Cache {
     /// Opens (creating if needed) the cache at `root`.
     pub fn open(root: &Path) -> Result<Self, Error> {
         for sub in ["artifacts", "tmp", "scratch", "locks", "index", "runs"] {
-            std::fs::create_dir_all(root.join(sub)).map_err(io(format!("creating cache directory {}", root.join(sub).display())))?;
+            std::fs::create_dir_all(root.join(sub)).map_err(io(format!(
+                "creating cache directory {}",
+                root.join(sub).display()
+            )))?;
         }
-        Ok(Self { root: root.to_path_buf() })
+        Ok(Self {
+            root: root.to_path_buf(),
+        })
     }
 
     /// The cache's root directory.
@@ -149,35 +154,54 @@ impl Cache {
         struct Sdt {
             digest: Digest,
         }
-        serde_json::from_slice::<Meta>(&bytes).ok().map(|m| m.attributes.sdt.digest)
+        serde_json::from_slice::<Meta>(&bytes)
+            .ok()
+            .map(|m| m.attributes.sdt.digest)
     }
 
     fn lock_path(&self, key: &Key) -> PathBuf {
         let hex = key.to_hex();
-        self.root.join("locks").join(&hex[..2]).join(format!("{hex}.lock"))
+        self.root
+            .join("locks")
+            .join(&hex[..2])
+            .join(format!("{hex}.lock"))
     }
 
     /// Takes the lock for `key`, waiting (and calling `on_wait` once) while another process holds it.
     pub fn lock(&self, key: &Key, on_wait: impl FnOnce()) -> Result<KeyLock, Error> {
         let path = self.lock_path(key);
         if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).map_err(io(format!("creating {}", parent.display())))?;
+            std::fs::create_dir_all(parent)
+                .map_err(io(format!("creating {}", parent.display())))?;
         }
-        let file = File::options().create(true).truncate(false).write(true).open(&path).map_err(io(format!("opening lock {}", path.display())))?;
+        let file = File::options()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(io(format!("opening lock {}", path.display())))?;
         match file.try_lock() {
             Ok(()) => {}
             Err(std::fs::TryLockError::WouldBlock) => {
                 on_wait();
-                file.lock().map_err(io(format!("locking {}", path.display())))?;
+                file.lock()
+                    .map_err(io(format!("locking {}", path.display())))?;
             }
-            Err(std::fs::TryLockError::Error(e)) => return Err(io(format!("locking {}", path.display()))(e)),
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(io(format!("locking {}", path.display()))(e));
+            }
         }
         Ok(KeyLock { file })
     }
 
     fn gc_file(&self) -> Result<File, Error> {
         let path = self.root.join("gc.lock");
-        File::options().create(true).truncate(false).write(true).open(&path).map_err(io(format!("opening {}", path.display())))
+        File::options()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(io(format!("opening {}", path.display())))
     }
 
     /// Held by every run: garbage collection waits until no run is in progress.
@@ -207,7 +231,10 @@ impl Cache {
         let hex = key.to_hex();
         self.remove_stale_tmp(&hex)?;
         let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = self.root.join("tmp").join(format!("{hex}.{}.{n}", std::process::id()));
+        let dir = self
+            .root
+            .join("tmp")
+            .join(format!("{hex}.{}.{n}", std::process::id()));
         std::fs::create_dir_all(&dir).map_err(io(format!("creating {}", dir.display())))?;
         Ok(dir)
     }
@@ -229,14 +256,19 @@ impl Cache {
     pub fn publish(&self, tmp: &Path, key: &Key) -> Result<PathBuf, Error> {
         let dest = self.artifact_dir(key);
         if let Some(parent) = dest.parent() {
-            std::fs::create_dir_all(parent).map_err(io(format!("creating {}", parent.display())))?;
+            std::fs::create_dir_all(parent)
+                .map_err(io(format!("creating {}", parent.display())))?;
         }
         if self.contains(key) {
             // Someone published it first (possible only without the lock); keep theirs.
             let _ = std::fs::remove_dir_all(tmp);
             return Ok(dest);
         }
-        std::fs::rename(tmp, &dest).map_err(io(format!("publishing {} as {}", tmp.display(), dest.display())))?;
+        std::fs::rename(tmp, &dest).map_err(io(format!(
+            "publishing {} as {}",
+            tmp.display(),
+            dest.display()
+        )))?;
         Ok(dest)
     }
 
@@ -246,7 +278,10 @@ impl Cache {
     }
 
     fn index_path(&self, pipeline: &str, node: &str) -> PathBuf {
-        self.root.join("index").join(escape_file_name(pipeline)).join(format!("{}.json", escape_file_name(node)))
+        self.root
+            .join("index")
+            .join(escape_file_name(pipeline))
+            .join(format!("{}.json", escape_file_name(node)))
     }
 
     /// The last artifact recorded for `node` of `pipeline`.
@@ -261,7 +296,10 @@ impl Cache {
         if self.read_index(pipeline, &rec.node).as_ref() == Some(rec) {
             return Ok(());
         }
-        write_atomic(&path, &serde_json::to_vec_pretty(rec).expect("index records serialise"))
+        write_atomic(
+            &path,
+            &serde_json::to_vec_pretty(rec).expect("index records serialise"),
+        )
     }
 
     /// Every published artifact's key and directory.
@@ -273,9 +311,15 @@ impl Cache {
             if !shard.is_dir() {
                 continue;
             }
-            for e in std::fs::read_dir(&shard).map_err(io(format!("listing {}", shard.display())))? {
+            for e in
+                std::fs::read_dir(&shard).map_err(io(format!("listing {}", shard.display())))?
+            {
                 let p = e.map_err(io("listing artifacts"))?.path();
-                if let Some(k) = p.file_name().and_then(|n| n.to_str()).and_then(|n| n.parse::<Key>().ok()) {
+                if let Some(k) = p
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .and_then(|n| n.parse::<Key>().ok())
+                {
                     out.push((k, p));
                 }
             }
@@ -293,7 +337,10 @@ impl Cache {
     /// that it never reads as present but incomplete.
     pub fn remove_artifact(&self, key: &Key) -> Result<(), Error> {
         let dir = self.artifact_dir(key);
-        let trash = self.root.join("tmp").join(format!("gc-{}.{}", key.to_hex(), std::process::id()));
+        let trash =
+            self.root
+                .join("tmp")
+                .join(format!("gc-{}.{}", key.to_hex(), std::process::id()));
         std::fs::rename(&dir, &trash).map_err(io(format!("removing {}", dir.display())))?;
         std::fs::remove_dir_all(&trash).map_err(io(format!("removing {}", trash.display())))?;
         let _ = std::fs::remove_dir_all(self.scratch_dir(key));
@@ -322,7 +369,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), Error> {
     let n = TMP_COUNTER.fetch_add(1, Ordering::Relaxed);
     let tmp = path.with_extension(format!("tmp.{}.{n}", std::process::id()));
     std::fs::write(&tmp, bytes).map_err(io(format!("writing {}", tmp.display())))?;
-    std::fs::rename(&tmp, path).map_err(io(format!("renaming {} to {}", tmp.display(), path.display())))
+    std::fs::rename(&tmp, path).map_err(io(format!(
+        "renaming {} to {}",
+        tmp.display(),
+        path.display()
+    )))
 }
 
 #[cfg(test)]
@@ -331,7 +382,10 @@ mod tests {
 
     #[test]
     fn escapes_node_ids() {
-        assert_eq!(escape_file_name("sim[params=3,x=1]"), "sim%5Bparams%3D3%2Cx%3D1%5D");
+        assert_eq!(
+            escape_file_name("sim[params=3,x=1]"),
+            "sim%5Bparams%3D3%2Cx%3D1%5D"
+        );
     }
 
     #[test]
@@ -339,7 +393,9 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let cache = Cache::open(tmp.path()).unwrap();
         let key = Key::from_bytes([3; 32]);
-        let held = cache.lock(&key, || panic!("first lock must not wait")).unwrap();
+        let held = cache
+            .lock(&key, || panic!("first lock must not wait"))
+            .unwrap();
         let (tx, rx) = std::sync::mpsc::channel();
         let c2 = cache.clone();
         let t = std::thread::spawn(move || {
@@ -348,7 +404,10 @@ mod tests {
             tx.send(waited).unwrap();
         });
         std::thread::sleep(std::time::Duration::from_millis(100));
-        assert!(rx.try_recv().is_err(), "second lock must wait while the first is held");
+        assert!(
+            rx.try_recv().is_err(),
+            "second lock must wait while the first is held"
+        );
         drop(held);
         assert!(rx.recv().unwrap(), "second locker reports waiting");
         t.join().unwrap();

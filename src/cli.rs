@@ -232,7 +232,10 @@ pub enum CacheCommand {
 pub fn main() -> i32 {
     let cli = Cli::parse();
     init_logging(cli.verbose, cli.quiet);
-    let json = matches!(&cli.command, Command::Run(RunArgs { json: true, .. }) | Command::Plan(PlanArgs { json: true, .. }));
+    let json = matches!(
+        &cli.command,
+        Command::Run(RunArgs { json: true, .. }) | Command::Plan(PlanArgs { json: true, .. })
+    );
     if json || cli.quiet {
         progress::hide();
     }
@@ -248,7 +251,9 @@ pub fn main() -> i32 {
 fn report_error(e: &Error, json: bool) {
     if json {
         let v = match e {
-            Error::Spec(s) => json!({ "error": s.message(), "file": s.file(), "line": s.location().map(|l| l.0), "column": s.location().map(|l| l.1), "help": s.help_text() }),
+            Error::Spec(s) => {
+                json!({ "error": s.message(), "file": s.file(), "line": s.location().map(|l| l.0), "column": s.location().map(|l| l.1), "help": s.help_text() })
+            }
             other => json!({ "error": other.to_string() }),
         };
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
@@ -269,7 +274,11 @@ fn init_logging(verbose: u8, quiet: bool) {
         _ => "trace",
     };
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(default));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(progress::SuspendingStderr).with_target(false).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(progress::SuspendingStderr)
+        .with_target(false)
+        .try_init();
 }
 
 /// Loads the pipeline at `path`, or the embedded quick pipeline.
@@ -290,7 +299,11 @@ fn targets(plan: &Plan, names: &[String]) -> Result<Vec<usize>, Error> {
     for t in names {
         let nodes = plan.target_nodes(t).ok_or_else(|| {
             let stages: Vec<&str> = plan.stages.iter().map(|s| s.name.as_str()).collect();
-            Error::User(format!("target `{t}` is neither a stage nor a node id of pipeline `{}`; {}", plan.spec.name, crate::spec::error::allowed_help(t, &stages)))
+            Error::User(format!(
+                "target `{t}` is neither a stage nor a node id of pipeline `{}`; {}",
+                plan.spec.name,
+                crate::spec::error::allowed_help(t, &stages)
+            ))
         })?;
         out.extend(nodes);
     }
@@ -302,21 +315,54 @@ fn dispatch(cli: Cli) -> Result<i32, Error> {
     match cli.command {
         Command::Run(args) => cmd_run(args, &registry, cli.quiet),
         Command::Plan(args) => cmd_plan(args, &registry),
-        Command::Graph { pipeline, format, nodes } => {
+        Command::Graph {
+            pipeline,
+            format,
+            nodes,
+        } => {
             let plan = plan_of(pipeline.as_deref(), &registry)?;
             print!("{}", graph(&plan, format, nodes));
             Ok(0)
         }
-        Command::Show { node_or_key, pipeline, json, cache } => cmd_show(&node_or_key, pipeline.as_deref(), json, &cache.cache, &registry),
+        Command::Show {
+            node_or_key,
+            pipeline,
+            json,
+            cache,
+        } => cmd_show(
+            &node_or_key,
+            pipeline.as_deref(),
+            json,
+            &cache.cache,
+            &registry,
+        ),
         Command::Cache { command } => match command {
             CacheCommand::Ls { json, cache } => cmd_cache_ls(json, &cache.cache),
-            CacheCommand::Gc { pipelines, keep_days, dry_run, json, cache } => cmd_gc(&pipelines, keep_days, dry_run, json, &cache.cache, &registry),
+            CacheCommand::Gc {
+                pipelines,
+                keep_days,
+                dry_run,
+                json,
+                cache,
+            } => cmd_gc(
+                &pipelines,
+                keep_days,
+                dry_run,
+                json,
+                &cache.cache,
+                &registry,
+            ),
             CacheCommand::Verify { json, cache } => cmd_verify(json, &cache.cache),
         },
         Command::Runs { json, cache } => cmd_runs(json, &cache.cache),
         Command::Diff { a, b, json, cache } => cmd_diff(&a, &b, json, &cache.cache),
         Command::Kinds { kind } => cmd_kinds(kind.as_deref(), &registry),
-        Command::ExecNode { pipeline, nodes, array_index, cache } => cmd_exec_node(&pipeline, &nodes, array_index, &cache.cache, &registry),
+        Command::ExecNode {
+            pipeline,
+            nodes,
+            array_index,
+            cache,
+        } => cmd_exec_node(&pipeline, &nodes, array_index, &cache.cache, &registry),
     }
 }
 
@@ -328,17 +374,31 @@ fn cmd_run(args: RunArgs, registry: &Registry, quiet: bool) -> Result<i32, Error
     let tgt = targets(&plan, &args.target)?;
     let cache = Cache::open(&args.cache.cache)?;
     let _gc = cache.hold_against_gc()?;
-    let jobs = args.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let cancel = Arc::new(AtomicBool::new(false));
     install_ctrlc(cancel.clone());
-    let engine = Arc::new(Engine { plan: plan.clone(), cache: cache.clone(), cancel: cancel.clone() });
+    let engine = Arc::new(Engine {
+        plan: plan.clone(),
+        cache: cache.clone(),
+        cancel: cancel.clone(),
+    });
 
-    let scope = if tgt.is_empty() { plan.nodes.len() } else { plan.closure(&tgt).iter().filter(|&&b| b).count() };
+    let scope = if tgt.is_empty() {
+        plan.nodes.len()
+    } else {
+        plan.closure(&tgt).iter().filter(|&&b| b).count()
+    };
     let bars = progress::RunBars::new(scope, quiet || args.json);
     let run_id = new_run_id();
     let mut exec: Box<dyn Executor> = match args.executor {
-        ExecutorKind::Local => Box::new(executor::LocalExecutor::new(jobs, bars.clone()).map_err(Error::Failed)?),
-        ExecutorKind::Slurm => Box::new(executor::SlurmExecutor::new(&cache, &run_id, bars.clone()).map_err(Error::Failed)?),
+        ExecutorKind::Local => {
+            Box::new(executor::LocalExecutor::new(jobs, bars.clone()).map_err(Error::Failed)?)
+        }
+        ExecutorKind::Slurm => Box::new(
+            executor::SlurmExecutor::new(&cache, &run_id, bars.clone()).map_err(Error::Failed)?,
+        ),
     };
     let started = jiff::Timestamp::now().to_string();
     let mut record = RunRecord {
@@ -362,11 +422,18 @@ fn cmd_run(args: RunArgs, registry: &Registry, quiet: bool) -> Result<i32, Error
     record.save(&cache, &text)?;
     tracing::info!(run = %run_id, pipeline = %plan.spec.name, nodes = scope, jobs, "run started");
 
-    let opts = RunOptions { keep_going: args.keep_going, targets: tgt };
+    let opts = RunOptions {
+        keep_going: args.keep_going,
+        targets: tgt,
+    };
     let report = crate::schedule::run(&engine, exec.as_mut(), &opts, &mut |r| {
         let line = match r.status {
             Status::Ran => Some(format!("  ran     {} ({:.2} s)", r.id, r.seconds)),
-            Status::Failed => Some(format!("  FAILED  {}: {}", r.id, r.error.as_deref().unwrap_or("?"))),
+            Status::Failed => Some(format!(
+                "  FAILED  {}: {}",
+                r.id,
+                r.error.as_deref().unwrap_or("?")
+            )),
             _ => None,
         };
         bars.done_one(line.as_deref());
@@ -375,12 +442,33 @@ fn cmd_run(args: RunArgs, registry: &Registry, quiet: bool) -> Result<i32, Error
 
     // Record the run.
     record.finished = Some(jiff::Timestamp::now().to_string());
-    record.status = if report.cancelled { "cancelled" } else if report.success() { "ok" } else { "failed" }.into();
-    record.totals = Totals { ran: report.ran, cached: report.cached, failed: report.failed, skipped: report.skipped };
+    record.status = if report.cancelled {
+        "cancelled"
+    } else if report.success() {
+        "ok"
+    } else {
+        "failed"
+    }
+    .into();
+    record.totals = Totals {
+        ran: report.ran,
+        cached: report.cached,
+        failed: report.failed,
+        skipped: report.skipped,
+    };
     record.seconds = report.seconds;
     for r in &report.nodes {
         let n = plan.node_by_id(&r.id).expect("report ids are plan ids");
-        record.nodes.push(RunNode { id: r.id.clone(), kind: r.kind.clone(), key: r.key, digest: r.digest, status: r.status, seconds: r.seconds, params: plan.nodes[n].params.clone(), error: r.error.clone() });
+        record.nodes.push(RunNode {
+            id: r.id.clone(),
+            kind: r.kind.clone(),
+            key: r.key,
+            digest: r.digest,
+            status: r.status,
+            seconds: r.seconds,
+            params: plan.nodes[n].params.clone(),
+            error: r.error.clone(),
+        });
         if plan.stage_of(n).kind.reports_metrics()
             && let Some(k) = r.key
             && let Ok(a) = cache.open_artifact(&k)
@@ -412,7 +500,12 @@ fn cmd_run(args: RunArgs, registry: &Registry, quiet: bool) -> Result<i32, Error
             cache.root().display()
         );
         for r in report.nodes.iter().filter(|r| r.status == Status::Failed) {
-            eprintln!("  failed: {} ({}): {}", r.id, r.kind, r.error.as_deref().unwrap_or("?"));
+            eprintln!(
+                "  failed: {} ({}): {}",
+                r.id,
+                r.kind,
+                r.error.as_deref().unwrap_or("?")
+            );
         }
     }
     Ok(if report.cancelled {
@@ -438,7 +531,11 @@ fn cmd_plan(args: PlanArgs, registry: &Registry) -> Result<i32, Error> {
     let plan = plan_of(args.pipeline.as_deref(), registry)?;
     let tgt = targets(&plan, &args.target)?;
     let cache = Cache::open(&args.cache.cache)?;
-    let scope = if tgt.is_empty() { vec![true; plan.nodes.len()] } else { plan.closure(&tgt) };
+    let scope = if tgt.is_empty() {
+        vec![true; plan.nodes.len()]
+    } else {
+        plan.closure(&tgt)
+    };
     let nodes = explain(&plan, &cache, &scope);
     if args.executor == ExecutorKind::Slurm
         && let Some(code) = slurm_plan(&plan, &cache, &scope, &nodes, args.json)?
@@ -452,9 +549,18 @@ fn cmd_plan(args: PlanArgs, registry: &Registry) -> Result<i32, Error> {
         return Ok(0);
     }
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "pipeline {} ({} nodes; {} cached, {} would run)", plan.spec.name, nodes.len(), nodes.len() - would_run, would_run);
+    let _ = writeln!(
+        out,
+        "pipeline {} ({} nodes; {} cached, {} would run)",
+        plan.spec.name,
+        nodes.len(),
+        nodes.len() - would_run,
+        would_run
+    );
     for n in &nodes {
-        let key = n.key.map_or_else(|| "(pending)   ".to_string(), |k| k.short());
+        let key = n
+            .key
+            .map_or_else(|| "(pending)   ".to_string(), |k| k.short());
         let _ = match &n.reason {
             None => writeln!(out, "  cached  {key}  {}", n.id),
             Some(r) => writeln!(out, "  run     {key}  {}: {r}", n.id),
@@ -469,7 +575,10 @@ pub fn graph(plan: &Plan, format: GraphFormat, nodes: bool) -> String {
     let mut edges: Vec<(String, String, String)> = Vec::new();
     if nodes {
         for (i, n) in plan.nodes.iter().enumerate() {
-            vertices.push((format!("n{i}"), format!("{}\\n{}", n.id, plan.stage_of(i).kind.kind())));
+            vertices.push((
+                format!("n{i}"),
+                format!("{}\\n{}", n.id, plan.stage_of(i).kind.kind()),
+            ));
             for (slot, ups) in &n.inputs {
                 for &u in ups {
                     edges.push((format!("n{u}"), format!("n{i}"), slot.clone()));
@@ -478,18 +587,41 @@ pub fn graph(plan: &Plan, format: GraphFormat, nodes: bool) -> String {
         }
     } else {
         for (i, s) in plan.stages.iter().enumerate() {
-            let count = if s.count > 1 { format!(" ×{}", s.count) } else { String::new() };
-            vertices.push((format!("s{i}"), format!("{}\\n{}{count}", s.name, s.kind.kind())));
+            let count = if s.count > 1 {
+                format!(" ×{}", s.count)
+            } else {
+                String::new()
+            };
+            vertices.push((
+                format!("s{i}"),
+                format!("{}\\n{}{count}", s.name, s.kind.kind()),
+            ));
         }
         for st in &plan.spec.stages {
-            let to = plan.stages.iter().position(|s| s.name == st.name.value).expect("planned");
+            let to = plan
+                .stages
+                .iter()
+                .position(|s| s.name == st.name.value)
+                .expect("planned");
             for inp in &st.inputs {
-                let from = plan.stages.iter().position(|s| s.name == inp.stage.value).expect("planned");
-                let label = if inp.gather { format!("{}[*]", inp.slot.value) } else { inp.slot.value.clone() };
+                let from = plan
+                    .stages
+                    .iter()
+                    .position(|s| s.name == inp.stage.value)
+                    .expect("planned");
+                let label = if inp.gather {
+                    format!("{}[*]", inp.slot.value)
+                } else {
+                    inp.slot.value.clone()
+                };
                 edges.push((format!("s{from}"), format!("s{to}"), label));
             }
             for f in &st.foreach {
-                let from = plan.stages.iter().position(|s| s.name == f.value).expect("planned");
+                let from = plan
+                    .stages
+                    .iter()
+                    .position(|s| s.name == f.value)
+                    .expect("planned");
                 edges.push((format!("s{from}"), format!("s{to}"), "foreach".into()));
             }
         }
@@ -497,9 +629,15 @@ pub fn graph(plan: &Plan, format: GraphFormat, nodes: bool) -> String {
     let mut s = String::new();
     match format {
         GraphFormat::Dot => {
-            s.push_str(&format!("digraph \"{}\" {{\n  rankdir=LR;\n  node [shape=box];\n", plan.spec.name));
+            s.push_str(&format!(
+                "digraph \"{}\" {{\n  rankdir=LR;\n  node [shape=box];\n",
+                plan.spec.name
+            ));
             for (id, label) in &vertices {
-                s.push_str(&format!("  {id} [label=\"{}\"];\n", label.replace('"', "\\\"")));
+                s.push_str(&format!(
+                    "  {id} [label=\"{}\"];\n",
+                    label.replace('"', "\\\"")
+                ));
             }
             for (a, b, l) in &edges {
                 s.push_str(&format!("  {a} -> {b} [label=\"{l}\"];\n"));
@@ -509,7 +647,10 @@ pub fn graph(plan: &Plan, format: GraphFormat, nodes: bool) -> String {
         GraphFormat::Mermaid => {
             s.push_str("flowchart LR\n");
             for (id, label) in &vertices {
-                s.push_str(&format!("  {id}[\"{}\"]\n", label.replace("\\n", "<br/>").replace('"', "#quot;")));
+                s.push_str(&format!(
+                    "  {id}[\"{}\"]\n",
+                    label.replace("\\n", "<br/>").replace('"', "#quot;")
+                ));
             }
             for (a, b, l) in &edges {
                 s.push_str(&format!("  {a} -->|{l}| {b}\n"));
@@ -524,20 +665,38 @@ fn dir_size(p: &Path) -> u64 {
     if let Ok(rd) = std::fs::read_dir(p) {
         for e in rd.flatten() {
             let path = e.path();
-            total += if path.is_dir() { dir_size(&path) } else { e.metadata().map_or(0, |m| m.len()) };
+            total += if path.is_dir() {
+                dir_size(&path)
+            } else {
+                e.metadata().map_or(0, |m| m.len())
+            };
         }
     }
     total
 }
 
-fn cmd_show(what: &str, pipeline: Option<&Path>, json: bool, cache_dir: &Path, registry: &Registry) -> Result<i32, Error> {
+fn cmd_show(
+    what: &str,
+    pipeline: Option<&Path>,
+    json: bool,
+    cache_dir: &Path,
+    registry: &Registry,
+) -> Result<i32, Error> {
     let cache = Cache::open(cache_dir)?;
     let looks_like_key = what.len() >= 6 && what.chars().all(|c| c.is_ascii_hexdigit());
     let mut dirs = Vec::new();
     if looks_like_key {
-        dirs = cache.artifacts()?.into_iter().filter(|(k, _)| k.to_hex().starts_with(&what.to_ascii_lowercase())).map(|(_, p)| p).collect();
+        dirs = cache
+            .artifacts()?
+            .into_iter()
+            .filter(|(k, _)| k.to_hex().starts_with(&what.to_ascii_lowercase()))
+            .map(|(_, p)| p)
+            .collect();
         if dirs.len() > 1 {
-            return Err(Error::User(format!("key prefix `{what}` matches {} artifacts; give more characters", dirs.len())));
+            return Err(Error::User(format!(
+                "key prefix `{what}` matches {} artifacts; give more characters",
+                dirs.len()
+            )));
         }
     }
     if dirs.is_empty() {
@@ -547,8 +706,20 @@ fn cmd_show(what: &str, pipeline: Option<&Path>, json: bool, cache_dir: &Path, r
         for &n in &nodes {
             match (resolved.keys[n], resolved.digests[n]) {
                 (Some(k), Some(_)) => dirs.push(cache.artifact_dir(&k)),
-                (Some(k), None) => return Err(Error::User(format!("node {} (key {}) has no artifact in {} yet; `sdt run` makes it", plan.nodes[n].id, k.short(), cache.root().display()))),
-                (None, _) => return Err(Error::User(format!("node {} has no artifact yet: its inputs are not all computed", plan.nodes[n].id))),
+                (Some(k), None) => {
+                    return Err(Error::User(format!(
+                        "node {} (key {}) has no artifact in {} yet; `sdt run` makes it",
+                        plan.nodes[n].id,
+                        k.short(),
+                        cache.root().display()
+                    )));
+                }
+                (None, _) => {
+                    return Err(Error::User(format!(
+                        "node {} has no artifact yet: its inputs are not all computed",
+                        plan.nodes[n].id
+                    )));
+                }
             }
         }
     }
@@ -562,13 +733,22 @@ fn cmd_show(what: &str, pipeline: Option<&Path>, json: bool, cache_dir: &Path, r
         }
         println!("{}", p.node);
         println!("  path      {}", dir.display());
-        println!("  kind      {} (version {}, schema {})", p.kind, p.version, p.schema);
+        println!(
+            "  kind      {} (version {}, schema {})",
+            p.kind, p.version, p.schema
+        );
         println!("  key       {}", p.key);
         println!("  digest    {}", p.digest);
         println!("  pipeline  {}", p.pipeline);
-        println!("  made      {} on {} in {:.3} s with {} threads (sdt {})", p.finished, p.host, p.wall_seconds, p.threads, p.sdt_version);
+        println!(
+            "  made      {} on {} in {:.3} s with {} threads (sdt {})",
+            p.finished, p.host, p.wall_seconds, p.threads, p.sdt_version
+        );
         println!("  size      {} bytes", dir_size(&dir));
-        println!("  params    {}", serde_json::to_string(&p.params).expect("json"));
+        println!(
+            "  params    {}",
+            serde_json::to_string(&p.params).expect("json")
+        );
         if let Some(s) = p.seed {
             println!("  seed      {s}");
         }
@@ -578,7 +758,12 @@ fn cmd_show(what: &str, pipeline: Option<&Path>, json: bool, cache_dir: &Path, r
             }
         }
         for (name, r) in &p.arrays {
-            println!("  array     {name} {} {:?} [{}]", r.dtype, r.shape, r.dims.join(", "));
+            println!(
+                "  array     {name} {} {:?} [{}]",
+                r.dtype,
+                r.shape,
+                r.dims.join(", ")
+            );
         }
         for name in p.files.keys() {
             println!("  file      files/{name}");
@@ -593,7 +778,11 @@ fn cmd_show(what: &str, pipeline: Option<&Path>, json: bool, cache_dir: &Path, r
         }
     }
     if json {
-        let v = if all.len() == 1 { all.pop().expect("one") } else { serde_json::Value::Array(all) };
+        let v = if all.len() == 1 {
+            all.pop().expect("one")
+        } else {
+            serde_json::Value::Array(all)
+        };
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
     }
     Ok(0)
@@ -609,13 +798,17 @@ fn cmd_cache_ls(json: bool, cache_dir: &Path) -> Result<i32, Error> {
                 let p = a.provenance();
                 rows.push(json!({ "key": k, "node": p.node, "kind": p.kind, "pipeline": p.pipeline, "size_bytes": size, "made": p.finished, "path": dir }));
             }
-            Err(e) => rows.push(json!({ "key": k, "error": e.to_string(), "size_bytes": size, "path": dir })),
+            Err(e) => rows
+                .push(json!({ "key": k, "error": e.to_string(), "size_bytes": size, "path": dir })),
         }
     }
     if json {
         println!("{}", serde_json::to_string_pretty(&rows).expect("json"));
     } else {
-        let total: u64 = rows.iter().map(|r| r["size_bytes"].as_u64().unwrap_or(0)).sum();
+        let total: u64 = rows
+            .iter()
+            .map(|r| r["size_bytes"].as_u64().unwrap_or(0))
+            .sum();
         for r in &rows {
             println!(
                 "{}  {:>10}  {:<10} {:<10} {}",
@@ -631,14 +824,30 @@ fn cmd_cache_ls(json: bool, cache_dir: &Path) -> Result<i32, Error> {
     Ok(0)
 }
 
-fn cmd_gc(pipelines: &[PathBuf], keep_days: f64, dry_run: bool, json: bool, cache_dir: &Path, registry: &Registry) -> Result<i32, Error> {
+fn cmd_gc(
+    pipelines: &[PathBuf],
+    keep_days: f64,
+    dry_run: bool,
+    json: bool,
+    cache_dir: &Path,
+    registry: &Registry,
+) -> Result<i32, Error> {
     if !(keep_days >= 0.0) {
         return Err(Error::User(format!("--keep-days {keep_days} must be >= 0")));
     }
     let cache = Cache::open(cache_dir)?;
-    let _lock = cache.exclusive_for_gc(|| eprintln!("waiting for running sdt processes on {} to finish", cache.root().display()))?;
+    let _lock = cache.exclusive_for_gc(|| {
+        eprintln!(
+            "waiting for running sdt processes on {} to finish",
+            cache.root().display()
+        )
+    })?;
     let mut keep = std::collections::HashSet::new();
-    let specs: Vec<Option<&Path>> = if pipelines.is_empty() { vec![None] } else { pipelines.iter().map(|p| Some(p.as_path())).collect() };
+    let specs: Vec<Option<&Path>> = if pipelines.is_empty() {
+        vec![None]
+    } else {
+        pipelines.iter().map(|p| Some(p.as_path())).collect()
+    };
     for p in specs {
         let plan = plan_of(p, registry)?;
         let r = resolve(&plan, &cache, &vec![true; plan.nodes.len()]);
@@ -648,12 +857,16 @@ fn cmd_gc(pipelines: &[PathBuf], keep_days: f64, dry_run: bool, json: bool, cach
             }
         }
     }
-    let cutoff = std::time::SystemTime::now() - std::time::Duration::from_secs_f64(keep_days * 86_400.0);
+    let cutoff =
+        std::time::SystemTime::now() - std::time::Duration::from_secs_f64(keep_days * 86_400.0);
     let mut deleted = Vec::new();
     let mut freed = 0u64;
     let mut kept = 0usize;
     for (k, dir) in cache.artifacts()? {
-        let young = keep_days > 0.0 && std::fs::metadata(dir.join("zarr.json")).and_then(|m| m.modified()).is_ok_and(|t| t > cutoff);
+        let young = keep_days > 0.0
+            && std::fs::metadata(dir.join("zarr.json"))
+                .and_then(|m| m.modified())
+                .is_ok_and(|t| t > cutoff);
         if keep.contains(&k) || young {
             kept += 1;
             continue;
@@ -669,7 +882,10 @@ fn cmd_gc(pipelines: &[PathBuf], keep_days: f64, dry_run: bool, json: bool, cach
         println!("{}", serde_json::to_string_pretty(&json!({ "deleted": deleted, "kept": kept, "freed_bytes": freed, "tmp_removed": tmp, "dry_run": dry_run })).expect("json"));
     } else {
         let verb = if dry_run { "would delete" } else { "deleted" };
-        println!("{verb} {} artifacts ({freed} bytes), kept {kept}; removed {tmp} temporary entries", deleted.len());
+        println!(
+            "{verb} {} artifacts ({freed} bytes), kept {kept}; removed {tmp} temporary entries",
+            deleted.len()
+        );
     }
     Ok(0)
 }
@@ -684,7 +900,11 @@ fn cmd_verify(json: bool, cache_dir: &Path) -> Result<i32, Error> {
             Ok(a) => {
                 let mut p = a.verify();
                 if a.provenance().key != k {
-                    p.push(format!("stored under key {} but records key {}", k.short(), a.provenance().key.short()));
+                    p.push(format!(
+                        "stored under key {} but records key {}",
+                        k.short(),
+                        a.provenance().key.short()
+                    ));
                 }
                 p
             }
@@ -695,7 +915,10 @@ fn cmd_verify(json: bool, cache_dir: &Path) -> Result<i32, Error> {
         }
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&json!({ "checked": n, "bad": bad })).expect("json"));
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "checked": n, "bad": bad })).expect("json")
+        );
     } else {
         for b in &bad {
             println!("BAD {}", b["path"].as_str().unwrap_or("?"));
@@ -721,7 +944,10 @@ fn cmd_runs(json: bool, cache_dir: &Path) -> Result<i32, Error> {
             .collect();
         println!("{}", serde_json::to_string_pretty(&rows).expect("json"));
     } else {
-        println!("{:<22} {:<12} {:<9} {:>6} {:>7} {:>7} {:>9}  pipeline digest", "run", "pipeline", "status", "ran", "cached", "failed", "seconds");
+        println!(
+            "{:<22} {:<12} {:<9} {:>6} {:>7} {:>7} {:>9}  pipeline digest",
+            "run", "pipeline", "status", "ran", "cached", "failed", "seconds"
+        );
         for r in &records {
             println!(
                 "{:<22} {:<12} {:<9} {:>6} {:>7} {:>7} {:>9.2}  {}",
@@ -748,7 +974,16 @@ fn cmd_diff(a: &str, b: &str, json: bool, cache_dir: &Path) -> Result<i32, Error
         println!("{}", serde_json::to_string_pretty(&d).expect("json"));
         return Ok(0);
     }
-    println!("{} → {}  (pipeline {})", d.a, d.b, if d.pipeline_changed { "changed" } else { "unchanged" });
+    println!(
+        "{} → {}  (pipeline {})",
+        d.a,
+        d.b,
+        if d.pipeline_changed {
+            "changed"
+        } else {
+            "unchanged"
+        }
+    );
     for n in &d.only_in_a {
         println!("  - node {n} (only in {})", d.a);
     }
@@ -768,9 +1003,20 @@ fn cmd_diff(a: &str, b: &str, json: bool, cache_dir: &Path) -> Result<i32, Error
             (Some(x), Some(y)) => format!(" ({:+.6})", y - x),
             _ => String::new(),
         };
-        println!("  metric    {} {}: {} → {}{delta}", m.node, m.metric, f(m.a), f(m.b));
+        println!(
+            "  metric    {} {}: {} → {}{delta}",
+            m.node,
+            m.metric,
+            f(m.a),
+            f(m.b)
+        );
     }
-    if d.params.is_empty() && d.artifacts.is_empty() && d.metrics.is_empty() && d.only_in_a.is_empty() && d.only_in_b.is_empty() {
+    if d.params.is_empty()
+        && d.artifacts.is_empty()
+        && d.metrics.is_empty()
+        && d.only_in_a.is_empty()
+        && d.only_in_b.is_empty()
+    {
         println!("  no differences");
     }
     Ok(0)
@@ -784,18 +1030,41 @@ fn cmd_kinds(kind: Option<&str>, registry: &Registry) -> Result<i32, Error> {
             }
         }
         Some(name) => {
-            let k = registry.get(name).ok_or_else(|| Error::User(format!("unknown stage kind `{name}`; {}", crate::spec::error::allowed_help(name, &registry.names()))))?;
-            println!("{} (version {}, schema {}{})", k.kind(), k.version(), k.schema(), if k.seeded() { ", seeded" } else { "" });
+            let k = registry.get(name).ok_or_else(|| {
+                Error::User(format!(
+                    "unknown stage kind `{name}`; {}",
+                    crate::spec::error::allowed_help(name, &registry.names())
+                ))
+            })?;
+            println!(
+                "{} (version {}, schema {}{})",
+                k.kind(),
+                k.version(),
+                k.schema(),
+                if k.seeded() { ", seeded" } else { "" }
+            );
             println!("  {}", k.summary());
             for s in k.inputs() {
-                let form = if s.arity == crate::stage::Arity::Many { "\"STAGE[*]\"" } else { "\"STAGE\"" };
-                println!("  input  {} = {form}{}  {}", s.name, if s.required { "" } else { " (optional)" }, s.doc);
+                let form = if s.arity == crate::stage::Arity::Many {
+                    "\"STAGE[*]\""
+                } else {
+                    "\"STAGE\""
+                };
+                println!(
+                    "  input  {} = {form}{}  {}",
+                    s.name,
+                    if s.required { "" } else { " (optional)" },
+                    s.doc
+                );
             }
             for o in k.outputs() {
                 println!("  output {o}");
             }
             match k.canonicalize(serde_json::Value::Object(Default::default())) {
-                Ok(defaults) => println!("  defaults {}", serde_json::to_string_pretty(&defaults).expect("json")),
+                Ok(defaults) => println!(
+                    "  defaults {}",
+                    serde_json::to_string_pretty(&defaults).expect("json")
+                ),
                 Err(e) => println!("  (has required parameters: {})", e.message),
             }
         }
@@ -803,26 +1072,61 @@ fn cmd_kinds(kind: Option<&str>, registry: &Registry) -> Result<i32, Error> {
     Ok(0)
 }
 
-fn cmd_exec_node(pipeline: &Path, nodes: &[String], array_index: Option<usize>, cache_dir: &Path, registry: &Registry) -> Result<i32, Error> {
+fn cmd_exec_node(
+    pipeline: &Path,
+    nodes: &[String],
+    array_index: Option<usize>,
+    cache_dir: &Path,
+    registry: &Registry,
+) -> Result<i32, Error> {
     let index = match array_index {
         Some(i) => Some(i),
-        None => std::env::var("SLURM_ARRAY_TASK_ID").ok().and_then(|s| s.parse().ok()),
+        None => std::env::var("SLURM_ARRAY_TASK_ID")
+            .ok()
+            .and_then(|s| s.parse().ok()),
     };
     let picked: Vec<&String> = match index {
-        Some(i) => vec![nodes.get(i).ok_or_else(|| Error::User(format!("array index {i} is out of range (0..{})", nodes.len())))?],
+        Some(i) => vec![nodes.get(i).ok_or_else(|| {
+            Error::User(format!(
+                "array index {i} is out of range (0..{})",
+                nodes.len()
+            ))
+        })?],
         None => nodes.iter().collect(),
     };
     let plan = Arc::new(plan_of(Some(pipeline), registry)?);
     let cache = Cache::open(cache_dir)?;
     let _gc = cache.hold_against_gc()?;
-    let engine = Engine { plan: plan.clone(), cache: cache.clone(), cancel: Arc::new(AtomicBool::new(false)) };
+    let engine = Engine {
+        plan: plan.clone(),
+        cache: cache.clone(),
+        cancel: Arc::new(AtomicBool::new(false)),
+    };
     for id in picked {
-        let n = plan.node_by_id(id).ok_or_else(|| Error::User(format!("node `{id}` is not in pipeline `{}`", plan.spec.name)))?;
+        let n = plan.node_by_id(id).ok_or_else(|| {
+            Error::User(format!(
+                "node `{id}` is not in pipeline `{}`",
+                plan.spec.name
+            ))
+        })?;
         let r = resolve(&plan, &cache, &plan.closure(&[n]));
-        let key = r.keys[n].ok_or_else(|| Error::Failed(format!("node {id}: its inputs are not all in the cache")))?;
-        let input_keys: Vec<(String, Vec<(usize, crate::key::Key)>)> =
-            plan.nodes[n].inputs.iter().map(|(slot, ups)| (slot.clone(), ups.iter().map(|&u| (u, r.keys[u].expect("inputs keyed"))).collect())).collect();
-        let o = crate::exec::execute_node(&engine, n, key, &input_keys, &crate::exec::NoProgress).map_err(|e| Error::Failed(format!("node {id}: {e}")))?;
+        let key = r.keys[n].ok_or_else(|| {
+            Error::Failed(format!("node {id}: its inputs are not all in the cache"))
+        })?;
+        let input_keys: Vec<(String, Vec<(usize, crate::key::Key)>)> = plan.nodes[n]
+            .inputs
+            .iter()
+            .map(|(slot, ups)| {
+                (
+                    slot.clone(),
+                    ups.iter()
+                        .map(|&u| (u, r.keys[u].expect("inputs keyed")))
+                        .collect(),
+                )
+            })
+            .collect();
+        let o = crate::exec::execute_node(&engine, n, key, &input_keys, &crate::exec::NoProgress)
+            .map_err(|e| Error::Failed(format!("node {id}: {e}")))?;
         println!("{id} {:?} {} {}", o.status, key, o.digest);
     }
     Ok(0)
@@ -830,7 +1134,13 @@ fn cmd_exec_node(pipeline: &Path, nodes: &[String], array_index: Option<usize>, 
 
 /// `sdt plan --executor slurm`: the sbatch calls of the first submission round, before the plan
 /// (text), or the whole plan with them as JSON (then `Some(0)`: nothing more to print).
-fn slurm_plan(plan: &Plan, cache: &Cache, scope: &[bool], nodes: &[crate::explain::PlannedNode], json: bool) -> Result<Option<i32>, Error> {
+fn slurm_plan(
+    plan: &Plan,
+    cache: &Cache,
+    scope: &[bool],
+    nodes: &[crate::explain::PlannedNode],
+    json: bool,
+) -> Result<Option<i32>, Error> {
     let rounds = executor::slurm::first_round(plan, cache, scope).map_err(Error::Failed)?;
     if json {
         let would_run = nodes.iter().filter(|n| !n.cached).count();

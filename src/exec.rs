@@ -81,7 +81,10 @@ fn now() -> String {
 
 fn log_execution(node: &str, key: &Key) {
     if let Ok(path) = std::env::var(EXEC_LOG_ENV)
-        && let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(path)
+        && let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
     {
         let _ = f.write_all(format!("{node} {}\n", key.to_hex()).as_bytes());
     }
@@ -90,26 +93,45 @@ fn log_execution(node: &str, key: &Key) {
 /// Runs node `n` under `key`, its inputs being the artifacts of `input_keys` (slot → upstream
 /// nodes and their keys). Returns `Cached` if the artifact exists or appears while waiting for
 /// the key's lock (another process computed it).
-pub fn execute_node(engine: &Engine, n: NodeIdx, key: Key, input_keys: &[(String, Vec<(NodeIdx, Key)>)], progress: &dyn ProgressSink) -> Result<Outcome, String> {
+pub fn execute_node(
+    engine: &Engine,
+    n: NodeIdx,
+    key: Key,
+    input_keys: &[(String, Vec<(NodeIdx, Key)>)],
+    progress: &dyn ProgressSink,
+) -> Result<Outcome, String> {
     let plan = &engine.plan;
     let node = &plan.nodes[n];
     let stage = plan.stage_of(n);
     let cache = &engine.cache;
-    let span = tracing::info_span!("node", id = %node.id, kind = stage.kind.kind(), key = %key.short());
+    let span =
+        tracing::info_span!("node", id = %node.id, kind = stage.kind.kind(), key = %key.short());
     let _entered = span.enter();
     if let Some(digest) = cache.digest_of(&key) {
         tracing::info!("cache hit");
-        return Ok(Outcome { status: Status::Cached, digest, seconds: 0.0 });
+        return Ok(Outcome {
+            status: Status::Cached,
+            digest,
+            seconds: 0.0,
+        });
     }
     let _lock = cache
         .lock(&key, || {
-            progress.println(&format!("{}: waiting for another sdt process computing key {}", node.id, key.short()));
+            progress.println(&format!(
+                "{}: waiting for another sdt process computing key {}",
+                node.id,
+                key.short()
+            ));
             tracing::info!(node = %node.id, key = %key.short(), "waiting for the key's lock");
         })
         .map_err(|e| e.to_string())?;
     if let Some(digest) = cache.digest_of(&key) {
         tracing::info!("cache hit after waiting: another process computed it");
-        return Ok(Outcome { status: Status::Cached, digest, seconds: 0.0 });
+        return Ok(Outcome {
+            status: Status::Cached,
+            digest,
+            seconds: 0.0,
+        });
     }
     tracing::info!("cache miss: running");
 
@@ -119,9 +141,17 @@ pub fn execute_node(engine: &Engine, n: NodeIdx, key: Key, input_keys: &[(String
     for (slot, ups) in input_keys {
         let mut v = Vec::with_capacity(ups.len());
         for &(u, ukey) in ups {
-            let artifact = ArtifactReader::open(&cache.artifact_dir(&ukey)).map_err(|e| format!("input `{slot}` from {}: {e}", plan.nodes[u].id))?;
-            records.entry(slot.clone()).or_default().push(InputRecord { node: plan.nodes[u].id.clone(), digest: artifact.digest() });
-            v.push(BoundInput { node: plan.nodes[u].id.clone(), coords: plan.named_coords(u), artifact });
+            let artifact = ArtifactReader::open(&cache.artifact_dir(&ukey))
+                .map_err(|e| format!("input `{slot}` from {}: {e}", plan.nodes[u].id))?;
+            records.entry(slot.clone()).or_default().push(InputRecord {
+                node: plan.nodes[u].id.clone(),
+                digest: artifact.digest(),
+            });
+            v.push(BoundInput {
+                node: plan.nodes[u].id.clone(),
+                coords: plan.named_coords(u),
+                artifact,
+            });
         }
         bound.push((slot.clone(), v));
     }
@@ -138,21 +168,44 @@ pub fn execute_node(engine: &Engine, n: NodeIdx, key: Key, input_keys: &[(String
         let report = |f: f64, msg: &str| progress.update(&id, f, msg);
         let cancel = engine.cancel.clone();
         let cancelled = move || cancel.load(Ordering::Relaxed);
-        let mut ctx = StageContext::new(&node.id, &coords, node.seed, &bound, &mut writer, cache.scratch_dir(&key), &report, &cancelled);
-        let run = std::panic::catch_unwind(AssertUnwindSafe(|| stage.kind.run_json(&node.params, &mut ctx)));
+        let mut ctx = StageContext::new(
+            &node.id,
+            &coords,
+            node.seed,
+            &bound,
+            &mut writer,
+            cache.scratch_dir(&key),
+            &report,
+            &cancelled,
+        );
+        let run = std::panic::catch_unwind(AssertUnwindSafe(|| {
+            stage.kind.run_json(&node.params, &mut ctx)
+        }));
         match run {
             Ok(Ok(())) => {}
             Ok(Err(StageError::Cancelled)) => return Err("cancelled".into()),
             Ok(Err(e)) => return Err(e.to_string()),
             Err(panic) => {
-                let msg = panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "unknown panic".into());
+                let msg = panic
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_else(|| "unknown panic".into());
                 return Err(format!("stage panicked: {msg}"));
             }
         }
         let written: Vec<&str> = writer.array_names().collect();
-        let missing: Vec<&&str> = stage.kind.outputs().iter().filter(|o| !written.contains(o)).collect();
+        let missing: Vec<&&str> = stage
+            .kind
+            .outputs()
+            .iter()
+            .filter(|o| !written.contains(o))
+            .collect();
         if !missing.is_empty() {
-            return Err(format!("stage `{}` did not write its declared output(s) {missing:?}", stage.kind.kind()));
+            return Err(format!(
+                "stage `{}` did not write its declared output(s) {missing:?}",
+                stage.kind.kind()
+            ));
         }
         let wall = t0.elapsed().as_secs_f64();
         let kind = &stage.kind;
@@ -193,11 +246,21 @@ pub fn execute_node(engine: &Engine, n: NodeIdx, key: Key, input_keys: &[(String
     cache.publish(&tmp, &key).map_err(|e| e.to_string())?;
     let _ = std::fs::remove_dir_all(cache.scratch_dir(&key));
     record_index(engine, n, key, prov.digest, records);
-    Ok(Outcome { status: Status::Ran, digest: prov.digest, seconds: prov.wall_seconds })
+    Ok(Outcome {
+        status: Status::Ran,
+        digest: prov.digest,
+        seconds: prov.wall_seconds,
+    })
 }
 
 /// Remembers that `key` (with `digest`) is the latest artifact of node `n` in this pipeline.
-pub fn record_index(engine: &Engine, n: NodeIdx, key: Key, digest: Digest, inputs: BTreeMap<String, Vec<InputRecord>>) {
+pub fn record_index(
+    engine: &Engine,
+    n: NodeIdx,
+    key: Key,
+    digest: Digest,
+    inputs: BTreeMap<String, Vec<InputRecord>>,
+) {
     let plan = &engine.plan;
     let node = &plan.nodes[n];
     let kind = &plan.stage_of(n).kind;

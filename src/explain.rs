@@ -86,7 +86,13 @@ fn walk(plan: &Plan, cache: &Cache, scope: &[bool], reasons: bool) -> Walk {
     (keys, digests, out)
 }
 
-fn why(plan: &Plan, cache: &Cache, i: NodeIdx, key: &Key, inputs: &[(String, Vec<Digest>)]) -> String {
+fn why(
+    plan: &Plan,
+    cache: &Cache,
+    i: NodeIdx,
+    key: &Key,
+    inputs: &[(String, Vec<Digest>)],
+) -> String {
     let node = &plan.nodes[i];
     let kind = &plan.stage_of(i).kind;
     let Some(rec) = cache.read_index(&plan.spec.name, &node.id) else {
@@ -97,13 +103,26 @@ fn why(plan: &Plan, cache: &Cache, i: NodeIdx, key: &Key, inputs: &[(String, Vec
     }
     let mut reasons = Vec::new();
     if rec.kind != kind.kind() {
-        reasons.push(format!("kind changed from `{}` to `{}`", rec.kind, kind.kind()));
+        reasons.push(format!(
+            "kind changed from `{}` to `{}`",
+            rec.kind,
+            kind.kind()
+        ));
     }
     if rec.version != kind.version() {
-        reasons.push(format!("`{}` implementation version changed {} → {}", kind.kind(), rec.version, kind.version()));
+        reasons.push(format!(
+            "`{}` implementation version changed {} → {}",
+            kind.kind(),
+            rec.version,
+            kind.version()
+        ));
     }
     if rec.schema != kind.schema() {
-        reasons.push(format!("artifact schema changed {} → {}", rec.schema, kind.schema()));
+        reasons.push(format!(
+            "artifact schema changed {} → {}",
+            rec.schema,
+            kind.schema()
+        ));
     }
     let mut changed = Vec::new();
     diff_json("", &rec.params, &node.params, &mut changed);
@@ -123,18 +142,36 @@ fn why(plan: &Plan, cache: &Cache, i: NodeIdx, key: &Key, inputs: &[(String, Vec
         let ups = &node.inputs.iter().find(|(s, _)| s == slot).expect("slot").1;
         match old {
             None => reasons.push(format!("input `{slot}` is new")),
-            Some(old) if old.len() != digests.len() => reasons.push(format!("input `{slot}` now binds {} artifacts instead of {}", digests.len(), old.len())),
+            Some(old) if old.len() != digests.len() => reasons.push(format!(
+                "input `{slot}` now binds {} artifacts instead of {}",
+                digests.len(),
+                old.len()
+            )),
             Some(old) => {
                 let diffs: Vec<String> = old
                     .iter()
                     .zip(digests)
                     .zip(ups.iter())
                     .filter(|((o, d), _)| o.digest != **d)
-                    .map(|((o, d), &u)| format!("{} ({} → {})", plan.nodes[u].id, o.digest.short(), d.short()))
+                    .map(|((o, d), &u)| {
+                        format!(
+                            "{} ({} → {})",
+                            plan.nodes[u].id,
+                            o.digest.short(),
+                            d.short()
+                        )
+                    })
                     .collect();
                 if !diffs.is_empty() {
-                    let more = if diffs.len() > 3 { format!(" and {} more", diffs.len() - 3) } else { String::new() };
-                    reasons.push(format!("input `{slot}` changed: {}{more}", diffs.into_iter().take(3).collect::<Vec<_>>().join(", ")));
+                    let more = if diffs.len() > 3 {
+                        format!(" and {} more", diffs.len() - 3)
+                    } else {
+                        String::new()
+                    };
+                    reasons.push(format!(
+                        "input `{slot}` changed: {}{more}",
+                        diffs.into_iter().take(3).collect::<Vec<_>>().join(", ")
+                    ));
                 }
             }
         }
@@ -159,7 +196,11 @@ pub fn diff_json(prefix: &str, old: &Json, new: &Json, out: &mut Vec<(String, St
             keys.sort();
             keys.dedup();
             for k in keys {
-                let p = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                let p = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
                 match (a.get(k), b.get(k)) {
                     (Some(x), Some(y)) => diff_json(&p, x, y, out),
                     (Some(x), None) => out.push((p, x.to_string(), "(unset)".into())),
@@ -170,7 +211,11 @@ pub fn diff_json(prefix: &str, old: &Json, new: &Json, out: &mut Vec<(String, St
         }
         (Json::Array(a), Json::Array(b)) if a.len() == b.len() => {
             for (i, (x, y)) in a.iter().zip(b).enumerate() {
-                let p = if prefix.is_empty() { i.to_string() } else { format!("{prefix}.{i}") };
+                let p = if prefix.is_empty() {
+                    i.to_string()
+                } else {
+                    format!("{prefix}.{i}")
+                };
                 diff_json(&p, x, y, out);
             }
         }

@@ -43,7 +43,10 @@ pub type Digest = Hash<ContentKind>;
 impl<K> Hash<K> {
     /// Wraps raw hash bytes.
     pub const fn from_bytes(bytes: [u8; 32]) -> Self {
-        Self { bytes, kind: PhantomData }
+        Self {
+            bytes,
+            kind: PhantomData,
+        }
     }
     /// The raw bytes.
     pub const fn as_bytes(&self) -> &[u8; 32] {
@@ -257,9 +260,18 @@ mod tests {
             serde_json::from_str(r#"{"c": {"x": null, "y": true}, "b": [1.5, "x"], "a": 1}"#)
                 .unwrap();
         assert_eq!(canonical_bytes(&a), canonical_bytes(&b));
-        assert_ne!(canonical_bytes(&json!({"a": 1})), canonical_bytes(&json!({"a": 1.0})));
-        assert_ne!(canonical_bytes(&json!({"a": 1})), canonical_bytes(&json!({"a": 2})));
-        assert_ne!(canonical_bytes(&json!(["ab", "c"])), canonical_bytes(&json!(["a", "bc"])));
+        assert_ne!(
+            canonical_bytes(&json!({"a": 1})),
+            canonical_bytes(&json!({"a": 1.0}))
+        );
+        assert_ne!(
+            canonical_bytes(&json!({"a": 1})),
+            canonical_bytes(&json!({"a": 2}))
+        );
+        assert_ne!(
+            canonical_bytes(&json!(["ab", "c"])),
+            canonical_bytes(&json!(["a", "bc"]))
+        );
         assert_eq!(canonical_bytes(&json!(0.0)), canonical_bytes(&json!(-0.0)));
     }
 
@@ -281,13 +293,34 @@ mod tests {
         let p2 = json!({"n": 4});
         let other_inputs = vec![("x".to_string(), vec![Digest::from_bytes([8; 32])])];
         let variants = [
-            KeyInputs { kind: "j", ..base.clone() },
-            KeyInputs { version: 2, ..base.clone() },
-            KeyInputs { schema: 2, ..base.clone() },
-            KeyInputs { params: &p2, ..base.clone() },
-            KeyInputs { seed: Some(0), ..base.clone() },
-            KeyInputs { inputs: &other_inputs, ..base.clone() },
-            KeyInputs { inputs: &[], ..base.clone() },
+            KeyInputs {
+                kind: "j",
+                ..base.clone()
+            },
+            KeyInputs {
+                version: 2,
+                ..base.clone()
+            },
+            KeyInputs {
+                schema: 2,
+                ..base.clone()
+            },
+            KeyInputs {
+                params: &p2,
+                ..base.clone()
+            },
+            KeyInputs {
+                seed: Some(0),
+                ..base.clone()
+            },
+            KeyInputs {
+                inputs: &other_inputs,
+                ..base.clone()
+            },
+            KeyInputs {
+                inputs: &[],
+                ..base.clone()
+            },
         ];
         for v in variants {
             assert_ne!(v.key(), k0, "{v:?}");

@@ -65,7 +65,11 @@ pub struct PlannedStage {
 
 impl std::fmt::Debug for PlannedStage {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PlannedStage").field("name", &self.name).field("kind", &self.kind.kind()).field("count", &self.count).finish()
+        f.debug_struct("PlannedStage")
+            .field("name", &self.name)
+            .field("kind", &self.kind.kind())
+            .field("count", &self.count)
+            .finish()
     }
 }
 
@@ -118,36 +122,80 @@ impl Plan {
         let mut kinds = Vec::with_capacity(s.stages.len());
         for st in &s.stages {
             let kind = registry.get(&st.kind.value).ok_or_else(|| {
-                err(s, st.kind.span.clone(), format!("unknown stage kind `{}`", st.kind.value))
-                    .label("not a registered kind")
-                    .help(allowed_help(&st.kind.value, &kind_names))
+                err(
+                    s,
+                    st.kind.span.clone(),
+                    format!("unknown stage kind `{}`", st.kind.value),
+                )
+                .label("not a registered kind")
+                .help(allowed_help(&st.kind.value, &kind_names))
             })?;
             let is_sweep = kind.kind() == SWEEP_KIND;
             if is_sweep && st.sweep.is_none() {
-                return Err(err(s, st.name.span.clone(), format!("sweep stage `{}` has no `sweep` table", st.name.value))
-                    .help("declare its points, e.g. `sweep.grid.atwood = [0.1, 0.5]`"));
+                return Err(err(
+                    s,
+                    st.name.span.clone(),
+                    format!("sweep stage `{}` has no `sweep` table", st.name.value),
+                )
+                .help("declare its points, e.g. `sweep.grid.atwood = [0.1, 0.5]`"));
             }
             if is_sweep && !st.params.value.entries.is_empty() {
-                return Err(err(s, st.params.span.clone(), format!("sweep stage `{}` takes no `params`", st.name.value))
-                    .help("a sweep's points go in its `sweep` table"));
+                return Err(err(
+                    s,
+                    st.params.span.clone(),
+                    format!("sweep stage `{}` takes no `params`", st.name.value),
+                )
+                .help("a sweep's points go in its `sweep` table"));
             }
             if is_sweep && (!st.inputs.is_empty() || !st.foreach.is_empty()) {
-                return Err(err(s, st.name.span.clone(), format!("sweep stage `{}` takes no inputs and no `foreach`", st.name.value)));
+                return Err(err(
+                    s,
+                    st.name.span.clone(),
+                    format!(
+                        "sweep stage `{}` takes no inputs and no `foreach`",
+                        st.name.value
+                    ),
+                ));
             }
             let slots = kind.inputs();
             for inp in &st.inputs {
                 let Some(slot) = slots.iter().find(|sl| sl.name == inp.slot.value) else {
                     let allowed: Vec<&str> = slots.iter().map(|sl| sl.name).collect();
-                    let help = if allowed.is_empty() { format!("kind `{}` takes no inputs", kind.kind()) } else { allowed_help(&inp.slot.value, &allowed) };
-                    return Err(err(s, inp.slot.span.clone(), format!("kind `{}` has no input `{}`", kind.kind(), inp.slot.value)).label("unknown input").help(help));
+                    let help = if allowed.is_empty() {
+                        format!("kind `{}` takes no inputs", kind.kind())
+                    } else {
+                        allowed_help(&inp.slot.value, &allowed)
+                    };
+                    return Err(err(
+                        s,
+                        inp.slot.span.clone(),
+                        format!("kind `{}` has no input `{}`", kind.kind(), inp.slot.value),
+                    )
+                    .label("unknown input")
+                    .help(help));
                 };
                 let Some(target) = s.stage(&inp.stage.value) else {
-                    return Err(err(s, inp.stage.span.clone(), format!("input `{}` refers to `{}`, which is not a stage of this pipeline", inp.slot.value, inp.stage.value))
-                        .label("no such stage")
-                        .help(allowed_help(&inp.stage.value, &names)));
+                    return Err(err(
+                        s,
+                        inp.stage.span.clone(),
+                        format!(
+                            "input `{}` refers to `{}`, which is not a stage of this pipeline",
+                            inp.slot.value, inp.stage.value
+                        ),
+                    )
+                    .label("no such stage")
+                    .help(allowed_help(&inp.stage.value, &names)));
                 };
                 if target.name.value == st.name.value {
-                    return Err(err(s, inp.stage.span.clone(), format!("stage `{}` takes its own output as input `{}`", st.name.value, inp.slot.value)).label("a stage cannot depend on itself"));
+                    return Err(err(
+                        s,
+                        inp.stage.span.clone(),
+                        format!(
+                            "stage `{}` takes its own output as input `{}`",
+                            st.name.value, inp.slot.value
+                        ),
+                    )
+                    .label("a stage cannot depend on itself"));
                 }
                 match (slot.arity, inp.gather) {
                     (Arity::One, true) => {
@@ -155,31 +203,86 @@ impl Plan {
                             .help(format!("write `\"{}\"` to bind the matching node", inp.stage.value)));
                     }
                     (Arity::Many, false) => {
-                        return Err(err(s, inp.stage.span.clone(), format!("input `{}` of kind `{}` gathers many artifacts", slot.name, kind.kind()))
-                            .help(format!("write `\"{}[*]\"` to bind every node of `{}`", inp.stage.value, inp.stage.value)));
+                        return Err(err(
+                            s,
+                            inp.stage.span.clone(),
+                            format!(
+                                "input `{}` of kind `{}` gathers many artifacts",
+                                slot.name,
+                                kind.kind()
+                            ),
+                        )
+                        .help(format!(
+                            "write `\"{}[*]\"` to bind every node of `{}`",
+                            inp.stage.value, inp.stage.value
+                        )));
                     }
                     _ => {}
                 }
                 if !slot.accepts.is_empty() && !slot.accepts.contains(&target.kind.value.as_str()) {
-                    return Err(err(s, inp.stage.span.clone(), format!("input `{}` of kind `{}` does not accept a `{}` artifact", slot.name, kind.kind(), target.kind.value))
-                        .help(format!("it accepts: {}", slot.accepts.iter().map(|a| format!("`{a}`")).collect::<Vec<_>>().join(", "))));
+                    return Err(err(
+                        s,
+                        inp.stage.span.clone(),
+                        format!(
+                            "input `{}` of kind `{}` does not accept a `{}` artifact",
+                            slot.name,
+                            kind.kind(),
+                            target.kind.value
+                        ),
+                    )
+                    .help(format!(
+                        "it accepts: {}",
+                        slot.accepts
+                            .iter()
+                            .map(|a| format!("`{a}`"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )));
                 }
             }
             for slot in slots.iter().filter(|sl| sl.required) {
                 if !st.inputs.iter().any(|i| i.slot.value == slot.name) {
-                    let form = if slot.arity == Arity::Many { "\"STAGE[*]\"" } else { "\"STAGE\"" };
-                    return Err(err(s, st.name.span.clone(), format!("stage `{}` (kind `{}`) needs input `{}`", st.name.value, kind.kind(), slot.name))
-                        .help(format!("add `inputs.{} = {form}`: {}", slot.name, slot.doc)));
+                    let form = if slot.arity == Arity::Many {
+                        "\"STAGE[*]\""
+                    } else {
+                        "\"STAGE\""
+                    };
+                    return Err(err(
+                        s,
+                        st.name.span.clone(),
+                        format!(
+                            "stage `{}` (kind `{}`) needs input `{}`",
+                            st.name.value,
+                            kind.kind(),
+                            slot.name
+                        ),
+                    )
+                    .help(format!("add `inputs.{} = {form}`: {}", slot.name, slot.doc)));
                 }
             }
             for f in &st.foreach {
                 match s.stage(&f.value) {
                     None => {
-                        return Err(err(s, f.span.clone(), format!("`foreach` refers to `{}`, which is not a stage of this pipeline", f.value)).help(allowed_help(&f.value, &names)));
+                        return Err(err(
+                            s,
+                            f.span.clone(),
+                            format!(
+                                "`foreach` refers to `{}`, which is not a stage of this pipeline",
+                                f.value
+                            ),
+                        )
+                        .help(allowed_help(&f.value, &names)));
                     }
                     Some(t) if t.kind.value != SWEEP_KIND => {
-                        return Err(err(s, f.span.clone(), format!("`foreach` needs a sweep stage, but `{}` is of kind `{}`", f.value, t.kind.value))
-                            .help("declare the points in a stage of kind `sweep`"));
+                        return Err(err(
+                            s,
+                            f.span.clone(),
+                            format!(
+                                "`foreach` needs a sweep stage, but `{}` is of kind `{}`",
+                                f.value, t.kind.value
+                            ),
+                        )
+                        .help("declare the points in a stage of kind `sweep`"));
                     }
                     Some(_) => {}
                 }
@@ -190,7 +293,12 @@ impl Plan {
         // Stage graph and cycle check.
         let mut g = DiGraph::<usize, ()>::new();
         let idx: Vec<_> = (0..s.stages.len()).map(|i| g.add_node(i)).collect();
-        let pos = |name: &str| s.stages.iter().position(|st| st.name.value == name).expect("checked above");
+        let pos = |name: &str| {
+            s.stages
+                .iter()
+                .position(|st| st.name.value == name)
+                .expect("checked above")
+        };
         for (i, st) in s.stages.iter().enumerate() {
             for inp in &st.inputs {
                 g.update_edge(idx[pos(&inp.stage.value)], idx[i], ());
@@ -203,11 +311,23 @@ impl Plan {
                 let path = find_cycle(s, start);
                 let st = &s.stages[path[0]];
                 let next = &s.stages[path[1 % path.len()]].name.value;
-                let span = st.inputs.iter().find(|i| &i.stage.value == next).map_or(st.name.span.clone(), |i| i.stage.span.clone());
-                let names: Vec<&str> = path.iter().chain(std::iter::once(&path[0])).map(|&i| s.stages[i].name.value.as_str()).collect();
-                return Err(err(s, span, format!("the stages form a cycle: {}", names.join(" → ")))
-                    .label("this input closes the cycle")
-                    .help("a pipeline must be a DAG: remove one of these inputs"));
+                let span = st
+                    .inputs
+                    .iter()
+                    .find(|i| &i.stage.value == next)
+                    .map_or(st.name.span.clone(), |i| i.stage.span.clone());
+                let names: Vec<&str> = path
+                    .iter()
+                    .chain(std::iter::once(&path[0]))
+                    .map(|&i| s.stages[i].name.value.as_str())
+                    .collect();
+                return Err(err(
+                    s,
+                    span,
+                    format!("the stages form a cycle: {}", names.join(" → ")),
+                )
+                .label("this input closes the cycle")
+                .help("a pipeline must be a DAG: remove one of these inputs"));
             }
         };
 
@@ -218,7 +338,11 @@ impl Plan {
             if kinds[i].kind() == SWEEP_KIND {
                 let points = st.sweep.as_ref().expect("checked").expand();
                 sweep_axis.insert(i, axes.len());
-                axes.push(Axis { name: st.name.value.clone(), points: Arc::new(points), inline: false });
+                axes.push(Axis {
+                    name: st.name.value.clone(),
+                    points: Arc::new(points),
+                    inline: false,
+                });
             }
         }
         let mut stage_axes: Vec<Vec<usize>> = vec![Vec::new(); s.stages.len()];
@@ -244,7 +368,11 @@ impl Plan {
             {
                 inline_axis.insert(i, axes.len());
                 ax.push(axes.len());
-                axes.push(Axis { name: st.name.value.clone(), points: Arc::new(sw.expand()), inline: true });
+                axes.push(Axis {
+                    name: st.name.value.clone(),
+                    points: Arc::new(sw.expand()),
+                    inline: true,
+                });
             }
             stage_axes[i] = ax;
         }
@@ -254,16 +382,27 @@ impl Plan {
             let st = &s.stages[i];
             for &a in &stage_axes[i] {
                 let axis = &axes[a];
-                let own = inline_axis.get(&i) == Some(&a) || st.foreach.iter().any(|f| f.value == axis.name);
+                let own = inline_axis.get(&i) == Some(&a)
+                    || st.foreach.iter().any(|f| f.value == axis.name);
                 if !own {
                     continue;
                 }
                 for (c, col) in axis.points.columns.iter().enumerate() {
                     let path = crate::stage::dotted_path(col);
-                    if let Some((_, Some(span))) = Value::Table(st.params.value.clone()).find(&path) {
+                    if let Some((_, Some(span))) = Value::Table(st.params.value.clone()).find(&path)
+                    {
                         let (line, _) = s.source.line_col(axis.points.column_spans[c].start);
-                        return Err(err(s, span, format!("parameter `{col}` of stage `{}` is set here and by sweep `{}`", st.name.value, axis.name))
-                            .help(format!("the sweep sets it on line {line}; remove one of the two")));
+                        return Err(err(
+                            s,
+                            span,
+                            format!(
+                                "parameter `{col}` of stage `{}` is set here and by sweep `{}`",
+                                st.name.value, axis.name
+                            ),
+                        )
+                        .help(format!(
+                            "the sweep sets it on line {line}; remove one of the two"
+                        )));
                     }
                 }
             }
@@ -292,7 +431,10 @@ impl Plan {
             let param_axes: Vec<usize> = ax
                 .iter()
                 .copied()
-                .filter(|&a| inline_axis.get(&i) == Some(&a) || st.foreach.iter().any(|f| f.value == axes[a].name))
+                .filter(|&a| {
+                    inline_axis.get(&i) == Some(&a)
+                        || st.foreach.iter().any(|f| f.value == axes[a].name)
+                })
                 .collect();
             let stage_name = st.name.value.clone();
             let pipeline_seed = s.seed;
@@ -310,7 +452,14 @@ impl Plan {
                     }
                     let params = kind.canonicalize(params).map_err(|e| (n, e))?;
                     let seed = node_seed(pipeline_seed, &stage_name, &coords, &axes);
-                    Ok(Node { id: node_id(&stage_name, &coords, &axes), stage: 0, coords, params, seed, inputs: Vec::new() })
+                    Ok(Node {
+                        id: node_id(&stage_name, &coords, &axes),
+                        stage: 0,
+                        coords,
+                        params,
+                        seed,
+                        inputs: Vec::new(),
+                    })
                 })
                 .collect();
             let mut failures = results.iter().filter_map(|r| r.as_ref().err());
@@ -325,7 +474,15 @@ impl Plan {
                 node.stage = pidx;
                 nodes.push(node);
             }
-            stages.push(PlannedStage { name: stage_name, kind, axes: ax, first, count, resources: st.resources.over(&s.resources), retries: st.retries });
+            stages.push(PlannedStage {
+                name: stage_name,
+                kind,
+                axes: ax,
+                first,
+                count,
+                resources: st.resources.over(&s.resources),
+                retries: st.retries,
+            });
         }
 
         // Edges.
@@ -344,10 +501,15 @@ impl Plan {
                         (ups.first..ups.first + ups.count).collect()
                     } else {
                         let coords = &nodes[n].coords;
-                        let ulens: Vec<usize> = ups.axes.iter().map(|&a| axes[a].points.len()).collect();
+                        let ulens: Vec<usize> =
+                            ups.axes.iter().map(|&a| axes[a].points.len()).collect();
                         let mut flat = 0;
                         for (k, &a) in ups.axes.iter().enumerate() {
-                            let c = coords.iter().find(|(x, _)| *x == a).expect("mapped axes are inherited").1;
+                            let c = coords
+                                .iter()
+                                .find(|(x, _)| *x == a)
+                                .expect("mapped axes are inherited")
+                                .1;
                             flat = flat * ulens[k] + c;
                         }
                         vec![ups.first + flat]
@@ -364,9 +526,20 @@ impl Plan {
             d.sort_unstable();
             d.dedup();
         }
-        let by_id = nodes.iter().enumerate().map(|(i, n)| (n.id.clone(), i)).collect();
+        let by_id = nodes
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.id.clone(), i))
+            .collect();
         let _ = first_of;
-        Ok(Self { spec, axes, stages, nodes, dependents, by_id })
+        Ok(Self {
+            spec,
+            axes,
+            stages,
+            nodes,
+            dependents,
+            by_id,
+        })
     }
 
     /// The node with this id.
@@ -384,7 +557,10 @@ impl Plan {
         if let Some(n) = self.node_by_id(target) {
             return Some(vec![n]);
         }
-        self.stages.iter().find(|s| s.name == target).map(|s| (s.first..s.first + s.count).collect())
+        self.stages
+            .iter()
+            .find(|s| s.name == target)
+            .map(|s| (s.first..s.first + s.count).collect())
     }
 
     /// `targets` and everything they depend on, as a mask over nodes.
@@ -418,22 +594,39 @@ impl Plan {
     }
 
     /// Input digests of node `n`, if every input's digest is known.
-    pub fn input_digests(&self, n: NodeIdx, digests: &[Option<Digest>]) -> Option<Vec<(String, Vec<Digest>)>> {
+    pub fn input_digests(
+        &self,
+        n: NodeIdx,
+        digests: &[Option<Digest>],
+    ) -> Option<Vec<(String, Vec<Digest>)>> {
         self.nodes[n]
             .inputs
             .iter()
-            .map(|(slot, ups)| ups.iter().map(|&u| digests[u]).collect::<Option<Vec<_>>>().map(|d| (slot.clone(), d)))
+            .map(|(slot, ups)| {
+                ups.iter()
+                    .map(|&u| digests[u])
+                    .collect::<Option<Vec<_>>>()
+                    .map(|d| (slot.clone(), d))
+            })
             .collect()
     }
 
     /// The coordinates of a node with axis names.
     pub fn named_coords(&self, n: NodeIdx) -> Vec<(String, usize)> {
-        self.nodes[n].coords.iter().map(|&(a, i)| (self.axes[a].name.clone(), i)).collect()
+        self.nodes[n]
+            .coords
+            .iter()
+            .map(|&(a, i)| (self.axes[a].name.clone(), i))
+            .collect()
     }
 
     /// The sweep point values behind a node's coordinates: axis name → (column → value).
     pub fn point_values(&self, n: NodeIdx) -> BTreeMap<String, serde_json::Map<String, Json>> {
-        self.nodes[n].coords.iter().map(|&(a, i)| (self.axes[a].name.clone(), self.axes[a].points.row_object(i))).collect()
+        self.nodes[n]
+            .coords
+            .iter()
+            .map(|&(a, i)| (self.axes[a].name.clone(), self.axes[a].points.row_object(i)))
+            .collect()
     }
 }
 
@@ -446,7 +639,8 @@ fn stable_order(g: &DiGraph<usize, ()>, n: usize) -> Vec<usize> {
         let (_, b) = g.edge_endpoints(e).expect("edge");
         indeg[g[b]] += 1;
     }
-    let mut heap: std::collections::BinaryHeap<Reverse<usize>> = (0..n).filter(|&i| indeg[i] == 0).map(Reverse).collect();
+    let mut heap: std::collections::BinaryHeap<Reverse<usize>> =
+        (0..n).filter(|&i| indeg[i] == 0).map(Reverse).collect();
     let mut order = Vec::with_capacity(n);
     while let Some(Reverse(i)) = heap.pop() {
         order.push(i);
@@ -474,7 +668,10 @@ fn node_id(stage: &str, coords: &[(usize, usize)], axes: &[Axis]) -> String {
     if coords.is_empty() {
         return stage.to_string();
     }
-    let parts: Vec<String> = coords.iter().map(|&(a, i)| format!("{}={i}", axes[a].name)).collect();
+    let parts: Vec<String> = coords
+        .iter()
+        .map(|&(a, i)| format!("{}={i}", axes[a].name))
+        .collect();
     format!("{stage}[{}]", parts.join(","))
 }
 
@@ -490,7 +687,9 @@ fn node_seed(pipeline_seed: u64, stage: &str, coords: &[(usize, usize)], axes: &
         let axis = &axes[a];
         h.update(&(axis.name.len() as u64).to_le_bytes());
         h.update(axis.name.as_bytes());
-        h.update(&crate::key::canonical_bytes(&Json::Object(axis.points.row_object(i))));
+        h.update(&crate::key::canonical_bytes(&Json::Object(
+            axis.points.row_object(i),
+        )));
     }
     let b = h.finalize();
     u64::from_le_bytes(b.as_bytes()[..8].try_into().expect("8 bytes"))
@@ -508,16 +707,27 @@ fn set_dotted(params: &mut Json, dotted: &str, v: Json) {
             obj.insert(p.to_string(), v);
             return;
         }
-        cur = obj.entry(p.to_string()).or_insert_with(|| Json::Object(serde_json::Map::new()));
+        cur = obj
+            .entry(p.to_string())
+            .or_insert_with(|| Json::Object(serde_json::Map::new()));
     }
 }
 
 fn find_cycle(s: &PipelineSpec, start: usize) -> Vec<usize> {
     // Depth-first search from `start` along input edges back to it.
     let pos = |name: &str| s.stages.iter().position(|st| st.name.value == name);
-    fn dfs(s: &PipelineSpec, pos: &dyn Fn(&str) -> Option<usize>, cur: usize, start: usize, path: &mut Vec<usize>, seen: &mut Vec<bool>) -> bool {
+    fn dfs(
+        s: &PipelineSpec,
+        pos: &dyn Fn(&str) -> Option<usize>,
+        cur: usize,
+        start: usize,
+        path: &mut Vec<usize>,
+        seen: &mut Vec<bool>,
+    ) -> bool {
         for inp in &s.stages[cur].inputs {
-            let Some(up) = pos(&inp.stage.value) else { continue };
+            let Some(up) = pos(&inp.stage.value) else {
+                continue;
+            };
             if up == start {
                 return true;
             }
@@ -558,8 +768,16 @@ fn param_error(
         .collect::<Vec<_>>()
         .join(".");
     let id = node_id(&st.name.value, coords, axes);
-    let in_node = if coords.is_empty() { String::new() } else { format!(" (node `{id}`)") };
-    let more = if more > 0 { format!("; {more} more node(s) of this stage fail too") } else { String::new() };
+    let in_node = if coords.is_empty() {
+        String::new()
+    } else {
+        format!(" (node `{id}`)")
+    };
+    let more = if more > 0 {
+        format!("; {more} more node(s) of this stage fail too")
+    } else {
+        String::new()
+    };
     let params_tree = Value::Table(st.params.value.clone());
     // An unknown field: point at its key, in `params` or in the sweep that sets it.
     if e.message.starts_with("unknown field") {
@@ -577,7 +795,16 @@ fn param_error(
             _ => None,
         };
         if let Some(span) = key_span {
-            return err(s, span, format!("stage `{}`: unknown parameter `{dotted}` for kind `{}`", st.name.value, st.kind.value)).label("not a parameter of this kind").help(e.message.clone());
+            return err(
+                s,
+                span,
+                format!(
+                    "stage `{}`: unknown parameter `{dotted}` for kind `{}`",
+                    st.name.value, st.kind.value
+                ),
+            )
+            .label("not a parameter of this kind")
+            .help(e.message.clone());
         }
         for &a in param_axes {
             if let Some(span) = axes[a].points.column_span(&dotted) {
@@ -587,7 +814,19 @@ fn param_error(
     }
     // Where to point: the parameter in `params`, else the sweep value that set it.
     if let Some((_, Some(span))) = params_tree.find(&e.path) {
-        return err(s, span, format!("stage `{}`{in_node}: parameter `{dotted}`: {}", st.name.value, e.message)).label("invalid value").help(format!("see `sdt kinds {}` for its parameters{more}", st.kind.value));
+        return err(
+            s,
+            span,
+            format!(
+                "stage `{}`{in_node}: parameter `{dotted}`: {}",
+                st.name.value, e.message
+            ),
+        )
+        .label("invalid value")
+        .help(format!(
+            "see `sdt kinds {}` for its parameters{more}",
+            st.kind.value
+        ));
     }
     for &a in param_axes {
         let points = &axes[a].points;
@@ -595,21 +834,47 @@ fn param_error(
             if !dotted.is_empty() && (dotted == *col || dotted.starts_with(&format!("{col}."))) {
                 let p = coords.iter().find(|(x, _)| *x == a).map_or(0, |x| x.1);
                 let value = &points.rows[p][c];
-                let span = value_span(s, &points.column_spans[c], value).unwrap_or_else(|| points.column_spans[c].clone());
-                return err(s, span, format!("stage `{}`{in_node}: parameter `{dotted}` = {value}: {}", st.name.value, e.message))
-                    .label(format!("set by sweep `{}` (point {p})", axes[a].name))
-                    .help(format!("see `sdt kinds {}` for its parameters{more}", st.kind.value));
+                let span = value_span(s, &points.column_spans[c], value)
+                    .unwrap_or_else(|| points.column_spans[c].clone());
+                return err(
+                    s,
+                    span,
+                    format!(
+                        "stage `{}`{in_node}: parameter `{dotted}` = {value}: {}",
+                        st.name.value, e.message
+                    ),
+                )
+                .label(format!("set by sweep `{}` (point {p})", axes[a].name))
+                .help(format!(
+                    "see `sdt kinds {}` for its parameters{more}",
+                    st.kind.value
+                ));
             }
         }
     }
-    let what = if dotted.is_empty() { String::new() } else { format!("parameter `{dotted}`: ") };
-    err(s, st.params.span.clone(), format!("stage `{}`{in_node}: {what}{}", st.name.value, e.message)).help(format!("see `sdt kinds {}` for its parameters{more}", st.kind.value))
+    let what = if dotted.is_empty() {
+        String::new()
+    } else {
+        format!("parameter `{dotted}`: ")
+    };
+    err(
+        s,
+        st.params.span.clone(),
+        format!("stage `{}`{in_node}: {what}{}", st.name.value, e.message),
+    )
+    .help(format!(
+        "see `sdt kinds {}` for its parameters{more}",
+        st.kind.value
+    ))
 }
 
 /// The span of `value` inside the sweep column declared at `key_span`, when the column is a
 /// list that contains it (else `None`: point at the column).
 fn value_span(s: &PipelineSpec, key_span: &Span, value: &Json) -> Option<Span> {
-    fn find<'a>(t: &'a crate::spec::value::Table, key_span: &Span) -> Option<&'a crate::spec::value::Spanned<Value>> {
+    fn find<'a>(
+        t: &'a crate::spec::value::Table,
+        key_span: &Span,
+    ) -> Option<&'a crate::spec::value::Spanned<Value>> {
         for (k, v) in t.iter() {
             if k.span == *key_span {
                 return Some(v);
@@ -625,7 +890,10 @@ fn value_span(s: &PipelineSpec, key_span: &Span, value: &Json) -> Option<Span> {
     let doc = crate::spec::value::parse_document(&s.source.text).ok()?;
     let v = find(&doc.value, key_span)?;
     match &v.value {
-        Value::Array(items) => items.iter().find(|x| x.value.to_json() == *value).map(|x| x.span.clone()),
+        Value::Array(items) => items
+            .iter()
+            .find(|x| x.value.to_json() == *value)
+            .map(|x| x.span.clone()),
         _ => Some(v.span.clone()),
     }
 }

@@ -99,7 +99,10 @@ impl RunRecord {
         if !toml.exists() {
             write_atomic(&toml, pipeline_text.as_bytes())?;
         }
-        write_atomic(&dir.join(format!("{}.json", self.id)), &serde_json::to_vec_pretty(self).expect("records serialise"))
+        write_atomic(
+            &dir.join(format!("{}.json", self.id)),
+            &serde_json::to_vec_pretty(self).expect("records serialise"),
+        )
     }
 
     /// Loads a run by id, or by a unique prefix of one; `latest` and `previous` name the last two.
@@ -113,16 +116,31 @@ impl RunRecord {
                 match matches.as_slice() {
                     [one] => Some((*one).clone()),
                     [] => None,
-                    many => return Err(Error::User(format!("run id `{id}` is ambiguous: {}", many.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")))),
+                    many => {
+                        return Err(Error::User(format!(
+                            "run id `{id}` is ambiguous: {}",
+                            many.iter()
+                                .map(|s| s.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        )));
+                    }
                 }
             }
         };
         let Some(pick) = pick else {
-            return Err(Error::User(format!("no run `{id}` in {} (`sdt runs` lists them)", cache.runs_dir().display())));
+            return Err(Error::User(format!(
+                "no run `{id}` in {} (`sdt runs` lists them)",
+                cache.runs_dir().display()
+            )));
         };
         let path = cache.runs_dir().join(format!("{pick}.json"));
-        let bytes = std::fs::read(&path).map_err(|e| Error::Io { context: format!("reading {}", path.display()), source: e })?;
-        serde_json::from_slice(&bytes).map_err(|e| Error::User(format!("{} is not a run record: {e}", path.display())))
+        let bytes = std::fs::read(&path).map_err(|e| Error::Io {
+            context: format!("reading {}", path.display()),
+            source: e,
+        })?;
+        serde_json::from_slice(&bytes)
+            .map_err(|e| Error::User(format!("{} is not a run record: {e}", path.display())))
     }
 }
 
@@ -130,8 +148,16 @@ impl RunRecord {
 pub fn list_ids(cache: &Cache) -> Result<Vec<String>, Error> {
     let dir = cache.runs_dir();
     let mut ids = Vec::new();
-    for e in std::fs::read_dir(&dir).map_err(|e| Error::Io { context: format!("listing {}", dir.display()), source: e })? {
-        let p = e.map_err(|e| Error::Io { context: "listing runs".into(), source: e })?.path();
+    for e in std::fs::read_dir(&dir).map_err(|e| Error::Io {
+        context: format!("listing {}", dir.display()),
+        source: e,
+    })? {
+        let p = e
+            .map_err(|e| Error::Io {
+                context: "listing runs".into(),
+                source: e,
+            })?
+            .path();
         if p.extension().is_some_and(|x| x == "json")
             && let Some(stem) = p.file_stem().and_then(|s| s.to_str())
         {
@@ -180,8 +206,16 @@ pub struct MetricChange {
 pub fn diff(a: &RunRecord, b: &RunRecord) -> RunDiff {
     let amap: BTreeMap<&str, &RunNode> = a.nodes.iter().map(|n| (n.id.as_str(), n)).collect();
     let bmap: BTreeMap<&str, &RunNode> = b.nodes.iter().map(|n| (n.id.as_str(), n)).collect();
-    let only_in_a = amap.keys().filter(|k| !bmap.contains_key(*k)).map(|k| k.to_string()).collect();
-    let only_in_b = bmap.keys().filter(|k| !amap.contains_key(*k)).map(|k| k.to_string()).collect();
+    let only_in_a = amap
+        .keys()
+        .filter(|k| !bmap.contains_key(*k))
+        .map(|k| k.to_string())
+        .collect();
+    let only_in_b = bmap
+        .keys()
+        .filter(|k| !amap.contains_key(*k))
+        .map(|k| k.to_string())
+        .collect();
     let mut params = Vec::new();
     let mut artifacts = Vec::new();
     for (id, na) in &amap {
@@ -212,11 +246,25 @@ pub fn diff(a: &RunRecord, b: &RunRecord) -> RunDiff {
         for name in names {
             let (x, y) = (fa.get(name).copied(), fb.get(name).copied());
             if x != y {
-                metrics.push(MetricChange { node: id.clone(), metric: name.clone(), a: x, b: y });
+                metrics.push(MetricChange {
+                    node: id.clone(),
+                    metric: name.clone(),
+                    a: x,
+                    b: y,
+                });
             }
         }
     }
-    RunDiff { a: a.id.clone(), b: b.id.clone(), pipeline_changed: a.pipeline_digest != b.pipeline_digest, only_in_a, only_in_b, params, artifacts, metrics }
+    RunDiff {
+        a: a.id.clone(),
+        b: b.id.clone(),
+        pipeline_changed: a.pipeline_digest != b.pipeline_digest,
+        only_in_a,
+        only_in_b,
+        params,
+        artifacts,
+        metrics,
+    }
 }
 
 /// Every numeric leaf of a JSON value, by dotted path.
@@ -229,13 +277,21 @@ pub fn flatten_numbers(prefix: &str, v: &Json, out: &mut BTreeMap<String, f64>) 
         }
         Json::Object(m) => {
             for (k, x) in m {
-                let p = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                let p = if prefix.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{prefix}.{k}")
+                };
                 flatten_numbers(&p, x, out);
             }
         }
         Json::Array(a) => {
             for (i, x) in a.iter().enumerate() {
-                let p = if prefix.is_empty() { i.to_string() } else { format!("{prefix}.{i}") };
+                let p = if prefix.is_empty() {
+                    i.to_string()
+                } else {
+                    format!("{prefix}.{i}")
+                };
                 flatten_numbers(&p, x, out);
             }
         }

@@ -114,15 +114,28 @@ impl RunReport {
 }
 
 /// Runs the plan's nodes (or the targets' closure) on `executor`.
-pub fn run(engine: &Arc<Engine>, executor: &mut dyn Executor, opts: &RunOptions, on_done: &mut dyn FnMut(&NodeReport)) -> RunReport {
+pub fn run(
+    engine: &Arc<Engine>,
+    executor: &mut dyn Executor,
+    opts: &RunOptions,
+    on_done: &mut dyn FnMut(&NodeReport),
+) -> RunReport {
     let plan = engine.plan.clone();
     let t0 = Instant::now();
     let n_nodes = plan.nodes.len();
-    let need = if opts.targets.is_empty() { vec![true; n_nodes] } else { plan.closure(&opts.targets) };
+    let need = if opts.targets.is_empty() {
+        vec![true; n_nodes]
+    } else {
+        plan.closure(&opts.targets)
+    };
     let mut pending: Vec<usize> = vec![0; n_nodes];
     for n in 0..n_nodes {
         if need[n] {
-            let mut ups: Vec<NodeIdx> = plan.nodes[n].inputs.iter().flat_map(|(_, u)| u.iter().copied()).collect();
+            let mut ups: Vec<NodeIdx> = plan.nodes[n]
+                .inputs
+                .iter()
+                .flat_map(|(_, u)| u.iter().copied())
+                .collect();
             ups.sort_unstable();
             ups.dedup();
             pending[n] = ups.len();
@@ -133,11 +146,20 @@ pub fn run(engine: &Arc<Engine>, executor: &mut dyn Executor, opts: &RunOptions,
     let mut reports: Vec<Option<NodeReport>> = vec![None; n_nodes];
     let mut attempts: Vec<u32> = vec![0; n_nodes];
     // Ready nodes, smallest index (plan order) first.
-    let mut ready: BinaryHeap<Reverse<NodeIdx>> = (0..n_nodes).filter(|&n| need[n] && pending[n] == 0).map(Reverse).collect();
+    let mut ready: BinaryHeap<Reverse<NodeIdx>> = (0..n_nodes)
+        .filter(|&n| need[n] && pending[n] == 0)
+        .map(Reverse)
+        .collect();
     let mut stopping = false;
     let mut cancelled = false;
 
-    let report_of = |n: NodeIdx, status: Status, key: Option<Key>, digest: Option<Digest>, seconds: f64, error: Option<String>, attempts: u32| NodeReport {
+    let report_of = |n: NodeIdx,
+                     status: Status,
+                     key: Option<Key>,
+                     digest: Option<Digest>,
+                     seconds: f64,
+                     error: Option<String>,
+                     attempts: u32| NodeReport {
         id: plan.nodes[n].id.clone(),
         kind: plan.stage_of(n).kind.kind().to_string(),
         key,
@@ -158,7 +180,9 @@ pub fn run(engine: &Arc<Engine>, executor: &mut dyn Executor, opts: &RunOptions,
         let mut jobs = Vec::new();
         while !stopping {
             let Some(Reverse(n)) = ready.pop() else { break };
-            let inputs = plan.input_digests(n, &digests).expect("ready nodes have all input digests");
+            let inputs = plan
+                .input_digests(n, &digests)
+                .expect("ready nodes have all input digests");
             let key = plan.key(n, &inputs);
             keys[n] = Some(key);
             if let Some(d) = engine.cache.digest_of(&key) {
@@ -172,15 +196,39 @@ pub fn run(engine: &Arc<Engine>, executor: &mut dyn Executor, opts: &RunOptions,
                 release(&plan, n, &need, &mut pending, &mut ready);
                 continue;
             }
-            let input_keys = plan.nodes[n].inputs.iter().map(|(slot, ups)| (slot.clone(), ups.iter().map(|&u| (u, keys[u].expect("inputs are keyed"))).collect())).collect();
+            let input_keys = plan.nodes[n]
+                .inputs
+                .iter()
+                .map(|(slot, ups)| {
+                    (
+                        slot.clone(),
+                        ups.iter()
+                            .map(|&u| (u, keys[u].expect("inputs are keyed")))
+                            .collect(),
+                    )
+                })
+                .collect();
             attempts[n] += 1;
-            jobs.push(Job { node: n, key, inputs: input_keys, attempt: attempts[n] });
+            jobs.push(Job {
+                node: n,
+                key,
+                inputs: input_keys,
+                attempt: attempts[n],
+            });
         }
         if !jobs.is_empty()
             && let Err(e) = executor.submit(engine, jobs.clone())
         {
             for j in jobs {
-                let r = report_of(j.node, Status::Failed, Some(j.key), None, 0.0, Some(format!("could not submit: {e}")), attempts[j.node]);
+                let r = report_of(
+                    j.node,
+                    Status::Failed,
+                    Some(j.key),
+                    None,
+                    0.0,
+                    Some(format!("could not submit: {e}")),
+                    attempts[j.node],
+                );
                 on_done(&r);
                 reports[j.node] = Some(r);
             }
@@ -195,13 +243,25 @@ pub fn run(engine: &Arc<Engine>, executor: &mut dyn Executor, opts: &RunOptions,
             let n = c.node;
             match c.result {
                 Ok(o) => {
-                    let r = report_of(n, o.status, keys[n], Some(o.digest), o.seconds, None, attempts[n]);
+                    let r = report_of(
+                        n,
+                        o.status,
+                        keys[n],
+                        Some(o.digest),
+                        o.seconds,
+                        None,
+                        attempts[n],
+                    );
                     on_done(&r);
                     reports[n] = Some(r);
                     digests[n] = Some(o.digest);
                     release(&plan, n, &need, &mut pending, &mut ready);
                 }
-                Err(e) if attempts[n] <= plan.stage_of(n).retries && !stopping && !engine.cancel.load(Ordering::Relaxed) => {
+                Err(e)
+                    if attempts[n] <= plan.stage_of(n).retries
+                        && !stopping
+                        && !engine.cancel.load(Ordering::Relaxed) =>
+                {
                     tracing::warn!(node = %plan.nodes[n].id, attempt = attempts[n], "failed, retrying: {e}");
                     // Retry: back on the ready list (its key is recomputed identically).
                     ready.push(Reverse(n));
@@ -230,7 +290,12 @@ pub fn run(engine: &Arc<Engine>, executor: &mut dyn Executor, opts: &RunOptions,
             continue;
         }
         let r = reports[n].take().unwrap_or_else(|| {
-            let failed_input = plan.nodes[n].inputs.iter().flat_map(|(_, u)| u.iter()).find(|&&u| digests[u].is_none()).map(|&u| plan.nodes[u].id.clone());
+            let failed_input = plan.nodes[n]
+                .inputs
+                .iter()
+                .flat_map(|(_, u)| u.iter())
+                .find(|&&u| digests[u].is_none())
+                .map(|&u| plan.nodes[u].id.clone());
             let why = if cancelled {
                 "the run was cancelled".to_string()
             } else if let Some(u) = failed_input {
@@ -238,24 +303,60 @@ pub fn run(engine: &Arc<Engine>, executor: &mut dyn Executor, opts: &RunOptions,
             } else {
                 "the run stopped after a failure".to_string()
             };
-            report_of(n, Status::Skipped, keys[n], None, 0.0, Some(why), attempts[n])
+            report_of(
+                n,
+                Status::Skipped,
+                keys[n],
+                None,
+                0.0,
+                Some(why),
+                attempts[n],
+            )
         });
         nodes.push(r);
     }
     let count = |s: Status| nodes.iter().filter(|r| r.status == s).count();
-    RunReport { ran: count(Status::Ran), cached: count(Status::Cached), failed: count(Status::Failed), skipped: count(Status::Skipped), seconds: t0.elapsed().as_secs_f64(), nodes, cancelled }
+    RunReport {
+        ran: count(Status::Ran),
+        cached: count(Status::Cached),
+        failed: count(Status::Failed),
+        skipped: count(Status::Skipped),
+        seconds: t0.elapsed().as_secs_f64(),
+        nodes,
+        cancelled,
+    }
 }
 
-fn input_records(engine: &Engine, n: NodeIdx, digests: &[Option<Digest>]) -> BTreeMap<String, Vec<InputRecord>> {
+fn input_records(
+    engine: &Engine,
+    n: NodeIdx,
+    digests: &[Option<Digest>],
+) -> BTreeMap<String, Vec<InputRecord>> {
     let plan = &engine.plan;
     plan.nodes[n]
         .inputs
         .iter()
-        .map(|(slot, ups)| (slot.clone(), ups.iter().map(|&u| InputRecord { node: plan.nodes[u].id.clone(), digest: digests[u].expect("known") }).collect()))
+        .map(|(slot, ups)| {
+            (
+                slot.clone(),
+                ups.iter()
+                    .map(|&u| InputRecord {
+                        node: plan.nodes[u].id.clone(),
+                        digest: digests[u].expect("known"),
+                    })
+                    .collect(),
+            )
+        })
         .collect()
 }
 
-fn release(plan: &crate::plan::Plan, n: NodeIdx, need: &[bool], pending: &mut [usize], ready: &mut BinaryHeap<Reverse<NodeIdx>>) {
+fn release(
+    plan: &crate::plan::Plan,
+    n: NodeIdx,
+    need: &[bool],
+    pending: &mut [usize],
+    ready: &mut BinaryHeap<Reverse<NodeIdx>>,
+) {
     for &d in &plan.dependents[n] {
         if need[d] {
             pending[d] -= 1;

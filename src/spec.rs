@@ -101,9 +101,16 @@ impl Resources {
             cpus: self.cpus.or(defaults.cpus),
             memory: self.memory.clone().or_else(|| defaults.memory.clone()),
             time: self.time.clone().or_else(|| defaults.time.clone()),
-            partition: self.partition.clone().or_else(|| defaults.partition.clone()),
+            partition: self
+                .partition
+                .clone()
+                .or_else(|| defaults.partition.clone()),
             account: self.account.clone().or_else(|| defaults.account.clone()),
-            sbatch: if self.sbatch.is_empty() { defaults.sbatch.clone() } else { self.sbatch.clone() },
+            sbatch: if self.sbatch.is_empty() {
+                defaults.sbatch.clone()
+            } else {
+                self.sbatch.clone()
+            },
             array_throttle: self.array_throttle.or(defaults.array_throttle),
         }
     }
@@ -111,8 +118,25 @@ impl Resources {
 
 const TOP_KEYS: [&str; 3] = ["pipeline", "stages", "resources"];
 const PIPELINE_KEYS: [&str; 3] = ["name", "description", "seed"];
-const STAGE_KEYS: [&str; 8] = ["kind", "params", "inputs", "foreach", "sweep", "resources", "retries", "description"];
-const RESOURCE_KEYS: [&str; 7] = ["cpus", "memory", "time", "partition", "account", "sbatch", "array_throttle"];
+const STAGE_KEYS: [&str; 8] = [
+    "kind",
+    "params",
+    "inputs",
+    "foreach",
+    "sweep",
+    "resources",
+    "retries",
+    "description",
+];
+const RESOURCE_KEYS: [&str; 7] = [
+    "cpus",
+    "memory",
+    "time",
+    "partition",
+    "account",
+    "sbatch",
+    "array_throttle",
+];
 
 impl PipelineSpec {
     /// Reads and parses a pipeline file.
@@ -121,8 +145,15 @@ impl PipelineSpec {
             context: format!("reading pipeline file {}", path.display()),
             source: e,
         })?;
-        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("pipeline").to_string();
-        Ok(Self::parse(Source::new(path.display().to_string(), text), &stem)?)
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("pipeline")
+            .to_string();
+        Ok(Self::parse(
+            Source::new(path.display().to_string(), text),
+            &stem,
+        )?)
     }
 
     /// The embedded quick pipeline.
@@ -135,7 +166,11 @@ impl PipelineSpec {
     pub fn parse(source: Source, default_name: &str) -> Result<Self, SpecError> {
         let src = &source;
         let doc = value::parse_document(&source.text).map_err(|e| {
-            let msg = if e.syntax { format!("invalid TOML: {}", e.message) } else { e.message.clone() };
+            let msg = if e.syntax {
+                format!("invalid TOML: {}", e.message)
+            } else {
+                e.message.clone()
+            };
             SpecError::new(src, Some(e.span.clone()), msg).label("here")
         })?;
         let top = &doc.value;
@@ -150,8 +185,12 @@ impl PipelineSpec {
             if let Some(v) = t.get("name") {
                 name = expect_string(src, v, "`name`")?.to_string();
                 if !valid_name(&name) {
-                    return Err(SpecError::new(src, Some(v.span.clone()), format!("invalid pipeline name `{name}`"))
-                        .help("use letters, digits, `_` and `-`, starting with a letter"));
+                    return Err(SpecError::new(
+                        src,
+                        Some(v.span.clone()),
+                        format!("invalid pipeline name `{name}`"),
+                    )
+                    .help("use letters, digits, `_` and `-`, starting with a letter"));
                 }
             }
             if let Some(v) = t.get("description") {
@@ -172,15 +211,25 @@ impl PipelineSpec {
         })?;
         let stages_t = expect_table(src, stages_v, "`[stages]`")?;
         if stages_t.entries.is_empty() {
-            return Err(SpecError::new(src, Some(stages_v.span.clone()), "`[stages]` is empty")
-                .help("add at least one `[stages.NAME]` table with a `kind`"));
+            return Err(
+                SpecError::new(src, Some(stages_v.span.clone()), "`[stages]` is empty")
+                    .help("add at least one `[stages.NAME]` table with a `kind`"),
+            );
         }
         let mut stages = Vec::with_capacity(stages_t.entries.len());
         for (k, v) in stages_t.iter() {
             stages.push(parse_stage(src, k, v, seed)?);
         }
         let digest = Digest::from_bytes(*blake3::hash(source.text.as_bytes()).as_bytes());
-        Ok(Self { source, name, description, seed, stages, resources, digest })
+        Ok(Self {
+            source,
+            name,
+            description,
+            seed,
+            stages,
+            resources,
+            digest,
+        })
     }
 
     /// The stage called `name`.
@@ -196,18 +245,34 @@ pub fn valid_name(s: &str) -> bool {
         && c.all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-')
 }
 
-fn parse_stage(src: &Source, name: &Spanned<String>, v: &Spanned<Value>, seed: u64) -> Result<StageSpec, SpecError> {
+fn parse_stage(
+    src: &Source,
+    name: &Spanned<String>,
+    v: &Spanned<Value>,
+    seed: u64,
+) -> Result<StageSpec, SpecError> {
     if !valid_name(&name.value) {
-        return Err(SpecError::new(src, Some(name.span.clone()), format!("invalid stage name `{}`", name.value))
-            .help("stage names use letters, digits, `_` and `-`, starting with a letter"));
+        return Err(SpecError::new(
+            src,
+            Some(name.span.clone()),
+            format!("invalid stage name `{}`", name.value),
+        )
+        .help("stage names use letters, digits, `_` and `-`, starting with a letter"));
     }
     let t = expect_table(src, v, &format!("stage `{}`", name.value))?;
     check_keys(src, t, &STAGE_KEYS, &format!("stage `{}`", name.value))?;
     let kind_v = t.get("kind").ok_or_else(|| {
-        SpecError::new(src, Some(name.span.clone()), format!("stage `{}` has no `kind`", name.value))
-            .help("every stage needs `kind = \"...\"`; `sdt kinds` lists them")
+        SpecError::new(
+            src,
+            Some(name.span.clone()),
+            format!("stage `{}` has no `kind`", name.value),
+        )
+        .help("every stage needs `kind = \"...\"`; `sdt kinds` lists them")
     })?;
-    let kind = Spanned::new(expect_string(src, kind_v, "`kind`")?.to_string(), kind_v.span.clone());
+    let kind = Spanned::new(
+        expect_string(src, kind_v, "`kind`")?.to_string(),
+        kind_v.span.clone(),
+    );
     let params = match t.get("params") {
         Some(p) => Spanned::new(expect_table(src, p, "`params`")?.clone(), p.span.clone()),
         None => Spanned::new(Table::default(), name.span.clone()),
@@ -227,7 +292,11 @@ fn parse_stage(src: &Source, name: &Spanned<String>, v: &Spanned<Value>, seed: u
             }
             // The span of the stage name inside the quoted string, for precise labels.
             let inner = target.span.start + 1..target.span.start + 1 + stage.len();
-            inputs.push(InputRef { slot: slot.clone(), stage: Spanned::new(stage.to_string(), inner), gather });
+            inputs.push(InputRef {
+                slot: slot.clone(),
+                stage: Spanned::new(stage.to_string(), inner),
+                gather,
+            });
         }
     }
     let mut foreach = Vec::new();
@@ -236,16 +305,31 @@ fn parse_stage(src: &Source, name: &Spanned<String>, v: &Spanned<Value>, seed: u
             Value::String(s) => foreach.push(Spanned::new(s.clone(), fv.span.clone())),
             Value::Array(a) => {
                 for x in a {
-                    foreach.push(Spanned::new(expect_string(src, x, "a `foreach` entry")?.to_string(), x.span.clone()));
+                    foreach.push(Spanned::new(
+                        expect_string(src, x, "a `foreach` entry")?.to_string(),
+                        x.span.clone(),
+                    ));
                 }
             }
             other => {
-                return Err(SpecError::new(src, Some(fv.span.clone()), format!("`foreach` must be a sweep stage's name or a list of them, found {}", other.type_name())));
+                return Err(SpecError::new(
+                    src,
+                    Some(fv.span.clone()),
+                    format!(
+                        "`foreach` must be a sweep stage's name or a list of them, found {}",
+                        other.type_name()
+                    ),
+                ));
             }
         }
     }
     let sweep = match t.get("sweep") {
-        Some(sv) => Some(SweepSpec::parse(src, expect_table(src, sv, "`sweep`")?, sv.span.clone(), seed)?),
+        Some(sv) => Some(SweepSpec::parse(
+            src,
+            expect_table(src, sv, "`sweep`")?,
+            sv.span.clone(),
+            seed,
+        )?),
         None => None,
     };
     let resources = match t.get("resources") {
@@ -256,7 +340,12 @@ fn parse_stage(src: &Source, name: &Spanned<String>, v: &Spanned<Value>, seed: u
         Some(r) => {
             let n = expect_u64(src, r, "`retries`")?;
             if n > 10 {
-                return Err(SpecError::new(src, Some(r.span.clone()), format!("`retries` = {n} is out of range")).help("allowed: 0..=10"));
+                return Err(SpecError::new(
+                    src,
+                    Some(r.span.clone()),
+                    format!("`retries` = {n} is out of range"),
+                )
+                .help("allowed: 0..=10"));
             }
             n as u32
         }
@@ -266,7 +355,18 @@ fn parse_stage(src: &Source, name: &Spanned<String>, v: &Spanned<Value>, seed: u
         Some(d) => Some(expect_string(src, d, "`description`")?.to_string()),
         None => None,
     };
-    Ok(StageSpec { name: name.clone(), span: v.span.clone(), kind, params, inputs, foreach, sweep, resources, retries, description })
+    Ok(StageSpec {
+        name: name.clone(),
+        span: v.span.clone(),
+        kind,
+        params,
+        inputs,
+        foreach,
+        sweep,
+        resources,
+        retries,
+        description,
+    })
 }
 
 fn parse_resources(src: &Source, v: &Spanned<Value>) -> Result<Resources, SpecError> {
@@ -278,7 +378,12 @@ fn parse_resources(src: &Source, v: &Spanned<Value>) -> Result<Resources, SpecEr
             "cpus" => {
                 let n = expect_u64(src, x, "`cpus`")?;
                 if !(1..=4096).contains(&n) {
-                    return Err(SpecError::new(src, Some(x.span.clone()), format!("`cpus` = {n} is out of range")).help("allowed: 1..=4096"));
+                    return Err(SpecError::new(
+                        src,
+                        Some(x.span.clone()),
+                        format!("`cpus` = {n} is out of range"),
+                    )
+                    .help("allowed: 1..=4096"));
                 }
                 r.cpus = Some(n as u32);
             }
@@ -293,8 +398,12 @@ fn parse_resources(src: &Source, v: &Spanned<Value>) -> Result<Resources, SpecEr
             "time" => {
                 let s = expect_string(src, x, "`time`")?;
                 if !valid_time(s) {
-                    return Err(SpecError::new(src, Some(x.span.clone()), format!("`time` = \"{s}\" is not a Slurm time limit"))
-                        .help("minutes (\"30\"), \"MM:SS\", \"HH:MM:SS\" or \"D-HH:MM:SS\""));
+                    return Err(SpecError::new(
+                        src,
+                        Some(x.span.clone()),
+                        format!("`time` = \"{s}\" is not a Slurm time limit"),
+                    )
+                    .help("minutes (\"30\"), \"MM:SS\", \"HH:MM:SS\" or \"D-HH:MM:SS\""));
                 }
                 r.time = Some(s.to_string());
             }
@@ -302,14 +411,26 @@ fn parse_resources(src: &Source, v: &Spanned<Value>) -> Result<Resources, SpecEr
             "account" => r.account = Some(expect_string(src, x, "`account`")?.to_string()),
             "sbatch" => {
                 let Value::Array(a) = &x.value else {
-                    return Err(SpecError::new(src, Some(x.span.clone()), "`sbatch` must be an array of strings"));
+                    return Err(SpecError::new(
+                        src,
+                        Some(x.span.clone()),
+                        "`sbatch` must be an array of strings",
+                    ));
                 };
-                r.sbatch = a.iter().map(|s| expect_string(src, s, "an `sbatch` argument").map(str::to_string)).collect::<Result<_, _>>()?;
+                r.sbatch = a
+                    .iter()
+                    .map(|s| expect_string(src, s, "an `sbatch` argument").map(str::to_string))
+                    .collect::<Result<_, _>>()?;
             }
             "array_throttle" => {
                 let n = expect_u64(src, x, "`array_throttle`")?;
                 if !(1..=100_000).contains(&n) {
-                    return Err(SpecError::new(src, Some(x.span.clone()), format!("`array_throttle` = {n} is out of range")).help("allowed: 1..=100000"));
+                    return Err(SpecError::new(
+                        src,
+                        Some(x.span.clone()),
+                        format!("`array_throttle` = {n} is out of range"),
+                    )
+                    .help("allowed: 1..=100000"));
                 }
                 r.array_throttle = Some(n as u32);
             }
@@ -340,35 +461,67 @@ fn valid_time(s: &str) -> bool {
 }
 
 /// Rejects keys not in `allowed`, suggesting the closest.
-pub(crate) fn check_keys(src: &Source, t: &Table, allowed: &[&str], what: &str) -> Result<(), SpecError> {
+pub(crate) fn check_keys(
+    src: &Source,
+    t: &Table,
+    allowed: &[&str],
+    what: &str,
+) -> Result<(), SpecError> {
     for (k, _) in t.iter() {
         if !allowed.contains(&k.value.as_str()) {
-            return Err(SpecError::new(src, Some(k.span.clone()), format!("unknown key `{}` in {what}", k.value))
-                .label("not allowed here")
-                .help(error::allowed_help(&k.value, allowed)));
+            return Err(SpecError::new(
+                src,
+                Some(k.span.clone()),
+                format!("unknown key `{}` in {what}", k.value),
+            )
+            .label("not allowed here")
+            .help(error::allowed_help(&k.value, allowed)));
         }
     }
     Ok(())
 }
 
-pub(crate) fn expect_table<'a>(src: &Source, v: &'a Spanned<Value>, what: &str) -> Result<&'a Table, SpecError> {
+pub(crate) fn expect_table<'a>(
+    src: &Source,
+    v: &'a Spanned<Value>,
+    what: &str,
+) -> Result<&'a Table, SpecError> {
     match &v.value {
         Value::Table(t) => Ok(t),
-        other => Err(SpecError::new(src, Some(v.span.clone()), format!("{what} must be a table, found {}", other.type_name()))),
+        other => Err(SpecError::new(
+            src,
+            Some(v.span.clone()),
+            format!("{what} must be a table, found {}", other.type_name()),
+        )),
     }
 }
 
-pub(crate) fn expect_string<'a>(src: &Source, v: &'a Spanned<Value>, what: &str) -> Result<&'a str, SpecError> {
+pub(crate) fn expect_string<'a>(
+    src: &Source,
+    v: &'a Spanned<Value>,
+    what: &str,
+) -> Result<&'a str, SpecError> {
     match &v.value {
         Value::String(s) => Ok(s),
-        other => Err(SpecError::new(src, Some(v.span.clone()), format!("{what} must be a string, found {}", other.type_name()))),
+        other => Err(SpecError::new(
+            src,
+            Some(v.span.clone()),
+            format!("{what} must be a string, found {}", other.type_name()),
+        )),
     }
 }
 
 pub(crate) fn expect_u64(src: &Source, v: &Spanned<Value>, what: &str) -> Result<u64, SpecError> {
     match v.value {
         Value::Integer(i) if i >= 0 => Ok(i as u64),
-        ref other => Err(SpecError::new(src, Some(v.span.clone()), format!("{what} must be a non-negative integer, found {}", describe(other)))),
+        ref other => Err(SpecError::new(
+            src,
+            Some(v.span.clone()),
+            format!(
+                "{what} must be a non-negative integer, found {}",
+                describe(other)
+            ),
+        )),
     }
 }
 
@@ -413,7 +566,12 @@ mod tests {
 
     #[test]
     fn resources_are_validated() {
-        assert!(parse("[stages.a]\nkind = \"x\"\nresources = { memory = \"4G\", time = \"1:00:00\" }\n").is_ok());
+        assert!(
+            parse(
+                "[stages.a]\nkind = \"x\"\nresources = { memory = \"4G\", time = \"1:00:00\" }\n"
+            )
+            .is_ok()
+        );
         assert!(parse("[stages.a]\nkind = \"x\"\nresources = { memory = \"lots\" }\n").is_err());
         assert!(parse("[stages.a]\nkind = \"x\"\nresources = { time = \"1h\" }\n").is_err());
     }

@@ -52,7 +52,10 @@ pub struct ParamError {
 impl ParamError {
     /// A parameter error.
     pub fn new(parameter: impl Into<String>, message: impl Into<String>) -> Self {
-        Self { parameter: parameter.into(), message: message.into() }
+        Self {
+            parameter: parameter.into(),
+            message: message.into(),
+        }
     }
 }
 
@@ -150,12 +153,24 @@ impl<'a> StageContext<'a> {
         progress: &'a (dyn Fn(f64, &str) + Sync),
         cancelled: &'a (dyn Fn() -> bool + Sync),
     ) -> Self {
-        Self { node, coords, seed, inputs, output, scratch, progress, cancelled }
+        Self {
+            node,
+            coords,
+            seed,
+            inputs,
+            output,
+            scratch,
+            progress,
+            cancelled,
+        }
     }
 
     /// The artifacts bound to `slot` (empty if unbound).
     pub fn inputs(&self, slot: &str) -> &'a [BoundInput] {
-        self.inputs.iter().find(|(s, _)| s == slot).map_or(&[], |(_, v)| v.as_slice())
+        self.inputs
+            .iter()
+            .find(|(s, _)| s == slot)
+            .map_or(&[], |(_, v)| v.as_slice())
     }
 
     /// The single artifact bound to `slot`.
@@ -163,7 +178,10 @@ impl<'a> StageContext<'a> {
         match self.inputs(slot) {
             [one] => Ok(&one.artifact),
             [] => Err(StageError::failed(format!("input `{slot}` is not bound"))),
-            many => Err(StageError::failed(format!("input `{slot}` has {} artifacts, expected one", many.len()))),
+            many => Err(StageError::failed(format!(
+                "input `{slot}` has {} artifacts, expected one",
+                many.len()
+            ))),
         }
     }
 
@@ -175,7 +193,12 @@ impl<'a> StageContext<'a> {
     /// A persistent directory for resumable state (checkpoints): it survives a crash of this
     /// node and is removed once its artifact is published.
     pub fn scratch_dir(&self) -> Result<&Path, StageError> {
-        std::fs::create_dir_all(&self.scratch).map_err(|e| StageError::failed(format!("creating scratch dir {}: {e}", self.scratch.display())))?;
+        std::fs::create_dir_all(&self.scratch).map_err(|e| {
+            StageError::failed(format!(
+                "creating scratch dir {}: {e}",
+                self.scratch.display()
+            ))
+        })?;
         Ok(&self.scratch)
     }
 
@@ -229,7 +252,9 @@ fn path_of(p: &serde_path_to_error::Path) -> Vec<PathSegment> {
         .filter_map(|seg| match seg {
             serde_path_to_error::Segment::Map { key } => Some(PathSegment::Key(key.clone())),
             serde_path_to_error::Segment::Seq { index } => Some(PathSegment::Index(*index)),
-            serde_path_to_error::Segment::Enum { variant } => Some(PathSegment::Key(variant.clone())),
+            serde_path_to_error::Segment::Enum { variant } => {
+                Some(PathSegment::Key(variant.clone()))
+            }
             serde_path_to_error::Segment::Unknown => None,
         })
         .collect()
@@ -240,7 +265,9 @@ pub fn dotted_path(name: &str) -> Vec<PathSegment> {
     if name.is_empty() {
         return Vec::new();
     }
-    name.split('.').map(|s| PathSegment::Key(s.to_string())).collect()
+    name.split('.')
+        .map(|s| PathSegment::Key(s.to_string()))
+        .collect()
 }
 
 impl<S: Stage> DynStage for S {
@@ -278,11 +305,19 @@ impl<S: Stage> DynStage for S {
             }
             ConfigError { path, message }
         })?;
-        self.validate(&config).map_err(|e| ConfigError { path: dotted_path(&e.parameter), message: e.message })?;
-        serde_json::to_value(&config).map_err(|e| ConfigError { path: Vec::new(), message: e.to_string() })
+        self.validate(&config).map_err(|e| ConfigError {
+            path: dotted_path(&e.parameter),
+            message: e.message,
+        })?;
+        serde_json::to_value(&config).map_err(|e| ConfigError {
+            path: Vec::new(),
+            message: e.to_string(),
+        })
     }
     fn run_json(&self, params: &Json, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
-        let config: S::Config = serde_json::from_value(params.clone()).map_err(|e| StageError::failed(format!("canonical parameters do not deserialise: {e}")))?;
+        let config: S::Config = serde_json::from_value(params.clone()).map_err(|e| {
+            StageError::failed(format!("canonical parameters do not deserialise: {e}"))
+        })?;
         self.run(&config, ctx)
     }
 }

@@ -73,12 +73,18 @@ impl RunBars {
     pub fn new(total: usize, quiet: bool) -> Arc<Self> {
         let bar = multi().add(ProgressBar::new(total as u64));
         bar.set_style(
-            ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} nodes {msg} (ETA {eta})")
-                .expect("valid template")
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} nodes {msg} (ETA {eta})",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
         );
         bar.enable_steady_tick(Duration::from_millis(200));
-        Arc::new(Self { total: bar, nodes: Mutex::new(HashMap::new()), quiet })
+        Arc::new(Self {
+            total: bar,
+            nodes: Mutex::new(HashMap::new()),
+            quiet,
+        })
     }
 
     /// One more node done.
@@ -103,7 +109,11 @@ impl RunBars {
 impl ProgressSink for RunBars {
     fn started(&self, node: &str) {
         let b = multi().add(ProgressBar::new(1000));
-        b.set_style(ProgressStyle::with_template("  {prefix:40!} {bar:20} {percent:>3}% {msg}").expect("valid template").progress_chars("=> "));
+        b.set_style(
+            ProgressStyle::with_template("  {prefix:40!} {bar:20} {percent:>3}% {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
         b.set_prefix(node.to_string());
         self.nodes.lock().expect("bars").insert(node.to_string(), b);
     }

@@ -19,7 +19,10 @@ pub struct Source {
 impl Source {
     /// A source from a name and its text.
     pub fn new(name: impl Into<String>, text: impl Into<String>) -> Self {
-        Self { name: name.into(), text: Arc::new(text.into()) }
+        Self {
+            name: name.into(),
+            text: Arc::new(text.into()),
+        }
     }
 
     /// 1-based line and column of a byte offset.
@@ -113,9 +116,10 @@ impl SpecError {
 
 /// Renders any diagnostic as plain text with the source snippet, without colours.
 pub fn render_plain(d: &dyn Diagnostic) -> String {
-    let handler = miette::GraphicalReportHandler::new_themed(miette::GraphicalTheme::unicode_nocolor())
-        .with_width(100)
-        .with_links(false);
+    let handler =
+        miette::GraphicalReportHandler::new_themed(miette::GraphicalTheme::unicode_nocolor())
+            .with_width(100)
+            .with_links(false);
     let mut out = String::new();
     if handler.render_report(&mut out, d).is_err() {
         out = d.to_string();
@@ -135,7 +139,11 @@ pub fn did_you_mean<'a>(word: &str, allowed: impl IntoIterator<Item = &'a str>) 
 
 /// A help text listing allowed words, with a suggestion first when one is close.
 pub fn allowed_help<'a>(word: &str, allowed: &[&'a str]) -> String {
-    let list = allowed.iter().map(|a| format!("`{a}`")).collect::<Vec<_>>().join(", ");
+    let list = allowed
+        .iter()
+        .map(|a| format!("`{a}`"))
+        .collect::<Vec<_>>()
+        .join(", ");
     match did_you_mean(word, allowed.iter().copied()) {
         Some(s) => format!("did you mean `{s}`? allowed: {list}"),
         None => format!("allowed: {list}"),
@@ -156,7 +164,10 @@ mod tests {
 
     #[test]
     fn suggestions_are_close_words_only() {
-        assert_eq!(did_you_mean("simulat", ["simulate", "lift"]), Some("simulate"));
+        assert_eq!(
+            did_you_mean("simulat", ["simulate", "lift"]),
+            Some("simulate")
+        );
         assert_eq!(did_you_mean("zzzzzz", ["simulate", "lift"]), None);
     }
 }

@@ -22,7 +22,7 @@
 
 use serde_json::Value as Json;
 
-use super::error::{SpecError, Source};
+use super::error::{Source, SpecError};
 use super::value::{Span, Spanned, Table, Value};
 
 /// The largest number of points one sweep may expand to.
@@ -74,11 +74,18 @@ impl Points {
     }
     /// Point `i` as a JSON object (column → value).
     pub fn row_object(&self, i: usize) -> serde_json::Map<String, Json> {
-        self.columns.iter().cloned().zip(self.rows[i].iter().cloned()).collect()
+        self.columns
+            .iter()
+            .cloned()
+            .zip(self.rows[i].iter().cloned())
+            .collect()
     }
     /// The span that declared `column`.
     pub fn column_span(&self, column: &str) -> Option<Span> {
-        self.columns.iter().position(|c| c == column).map(|i| self.column_spans[i].clone())
+        self.columns
+            .iter()
+            .position(|c| c == column)
+            .map(|i| self.column_spans[i].clone())
     }
     /// The table as JSON: `{"columns": [...], "rows": [[...], ...]}`.
     pub fn to_json(&self) -> Json {
@@ -88,7 +95,12 @@ impl Points {
 
 impl SweepSpec {
     /// Parses a sweep table.
-    pub fn parse(src: &Source, table: &Table, span: Span, pipeline_seed: u64) -> Result<Self, SpecError> {
+    pub fn parse(
+        src: &Source,
+        table: &Table,
+        span: Span,
+        pipeline_seed: u64,
+    ) -> Result<Self, SpecError> {
         const KEYS: [&str; 5] = ["points", "zip", "grid", "random", "lhs"];
         let mut components = Vec::new();
         for key in KEYS {
@@ -126,14 +138,20 @@ impl SweepSpec {
         }
         for (k, v) in table.iter() {
             if !KEYS.contains(&k.value.as_str()) {
-                return Err(SpecError::new(src, Some(k.span.clone()), format!("unknown sweep component `{}`", k.value))
-                    .help(super::error::allowed_help(&k.value, &KEYS)));
+                return Err(SpecError::new(
+                    src,
+                    Some(k.span.clone()),
+                    format!("unknown sweep component `{}`", k.value),
+                )
+                .help(super::error::allowed_help(&k.value, &KEYS)));
             }
             let _ = v;
         }
         if components.is_empty() {
-            return Err(SpecError::new(src, Some(span.clone()), "this sweep declares no points")
-                .help("give at least one of `grid`, `zip`, `points`, `random`, `lhs`"));
+            return Err(
+                SpecError::new(src, Some(span.clone()), "this sweep declares no points")
+                    .help("give at least one of `grid`, `zip`, `points`, `random`, `lhs`"),
+            );
         }
         let spec = Self { span, components };
         // Column names must be unique across components.
@@ -143,34 +161,51 @@ impl SweepSpec {
         for c in cols {
             if let Some(prev) = seen.iter().find(|p| p.value == c.name.value) {
                 let (l, _) = src.line_col(prev.span.start);
-                return Err(SpecError::new(src, Some(c.name.span.clone()), format!("sweep column `{}` is declared twice", c.name.value))
-                    .help(format!("it is first declared on line {l}")));
+                return Err(SpecError::new(
+                    src,
+                    Some(c.name.span.clone()),
+                    format!("sweep column `{}` is declared twice", c.name.value),
+                )
+                .help(format!("it is first declared on line {l}")));
             }
             seen.push(&c.name);
         }
         let n = spec.count();
         if n > MAX_POINTS as u128 {
-            return Err(SpecError::new(src, Some(spec.span.clone()), format!("this sweep expands to {n} points"))
-                .help(format!("at most {MAX_POINTS} points per sweep")));
+            return Err(SpecError::new(
+                src,
+                Some(spec.span.clone()),
+                format!("this sweep expands to {n} points"),
+            )
+            .help(format!("at most {MAX_POINTS} points per sweep")));
         }
         if n == 0 {
-            return Err(SpecError::new(src, Some(spec.span.clone()), "this sweep expands to no points")
-                .help("a column with an empty list of values makes the whole product empty"));
+            return Err(SpecError::new(
+                src,
+                Some(spec.span.clone()),
+                "this sweep expands to no points",
+            )
+            .help("a column with an empty list of values makes the whole product empty"));
         }
         Ok(spec)
     }
 
     fn columns(&self) -> impl Iterator<Item = &Column> {
         self.components.iter().flat_map(|c| match c {
-            Component::Points(c) | Component::Zip(c) | Component::Grid(c) | Component::Random(c) | Component::Lhs(c) => {
-                c.iter()
-            }
+            Component::Points(c)
+            | Component::Zip(c)
+            | Component::Grid(c)
+            | Component::Random(c)
+            | Component::Lhs(c) => c.iter(),
         })
     }
 
     /// Number of points (without expanding).
     pub fn count(&self) -> u128 {
-        self.components.iter().map(|c| component_len(c) as u128).product()
+        self.components
+            .iter()
+            .map(|c| component_len(c) as u128)
+            .product()
     }
 
     /// Expands the sweep into its points.
@@ -194,22 +229,30 @@ impl SweepSpec {
             }
             rows.push(row);
         }
-        Points { columns, column_spans, rows }
+        Points {
+            columns,
+            column_spans,
+            rows,
+        }
     }
 }
 
 fn component_len(c: &Component) -> usize {
     match c {
-        Component::Points(cols) | Component::Zip(cols) | Component::Random(cols) | Component::Lhs(cols) => {
-            cols.first().map_or(1, |c| c.values.len())
-        }
+        Component::Points(cols)
+        | Component::Zip(cols)
+        | Component::Random(cols)
+        | Component::Lhs(cols) => cols.first().map_or(1, |c| c.values.len()),
         Component::Grid(cols) => cols.iter().map(|c| c.values.len()).product(),
     }
 }
 
 fn component_row(c: &Component, i: usize, row: &mut Vec<Json>) {
     match c {
-        Component::Points(cols) | Component::Zip(cols) | Component::Random(cols) | Component::Lhs(cols) => {
+        Component::Points(cols)
+        | Component::Zip(cols)
+        | Component::Random(cols)
+        | Component::Lhs(cols) => {
             row.extend(cols.iter().map(|c| c.values[i].clone()));
         }
         Component::Grid(cols) => {
@@ -236,14 +279,22 @@ fn number(src: &Source, v: &Spanned<Value>, what: &str) -> Result<f64, SpecError
     match v.value {
         Value::Integer(i) => Ok(i as f64),
         Value::Float(f) => Ok(f),
-        ref other => Err(SpecError::new(src, Some(v.span.clone()), format!("{what} must be a number, found {}", other.type_name()))),
+        ref other => Err(SpecError::new(
+            src,
+            Some(v.span.clone()),
+            format!("{what} must be a number, found {}", other.type_name()),
+        )),
     }
 }
 
 fn table<'a>(src: &Source, v: &'a Spanned<Value>, what: &str) -> Result<&'a Table, SpecError> {
     match &v.value {
         Value::Table(t) => Ok(t),
-        other => Err(SpecError::new(src, Some(v.span.clone()), format!("{what} must be a table, found {}", other.type_name()))),
+        other => Err(SpecError::new(
+            src,
+            Some(v.span.clone()),
+            format!("{what} must be a table, found {}", other.type_name()),
+        )),
     }
 }
 
@@ -252,12 +303,19 @@ fn parse_columns(src: &Source, v: &Spanned<Value>, what: &str) -> Result<Vec<Col
     let mut cols = Vec::new();
     for (k, val) in t.iter() {
         let values = column_values(src, k, val)?;
-        cols.push(Column { name: k.clone(), values });
+        cols.push(Column {
+            name: k.clone(),
+            values,
+        });
     }
     Ok(cols)
 }
 
-fn column_values(src: &Source, key: &Spanned<String>, v: &Spanned<Value>) -> Result<Vec<Json>, SpecError> {
+fn column_values(
+    src: &Source,
+    key: &Spanned<String>,
+    v: &Spanned<Value>,
+) -> Result<Vec<Json>, SpecError> {
     match &v.value {
         Value::Array(a) => a.iter().map(|x| scalar_json(src, x)).collect(),
         Value::Table(t) => {
@@ -266,9 +324,16 @@ fn column_values(src: &Source, key: &Spanned<String>, v: &Spanned<Value>) -> Res
                     .help("generators: `{ linspace = [start, stop, n] }`, `{ geomspace = [start, stop, n] }`, `{ range = [start, stop] }` or `{ range = [start, stop, step] }`"));
             };
             let Value::Array(a) = &args.value else {
-                return Err(SpecError::new(src, Some(args.span.clone()), format!("`{}` takes an array of numbers", generator.value)));
+                return Err(SpecError::new(
+                    src,
+                    Some(args.span.clone()),
+                    format!("`{}` takes an array of numbers", generator.value),
+                ));
             };
-            let nums = a.iter().map(|x| number(src, x, "a generator argument")).collect::<Result<Vec<_>, _>>()?;
+            let nums = a
+                .iter()
+                .map(|x| number(src, x, "a generator argument"))
+                .collect::<Result<Vec<_>, _>>()?;
             let ints = a.iter().all(|x| matches!(x.value, Value::Integer(_)));
             generate(src, generator, args.span.clone(), &nums, ints)
         }
@@ -276,18 +341,30 @@ fn column_values(src: &Source, key: &Spanned<String>, v: &Spanned<Value>) -> Res
     }
 }
 
-fn generate(src: &Source, generator: &Spanned<String>, span: Span, a: &[f64], ints: bool) -> Result<Vec<Json>, SpecError> {
+fn generate(
+    src: &Source,
+    generator: &Spanned<String>,
+    span: Span,
+    a: &[f64],
+    ints: bool,
+) -> Result<Vec<Json>, SpecError> {
     let bad = |msg: &str| Err(SpecError::new(src, Some(span.clone()), msg.to_string()));
     let count = |n: f64| -> Result<usize, SpecError> {
         if n.fract() != 0.0 || !(1.0..=MAX_POINTS as f64).contains(&n) {
-            Err(SpecError::new(src, Some(span.clone()), format!("the count must be a whole number in 1..={MAX_POINTS}, found {n}")))
+            Err(SpecError::new(
+                src,
+                Some(span.clone()),
+                format!("the count must be a whole number in 1..={MAX_POINTS}, found {n}"),
+            ))
         } else {
             Ok(n as usize)
         }
     };
     match generator.value.as_str() {
         "linspace" | "geomspace" => {
-            let [start, stop, n] = a else { return bad("expected [start, stop, count]") };
+            let [start, stop, n] = a else {
+                return bad("expected [start, stop, count]");
+            };
             let n = count(*n)?;
             let geom = generator.value == "geomspace";
             if geom && (*start <= 0.0 || *stop <= 0.0) {
@@ -295,7 +372,11 @@ fn generate(src: &Source, generator: &Spanned<String>, span: Span, a: &[f64], in
             }
             Ok((0..n)
                 .map(|i| {
-                    let f = if n == 1 { 0.0 } else { i as f64 / (n - 1) as f64 };
+                    let f = if n == 1 {
+                        0.0
+                    } else {
+                        i as f64 / (n - 1) as f64
+                    };
                     let x = if i + 1 == n && n > 1 {
                         *stop
                     } else if geom {
@@ -323,45 +404,81 @@ fn generate(src: &Source, generator: &Spanned<String>, span: Span, a: &[f64], in
             Ok((0..n as usize)
                 .map(|i| {
                     let x = start + step * i as f64;
-                    if ints { Json::from(x as i64) } else { Json::from(x) }
+                    if ints {
+                        Json::from(x as i64)
+                    } else {
+                        Json::from(x)
+                    }
                 })
                 .collect())
         }
-        other => Err(SpecError::new(src, Some(generator.span.clone()), format!("unknown value generator `{other}`"))
-            .help(super::error::allowed_help(other, &["linspace", "geomspace", "range"]))),
+        other => Err(SpecError::new(
+            src,
+            Some(generator.span.clone()),
+            format!("unknown value generator `{other}`"),
+        )
+        .help(super::error::allowed_help(
+            other,
+            &["linspace", "geomspace", "range"],
+        ))),
     }
 }
 
 fn parse_points(src: &Source, v: &Spanned<Value>) -> Result<Vec<Column>, SpecError> {
     let Value::Array(rows) = &v.value else {
-        return Err(SpecError::new(src, Some(v.span.clone()), format!("`points` must be an array of tables, found {}", v.value.type_name())));
+        return Err(SpecError::new(
+            src,
+            Some(v.span.clone()),
+            format!(
+                "`points` must be an array of tables, found {}",
+                v.value.type_name()
+            ),
+        ));
     };
     let mut cols: Vec<Column> = Vec::new();
     for (i, row) in rows.iter().enumerate() {
         let t = table(src, row, "each point")?;
         if i == 0 {
             for (k, x) in t.iter() {
-                cols.push(Column { name: k.clone(), values: vec![scalar_json(src, x)?] });
+                cols.push(Column {
+                    name: k.clone(),
+                    values: vec![scalar_json(src, x)?],
+                });
             }
             continue;
         }
         let names: Vec<&str> = t.iter().map(|(k, _)| k.value.as_str()).collect();
         for c in &cols {
             if !names.contains(&c.name.value.as_str()) {
-                return Err(SpecError::new(src, Some(row.span.clone()), format!("point {i} does not set `{}`", c.name.value))
-                    .help("every point must set the same keys as the first one"));
+                return Err(SpecError::new(
+                    src,
+                    Some(row.span.clone()),
+                    format!("point {i} does not set `{}`", c.name.value),
+                )
+                .help("every point must set the same keys as the first one"));
             }
         }
         for (k, x) in t.iter() {
             let Some(c) = cols.iter_mut().find(|c| c.name.value == k.value) else {
-                return Err(SpecError::new(src, Some(k.span.clone()), format!("point {i} sets `{}`, which the first point does not", k.value))
-                    .help("every point must set the same keys as the first one"));
+                return Err(SpecError::new(
+                    src,
+                    Some(k.span.clone()),
+                    format!(
+                        "point {i} sets `{}`, which the first point does not",
+                        k.value
+                    ),
+                )
+                .help("every point must set the same keys as the first one"));
             };
             c.values.push(scalar_json(src, x)?);
         }
     }
     if cols.is_empty() {
-        return Err(SpecError::new(src, Some(v.span.clone()), "`points` is empty"));
+        return Err(SpecError::new(
+            src,
+            Some(v.span.clone()),
+            "`points` is empty",
+        ));
     }
     Ok(cols)
 }
@@ -395,21 +512,42 @@ enum Dist {
     Choice(Vec<Json>),
 }
 
-fn parse_sampled(src: &Source, v: &Spanned<Value>, pipeline_seed: u64, lhs: bool) -> Result<Vec<Column>, SpecError> {
+fn parse_sampled(
+    src: &Source,
+    v: &Spanned<Value>,
+    pipeline_seed: u64,
+    lhs: bool,
+) -> Result<Vec<Column>, SpecError> {
     let what = if lhs { "lhs" } else { "random" };
     let t = table(src, v, &format!("`{what}`"))?;
     let n_v = t.get("n").ok_or_else(|| {
-        SpecError::new(src, Some(v.span.clone()), format!("`{what}` needs `n`, the number of samples"))
+        SpecError::new(
+            src,
+            Some(v.span.clone()),
+            format!("`{what}` needs `n`, the number of samples"),
+        )
     })?;
     let n = match n_v.value {
         Value::Integer(n) if n >= 1 && n as usize <= MAX_POINTS => n as usize,
-        _ => return Err(SpecError::new(src, Some(n_v.span.clone()), format!("`n` must be an integer in 1..={MAX_POINTS}"))),
+        _ => {
+            return Err(SpecError::new(
+                src,
+                Some(n_v.span.clone()),
+                format!("`n` must be an integer in 1..={MAX_POINTS}"),
+            ));
+        }
     };
     let seed = match t.get("seed") {
         None => pipeline_seed,
         Some(s) => match s.value {
             Value::Integer(x) if x >= 0 => x as u64,
-            _ => return Err(SpecError::new(src, Some(s.span.clone()), "`seed` must be a non-negative integer")),
+            _ => {
+                return Err(SpecError::new(
+                    src,
+                    Some(s.span.clone()),
+                    "`seed` must be a non-negative integer",
+                ));
+            }
         },
     };
     let mut dists = Vec::new();
@@ -418,13 +556,18 @@ fn parse_sampled(src: &Source, v: &Spanned<Value>, pipeline_seed: u64, lhs: bool
             continue;
         }
         let d = match &x.value {
-            Value::Array(a) if a.len() == 2 => {
-                Dist::Uniform(number(src, &a[0], "a bound")?, number(src, &a[1], "a bound")?)
-            }
+            Value::Array(a) if a.len() == 2 => Dist::Uniform(
+                number(src, &a[0], "a bound")?,
+                number(src, &a[1], "a bound")?,
+            ),
             Value::Table(tt) if tt.entries.len() == 1 => {
                 let (name, args) = &tt.entries[0];
                 let Value::Array(a) = &args.value else {
-                    return Err(SpecError::new(src, Some(args.span.clone()), format!("`{}` takes an array", name.value)));
+                    return Err(SpecError::new(
+                        src,
+                        Some(args.span.clone()),
+                        format!("`{}` takes an array", name.value),
+                    ));
                 };
                 match name.value.as_str() {
                     "uniform" | "loguniform" | "integers" if a.len() == 2 => {
@@ -434,12 +577,20 @@ fn parse_sampled(src: &Source, v: &Spanned<Value>, pipeline_seed: u64, lhs: bool
                             "uniform" => Dist::Uniform(lo, hi),
                             "loguniform" if lo > 0.0 && hi > 0.0 => Dist::LogUniform(lo, hi),
                             "loguniform" => {
-                                return Err(SpecError::new(src, Some(args.span.clone()), "loguniform bounds must be > 0"));
+                                return Err(SpecError::new(
+                                    src,
+                                    Some(args.span.clone()),
+                                    "loguniform bounds must be > 0",
+                                ));
                             }
                             _ => Dist::Integers(lo as i64, hi as i64),
                         }
                     }
-                    "choice" if !a.is_empty() => Dist::Choice(a.iter().map(|x| scalar_json(src, x)).collect::<Result<_, _>>()?),
+                    "choice" if !a.is_empty() => Dist::Choice(
+                        a.iter()
+                            .map(|x| scalar_json(src, x))
+                            .collect::<Result<_, _>>()?,
+                    ),
                     other => {
                         return Err(SpecError::new(src, Some(name.span.clone()), format!("unknown or malformed distribution `{other}`"))
                             .help("use `{ uniform = [low, high] }`, `{ loguniform = [low, high] }`, `{ integers = [low, high] }` (high included) or `{ choice = [a, b, ...] }`"));
@@ -454,25 +605,38 @@ fn parse_sampled(src: &Source, v: &Spanned<Value>, pipeline_seed: u64, lhs: bool
         if let Dist::Uniform(lo, hi) | Dist::LogUniform(lo, hi) = d
             && lo > hi
         {
-            return Err(SpecError::new(src, Some(x.span.clone()), format!("low {lo} is above high {hi}")));
+            return Err(SpecError::new(
+                src,
+                Some(x.span.clone()),
+                format!("low {lo} is above high {hi}"),
+            ));
         }
         dists.push((k.clone(), d));
     }
     if dists.is_empty() {
-        return Err(SpecError::new(src, Some(v.span.clone()), format!("`{what}` samples no parameter")));
+        return Err(SpecError::new(
+            src,
+            Some(v.span.clone()),
+            format!("`{what}` samples no parameter"),
+        ));
     }
     let ndim = dists.len();
     let mut cols = Vec::with_capacity(ndim);
     for (j, (name, dist)) in dists.into_iter().enumerate() {
         // One independent stream per column, derived from the seed and the column's position.
-        let mut rng = SplitMix(seed ^ (j as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407) ^ if lhs { 0x5151 } else { 0 });
+        let mut rng = SplitMix(
+            seed ^ (j as u64 + 1).wrapping_mul(0xA24B_AED4_963E_E407)
+                ^ if lhs { 0x5151 } else { 0 },
+        );
         let units: Vec<f64> = if lhs {
             let mut perm: Vec<usize> = (0..n).collect();
             for i in (1..n).rev() {
                 let k = rng.below(i + 1);
                 perm.swap(i, k);
             }
-            perm.iter().map(|&p| (p as f64 + rng.unit()) / n as f64).collect()
+            perm.iter()
+                .map(|&p| (p as f64 + rng.unit()) / n as f64)
+                .collect()
         } else {
             (0..n).map(|_| rng.unit()).collect()
         };
@@ -501,7 +665,9 @@ mod tests {
     fn expand(text: &str) -> Result<Points, SpecError> {
         let src = Source::new("t.toml", text);
         let doc = parse_document(text).unwrap();
-        let Value::Table(t) = &doc.value.get("sweep").unwrap().value else { panic!() };
+        let Value::Table(t) = &doc.value.get("sweep").unwrap().value else {
+            panic!()
+        };
         SweepSpec::parse(&src, t, 0..0, 7).map(|s| s.expand())
     }
 
@@ -521,7 +687,13 @@ mod tests {
         let a: Vec<f64> = p.rows.iter().map(|r| r[0].as_f64().unwrap()).collect();
         assert_eq!(a, [0.0, 0.25, 0.5, 0.75, 1.0]);
         let p = expand("[sweep]\ngrid.a = { range = [0, 6, 2] }\n").unwrap();
-        assert_eq!(p.rows.iter().map(|r| r[0].as_i64().unwrap()).collect::<Vec<_>>(), [0, 2, 4]);
+        assert_eq!(
+            p.rows
+                .iter()
+                .map(|r| r[0].as_i64().unwrap())
+                .collect::<Vec<_>>(),
+            [0, 2, 4]
+        );
         let p = expand("[sweep]\ngrid.a = { geomspace = [1, 100, 3] }\n").unwrap();
         let a: Vec<f64> = p.rows.iter().map(|r| r[0].as_f64().unwrap()).collect();
         assert!((a[1] - 10.0).abs() < 1e-12 && a[2] == 100.0);
@@ -529,7 +701,8 @@ mod tests {
 
     #[test]
     fn zip_and_grid_combine_as_product() {
-        let p = expand("[sweep]\nzip = { a = [1, 2], b = [10, 20] }\ngrid.c = [0, 1, 2]\n").unwrap();
+        let p =
+            expand("[sweep]\nzip = { a = [1, 2], b = [10, 20] }\ngrid.c = [0, 1, 2]\n").unwrap();
         assert_eq!(p.len(), 6);
         assert_eq!(p.columns, ["a", "b", "c"]);
         assert_eq!(p.rows[4], [Json::from(2), Json::from(20), Json::from(1)]);
@@ -546,13 +719,23 @@ mod tests {
         let text = "[sweep]\nrandom = { n = 50, seed = 3, x = { uniform = [2.0, 3.0] } }\n";
         let p1 = expand(text).unwrap();
         assert_eq!(p1, expand(text).unwrap());
-        assert!(p1.rows.iter().all(|r| (2.0..3.0).contains(&r[0].as_f64().unwrap())));
-        let other = expand("[sweep]\nrandom = { n = 50, seed = 4, x = { uniform = [2.0, 3.0] } }\n").unwrap();
+        assert!(
+            p1.rows
+                .iter()
+                .all(|r| (2.0..3.0).contains(&r[0].as_f64().unwrap()))
+        );
+        let other =
+            expand("[sweep]\nrandom = { n = 50, seed = 4, x = { uniform = [2.0, 3.0] } }\n")
+                .unwrap();
         assert_ne!(p1.rows, other.rows);
         // Latin hypercube: exactly one sample in each of the n strata of every column.
         let p = expand("[sweep]\nlhs = { n = 20, x = [0.0, 1.0], y = [0.0, 10.0] }\n").unwrap();
         for (j, scale) in [(0, 1.0), (1, 10.0)] {
-            let mut strata: Vec<usize> = p.rows.iter().map(|r| (r[j].as_f64().unwrap() / scale * 20.0) as usize).collect();
+            let mut strata: Vec<usize> = p
+                .rows
+                .iter()
+                .map(|r| (r[j].as_f64().unwrap() / scale * 20.0) as usize)
+                .collect();
             strata.sort_unstable();
             assert_eq!(strata, (0..20).collect::<Vec<_>>());
         }

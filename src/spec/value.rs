@@ -53,11 +53,17 @@ pub struct Table {
 impl Table {
     /// The entry for `key`, if present.
     pub fn get(&self, key: &str) -> Option<&Spanned<Value>> {
-        self.entries.iter().find(|(k, _)| k.value == key).map(|(_, v)| v)
+        self.entries
+            .iter()
+            .find(|(k, _)| k.value == key)
+            .map(|(_, v)| v)
     }
     /// The key's own span, if present.
     pub fn key_span(&self, key: &str) -> Option<Span> {
-        self.entries.iter().find(|(k, _)| k.value == key).map(|(k, _)| k.span.clone())
+        self.entries
+            .iter()
+            .find(|(k, _)| k.value == key)
+            .map(|(k, _)| k.span.clone())
     }
     /// Iterates over the entries.
     pub fn iter(&self) -> impl Iterator<Item = (&Spanned<String>, &Spanned<Value>)> {
@@ -88,9 +94,14 @@ impl Value {
                 .map(serde_json::Value::Number)
                 .unwrap_or(serde_json::Value::Null),
             Value::Boolean(b) => serde_json::Value::Bool(*b),
-            Value::Array(a) => serde_json::Value::Array(a.iter().map(|v| v.value.to_json()).collect()),
+            Value::Array(a) => {
+                serde_json::Value::Array(a.iter().map(|v| v.value.to_json()).collect())
+            }
             Value::Table(t) => serde_json::Value::Object(
-                t.entries.iter().map(|(k, v)| (k.value.clone(), v.value.to_json())).collect(),
+                t.entries
+                    .iter()
+                    .map(|(k, v)| (k.value.clone(), v.value.to_json()))
+                    .collect(),
             ),
         }
     }
@@ -171,7 +182,11 @@ fn convert_value(v: &DeValue<'_>, span: Span, errors: &mut Vec<ParseError>) -> V
         DeValue::Integer(i) => match i64::from_str_radix(i.as_str(), i.radix()) {
             Ok(n) => Value::Integer(n),
             Err(_) => {
-                errors.push(ParseError { syntax: false, span, message: format!("integer {i} does not fit in 64 bits") });
+                errors.push(ParseError {
+                    syntax: false,
+                    span,
+                    message: format!("integer {i} does not fit in 64 bits"),
+                });
                 Value::Integer(0)
             }
         },
@@ -181,7 +196,10 @@ fn convert_value(v: &DeValue<'_>, span: Span, errors: &mut Vec<ParseError>) -> V
                 errors.push(ParseError {
                     syntax: false,
                     span,
-                    message: format!("float `{}` is not finite; sdt parameters must be finite numbers", f.as_str()),
+                    message: format!(
+                        "float `{}` is not finite; sdt parameters must be finite numbers",
+                        f.as_str()
+                    ),
                 });
                 Value::Float(0.0)
             }
@@ -189,7 +207,9 @@ fn convert_value(v: &DeValue<'_>, span: Span, errors: &mut Vec<ParseError>) -> V
         DeValue::Boolean(b) => Value::Boolean(*b),
         DeValue::Datetime(d) => Value::Datetime(d.to_string()),
         DeValue::Array(a) => Value::Array(
-            a.iter().map(|x| Spanned::new(convert_value(x.get_ref(), x.span(), errors), x.span())).collect(),
+            a.iter()
+                .map(|x| Spanned::new(convert_value(x.get_ref(), x.span(), errors), x.span()))
+                .collect(),
         ),
         DeValue::Table(t) => Value::Table(convert_table(t, errors)),
     }
@@ -210,10 +230,14 @@ mod tests {
         let b = a.get("b").unwrap();
         assert_eq!(&text[b.span.clone()], "1");
         let tree = Value::Table(a.clone());
-        let (v, span) = tree.find(&[PathSegment::Key("c".into()), PathSegment::Index(1)]).unwrap();
+        let (v, span) = tree
+            .find(&[PathSegment::Key("c".into()), PathSegment::Index(1)])
+            .unwrap();
         assert_eq!(v, &Value::String("x".into()));
         assert_eq!(&text[span.unwrap()], "\"x\"");
-        let (_, span) = Value::Table(a).find(&[PathSegment::Key("d".into()), PathSegment::Key("e".into())]).unwrap();
+        let (_, span) = Value::Table(a)
+            .find(&[PathSegment::Key("d".into()), PathSegment::Key("e".into())])
+            .unwrap();
         assert_eq!(&text[span.unwrap()], "true");
     }
 

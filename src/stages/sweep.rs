@@ -36,7 +36,10 @@ impl Stage for Sweep {
 
     fn validate(&self, t: &SweepTable) -> Result<(), ParamError> {
         if t.rows.iter().any(|r| r.len() != t.columns.len()) {
-            return Err(ParamError::new("rows", "every row needs one value per column"));
+            return Err(ParamError::new(
+                "rows",
+                "every row needs one value per column",
+            ));
         }
         Ok(())
     }
@@ -48,7 +51,11 @@ impl Stage for Sweep {
             let vals: Option<Vec<f64>> = t.rows.iter().map(|r| r[j].as_f64()).collect();
             if let Some(v) = vals {
                 let name = c.replace('.', "_");
-                ctx.output.array(&name, &["point"], ndarray::Array1::from(v).view().into_dyn())?;
+                ctx.output.array(
+                    &name,
+                    &["point"],
+                    ndarray::Array1::from(v).view().into_dyn(),
+                )?;
             }
         }
         Ok(())

@@ -37,7 +37,8 @@ fn read_x(a: &crate::artifact::ArtifactReader) -> Result<Vec<f64>, StageError> {
 }
 
 fn write_x(ctx: &mut StageContext<'_>, x: Vec<f64>) -> Result<(), StageError> {
-    ctx.output.array("x", &["i"], ndarray::Array1::from(x).view().into_dyn())?;
+    ctx.output
+        .array("x", &["i"], ndarray::Array1::from(x).view().into_dyn())?;
     Ok(())
 }
 
@@ -84,7 +85,10 @@ impl Stage for Source {
     }
     fn validate(&self, c: &SourceConfig) -> Result<(), ParamError> {
         if !(1..=1_000_000).contains(&c.len) {
-            return Err(ParamError::new("len", format!("len = {} is out of range: allowed 1..=1000000", c.len)));
+            return Err(ParamError::new(
+                "len",
+                format!("len = {} is out of range: allowed 1..=1000000", c.len),
+            ));
         }
         Ok(())
     }
@@ -95,16 +99,26 @@ impl Stage for Source {
         }
         if c.fail_first > 0 {
             let counter = ctx.scratch_dir()?.join("attempts");
-            let n: u32 = std::fs::read_to_string(&counter).ok().and_then(|s| s.trim().parse().ok()).unwrap_or(0) + 1;
-            std::fs::write(&counter, n.to_string()).map_err(|e| StageError::failed(format!("writing {}: {e}", counter.display())))?;
+            let n: u32 = std::fs::read_to_string(&counter)
+                .ok()
+                .and_then(|s| s.trim().parse().ok())
+                .unwrap_or(0)
+                + 1;
+            std::fs::write(&counter, n.to_string())
+                .map_err(|e| StageError::failed(format!("writing {}: {e}", counter.display())))?;
             if n <= c.fail_first {
-                return Err(StageError::failed(format!("failing attempt {n} of the first {} on purpose", c.fail_first)));
+                return Err(StageError::failed(format!(
+                    "failing attempt {n} of the first {} on purpose",
+                    c.fail_first
+                )));
             }
         }
         let mut s = ctx.seed;
         let x = (0..c.len)
             .map(|i| {
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 let u = (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
                 c.value + i as f64 * c.step + c.noise * u
             })
@@ -145,7 +159,13 @@ impl Stage for Map {
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "test kind: x = scale*input + offset, optionally quantised";
     fn inputs(&self) -> &'static [InputSlot] {
-        &[InputSlot { name: "x", arity: Arity::One, required: true, accepts: &[], doc: "an artifact with an array `x`" }]
+        &[InputSlot {
+            name: "x",
+            arity: Arity::One,
+            required: true,
+            accepts: &[],
+            doc: "an artifact with an array `x`",
+        }]
     }
     fn outputs(&self) -> &'static [&'static str] {
         &["x"]
@@ -154,7 +174,10 @@ impl Stage for Map {
         if let Some(q) = c.quantum
             && q <= 0.0
         {
-            return Err(ParamError::new("quantum", format!("quantum = {q} must be > 0")));
+            return Err(ParamError::new(
+                "quantum",
+                format!("quantum = {q} must be > 0"),
+            ));
         }
         Ok(())
     }
@@ -199,7 +222,13 @@ impl Stage for Sum {
     const METRICS: bool = true;
     const SUMMARY: &'static str = "test kind: elementwise sum of all gathered inputs";
     fn inputs(&self) -> &'static [InputSlot] {
-        &[InputSlot { name: "xs", arity: Arity::Many, required: true, accepts: &[], doc: "artifacts with arrays `x` of one length" }]
+        &[InputSlot {
+            name: "xs",
+            arity: Arity::Many,
+            required: true,
+            accepts: &[],
+            doc: "artifacts with arrays `x` of one length",
+        }]
     }
     fn outputs(&self) -> &'static [&'static str] {
         &["x"]
@@ -215,12 +244,22 @@ impl Stage for Sum {
             match &mut total {
                 None => total = Some(x),
                 Some(t) if t.len() == x.len() => t.iter_mut().zip(x).for_each(|(a, b)| *a += b),
-                Some(t) => return Err(StageError::failed(format!("input {} has length {}, expected {}", b.node, x.len(), t.len()))),
+                Some(t) => {
+                    return Err(StageError::failed(format!(
+                        "input {} has length {}, expected {}",
+                        b.node,
+                        x.len(),
+                        t.len()
+                    )));
+                }
             }
         }
         let total = total.unwrap_or_default();
         let sum: f64 = total.iter().sum();
-        ctx.output.attr("metrics", serde_json::json!({ "sum": sum, "count": ctx.inputs("xs").len() }))?;
+        ctx.output.attr(
+            "metrics",
+            serde_json::json!({ "sum": sum, "count": ctx.inputs("xs").len() }),
+        )?;
         write_x(ctx, total)
     }
 }

@@ -4,7 +4,7 @@
 
 use proptest::prelude::*;
 use sdt::spec::Source;
-use sdt::{Plan, PipelineSpec};
+use sdt::{PipelineSpec, Plan};
 
 use crate::fixture::registry;
 
@@ -22,7 +22,11 @@ fn diagnose(name: &str, text: &str) -> String {
 #[test]
 fn bad_pipelines_are_rejected_with_their_expected_message() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bad");
-    let mut files: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect();
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
     files.sort();
     assert!(files.len() >= 30, "only {} bad pipelines", files.len());
     for path in files {
@@ -30,7 +34,10 @@ fn bad_pipelines_are_rejected_with_their_expected_message() {
         let text = std::fs::read_to_string(&path).unwrap();
         let rendered = diagnose(&name, &text);
         // Every diagnostic points into the file: `[tests/bad/NAME.toml:LINE:COL]`.
-        assert!(rendered.contains(&format!("[{name}:")), "{name}: no location in\n{rendered}");
+        assert!(
+            rendered.contains(&format!("[{name}:")),
+            "{name}: no location in\n{rendered}"
+        );
         let snap = path.file_stem().unwrap().to_string_lossy().to_string();
         insta::with_settings!({ snapshot_path => "snapshots/bad", prepend_module_to_snapshot => false, description => text.clone() }, {
             insta::assert_snapshot!(snap, rendered);

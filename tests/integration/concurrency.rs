@@ -26,7 +26,15 @@ inputs = { xs = "src[*]" }
     );
     let cache = tmp.path().join("cache");
     let log = tmp.path().join("exec.log");
-    let spawn = || sdt().env("SDT_EXEC_LOG", &log).args(["run", "-q", "--jobs", "2", "--cache"]).arg(&cache).arg(&file).spawn().unwrap();
+    let spawn = || {
+        sdt()
+            .env("SDT_EXEC_LOG", &log)
+            .args(["run", "-q", "--jobs", "2", "--cache"])
+            .arg(&cache)
+            .arg(&file)
+            .spawn()
+            .unwrap()
+    };
     let mut a = spawn();
     let mut b = spawn();
     assert!(a.wait().unwrap().success());
@@ -37,6 +45,16 @@ inputs = { xs = "src[*]" }
         *counts.entry(line.split(' ').next().unwrap()).or_default() += 1;
     }
     assert_eq!(counts.len(), 6, "every node computed once: {counts:?}");
-    assert!(counts.values().all(|&c| c == 1), "no node computed twice: {counts:?}");
-    assert!(sdt().args(["cache", "verify", "--cache"]).arg(&cache).status().unwrap().success());
+    assert!(
+        counts.values().all(|&c| c == 1),
+        "no node computed twice: {counts:?}"
+    );
+    assert!(
+        sdt()
+            .args(["cache", "verify", "--cache"])
+            .arg(&cache)
+            .status()
+            .unwrap()
+            .success()
+    );
 }

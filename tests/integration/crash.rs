@@ -35,7 +35,12 @@ fn sigkill_at_random_moments_never_corrupts_the_cache() {
 
     // How long a whole run takes here, to spread the kills over it.
     let t0 = Instant::now();
-    let st = sdt().args(["run", "-q", "--jobs", "2", "--cache"]).arg(&clean).arg(&file).status().unwrap();
+    let st = sdt()
+        .args(["run", "-q", "--jobs", "2", "--cache"])
+        .arg(&clean)
+        .arg(&file)
+        .status()
+        .unwrap();
     assert!(st.success());
     let full = t0.elapsed().as_secs_f64().max(0.05);
 
@@ -44,9 +49,18 @@ fn sigkill_at_random_moments_never_corrupts_the_cache() {
     let mut kills = 0;
     let mut finished_early = 0;
     while kills < 24 {
-        s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         let frac = (s >> 11) as f64 / (1u64 << 53) as f64;
-        let mut child = sdt().args(["run", "-q", "--jobs", "2", "--cache"]).arg(&cache).arg(&file).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+        let mut child = sdt()
+            .args(["run", "-q", "--jobs", "2", "--cache"])
+            .arg(&cache)
+            .arg(&file)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
         std::thread::sleep(Duration::from_secs_f64(frac * full));
         if child.try_wait().unwrap().is_some() {
             finished_early += 1;
@@ -55,17 +69,37 @@ fn sigkill_at_random_moments_never_corrupts_the_cache() {
         }
         child.wait().unwrap();
         kills += 1;
-        let out = sdt().args(["cache", "verify", "--cache"]).arg(&cache).output().unwrap();
-        assert!(out.status.success(), "verify after kill {kills}: {}", String::from_utf8_lossy(&out.stdout));
+        let out = sdt()
+            .args(["cache", "verify", "--cache"])
+            .arg(&cache)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "verify after kill {kills}: {}",
+            String::from_utf8_lossy(&out.stdout)
+        );
         // Wipe published artifacts now and then so that later kills hit early stages again.
         if kills % 6 == 0 {
             std::fs::remove_dir_all(cache.join("artifacts")).unwrap();
         }
     }
-    assert!(finished_early < kills, "every run finished before its kill: the test did not test anything");
-    let st = sdt().args(["run", "-q", "--jobs", "2", "--cache"]).arg(&cache).arg(&file).status().unwrap();
+    assert!(
+        finished_early < kills,
+        "every run finished before its kill: the test did not test anything"
+    );
+    let st = sdt()
+        .args(["run", "-q", "--jobs", "2", "--cache"])
+        .arg(&cache)
+        .arg(&file)
+        .status()
+        .unwrap();
     assert!(st.success());
-    let out = sdt().args(["cache", "verify", "--cache"]).arg(&cache).output().unwrap();
+    let out = sdt()
+        .args(["cache", "verify", "--cache"])
+        .arg(&cache)
+        .output()
+        .unwrap();
     assert!(out.status.success());
     assert_eq!(array_bytes(&cache), array_bytes(&clean));
 }

@@ -44,9 +44,14 @@ fn chunk_files(cache: &std::path::Path) -> Vec<(String, Vec<u8>)> {
             let p = e.unwrap().path();
             if p.is_dir() {
                 stack.push(p);
-            } else if p.file_name().unwrap() != "zarr.json" || p.parent().unwrap().parent().unwrap().parent() != Some(root.as_path()) {
+            } else if p.file_name().unwrap() != "zarr.json"
+                || p.parent().unwrap().parent().unwrap().parent() != Some(root.as_path())
+            {
                 // Every file but the root zarr.json (which holds provenance: times, host).
-                out.push((p.strip_prefix(&root).unwrap().display().to_string(), std::fs::read(&p).unwrap()));
+                out.push((
+                    p.strip_prefix(&root).unwrap().display().to_string(),
+                    std::fs::read(&p).unwrap(),
+                ));
             }
         }
     }

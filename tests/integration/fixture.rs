@@ -11,7 +11,7 @@ use sdt::exec::{Engine, NoProgress, Status};
 use sdt::executor::LocalExecutor;
 use sdt::schedule::{RunOptions, RunReport};
 use sdt::spec::Source;
-use sdt::{Plan, PipelineSpec, Registry};
+use sdt::{PipelineSpec, Plan, Registry};
 
 /// The standard kinds plus the engine's test kinds.
 pub fn registry() -> Registry {
@@ -22,7 +22,8 @@ pub fn registry() -> Registry {
 
 /// Parses and plans pipeline text.
 pub fn plan(text: &str) -> Plan {
-    let spec = PipelineSpec::parse(Source::new("test.toml", text), "test").unwrap_or_else(|e| panic!("{}", e.render()));
+    let spec = PipelineSpec::parse(Source::new("test.toml", text), "test")
+        .unwrap_or_else(|e| panic!("{}", e.render()));
     Plan::build(spec, &registry()).unwrap_or_else(|e| panic!("{}", e.render()))
 }
 
@@ -32,31 +33,65 @@ pub fn run(text: &str, cache: &Path, jobs: usize) -> RunReport {
 }
 
 /// Runs with options.
-pub fn run_opts(text: &str, cache: &Path, jobs: usize, keep_going: bool, targets: &[&str]) -> RunReport {
+pub fn run_opts(
+    text: &str,
+    cache: &Path,
+    jobs: usize,
+    keep_going: bool,
+    targets: &[&str],
+) -> RunReport {
     let plan = Arc::new(plan(text));
-    let targets = targets.iter().flat_map(|t| plan.target_nodes(t).unwrap_or_else(|| panic!("no target {t}"))).collect();
+    let targets = targets
+        .iter()
+        .flat_map(|t| {
+            plan.target_nodes(t)
+                .unwrap_or_else(|| panic!("no target {t}"))
+        })
+        .collect();
     let cache = Cache::open(cache).unwrap();
-    let engine = Arc::new(Engine { plan, cache, cancel: Arc::new(AtomicBool::new(false)) });
+    let engine = Arc::new(Engine {
+        plan,
+        cache,
+        cancel: Arc::new(AtomicBool::new(false)),
+    });
     let mut exec = LocalExecutor::new(jobs, Arc::new(NoProgress)).unwrap();
-    sdt::schedule::run(&engine, &mut exec, &RunOptions { keep_going, targets }, &mut |_| {})
+    sdt::schedule::run(
+        &engine,
+        &mut exec,
+        &RunOptions {
+            keep_going,
+            targets,
+        },
+        &mut |_| {},
+    )
 }
 
 /// Node ids with the given status.
 pub fn with_status(r: &RunReport, s: Status) -> Vec<String> {
-    let mut v: Vec<String> = r.nodes.iter().filter(|n| n.status == s).map(|n| n.id.clone()).collect();
+    let mut v: Vec<String> = r
+        .nodes
+        .iter()
+        .filter(|n| n.status == s)
+        .map(|n| n.id.clone())
+        .collect();
     v.sort();
     v
 }
 
 /// Node id → artifact digest (hex).
 pub fn digests(r: &RunReport) -> BTreeMap<String, String> {
-    r.nodes.iter().filter_map(|n| n.digest.map(|d| (n.id.clone(), d.to_hex()))).collect()
+    r.nodes
+        .iter()
+        .filter_map(|n| n.digest.map(|d| (n.id.clone(), d.to_hex())))
+        .collect()
 }
 
 /// The `sdt` binary.
 pub fn sdt() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_sdt"));
-    c.env("SDT_TEST_KINDS", "1").env_remove("SDT_CACHE").env_remove("RUST_LOG");
+    c.env("SDT_TEST_KINDS", "1")
+        .env_remove("SDT_CACHE")
+        .env_remove("RUST_LOG");
     c
 }
 
@@ -77,9 +112,24 @@ pub fn array_bytes(cache: &Path) -> BTreeMap<(String, String), Vec<u8>> {
         for (name, rec) in &a.provenance().arrays {
             let bytes = match rec.dtype.as_str() {
                 "float64" => bytemuck_f64(a.read::<f64>(name).unwrap().as_slice().unwrap()),
-                "float32" => a.read::<f32>(name).unwrap().iter().flat_map(|x| x.to_le_bytes()).collect(),
-                "int64" => a.read::<i64>(name).unwrap().iter().flat_map(|x| x.to_le_bytes()).collect(),
-                "uint32" => a.read::<u32>(name).unwrap().iter().flat_map(|x| x.to_le_bytes()).collect(),
+                "float32" => a
+                    .read::<f32>(name)
+                    .unwrap()
+                    .iter()
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect(),
+                "int64" => a
+                    .read::<i64>(name)
+                    .unwrap()
+                    .iter()
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect(),
+                "uint32" => a
+                    .read::<u32>(name)
+                    .unwrap()
+                    .iter()
+                    .flat_map(|x| x.to_le_bytes())
+                    .collect(),
                 "uint8" => a.read::<u8>(name).unwrap().as_slice().unwrap().to_vec(),
                 other => panic!("unknown dtype {other}"),
             };

@@ -35,7 +35,12 @@ fn a_no_op_rerun_computes_nothing() {
     assert!(first.success());
     assert_eq!(first.ran, 1 + 3 + 3 + 1);
     let second = run(&text, tmp.path(), 2);
-    assert_eq!(second.ran, 0, "ran: {:?}", with_status(&second, Status::Ran));
+    assert_eq!(
+        second.ran,
+        0,
+        "ran: {:?}",
+        with_status(&second, Status::Ran)
+    );
     assert_eq!(second.cached, 8);
     assert_eq!(digests(&first), digests(&second));
 }
@@ -45,21 +50,56 @@ fn changing_one_sweep_value_recomputes_exactly_its_nodes_and_dependents() {
     let tmp = tempfile::tempdir().unwrap();
     run(&pipeline("[1, 2, 3]", 0.0, ""), tmp.path(), 2);
     let r = run(&pipeline("[1, 2, 5]", 0.0, ""), tmp.path(), 2);
-    assert_eq!(with_status(&r, Status::Ran), ["map[params=2]", "params", "src[params=2]", "total"]);
-    assert_eq!(with_status(&r, Status::Cached), ["map[params=0]", "map[params=1]", "src[params=0]", "src[params=1]"]);
+    assert_eq!(
+        with_status(&r, Status::Ran),
+        ["map[params=2]", "params", "src[params=2]", "total"]
+    );
+    assert_eq!(
+        with_status(&r, Status::Cached),
+        [
+            "map[params=0]",
+            "map[params=1]",
+            "src[params=0]",
+            "src[params=1]"
+        ]
+    );
 }
 
 #[test]
 fn a_parameter_change_with_identical_output_stops_at_that_node() {
     let tmp = tempfile::tempdir().unwrap();
     // Outputs are rounded to whole numbers: offsets 0.1 and 0.2 give the same bytes.
-    let a = run(&pipeline("[1, 2, 3]", 0.1, ", quantum = 1.0"), tmp.path(), 2);
-    let b = run(&pipeline("[1, 2, 3]", 0.2, ", quantum = 1.0"), tmp.path(), 2);
-    assert_eq!(with_status(&b, Status::Ran), ["map[params=0]", "map[params=1]", "map[params=2]"]);
-    assert_eq!(with_status(&b, Status::Cached), ["params", "src[params=0]", "src[params=1]", "src[params=2]", "total"]);
+    let a = run(
+        &pipeline("[1, 2, 3]", 0.1, ", quantum = 1.0"),
+        tmp.path(),
+        2,
+    );
+    let b = run(
+        &pipeline("[1, 2, 3]", 0.2, ", quantum = 1.0"),
+        tmp.path(),
+        2,
+    );
+    assert_eq!(
+        with_status(&b, Status::Ran),
+        ["map[params=0]", "map[params=1]", "map[params=2]"]
+    );
+    assert_eq!(
+        with_status(&b, Status::Cached),
+        [
+            "params",
+            "src[params=0]",
+            "src[params=1]",
+            "src[params=2]",
+            "total"
+        ]
+    );
     assert_eq!(digests(&a)["total"], digests(&b)["total"]);
     // A change that does alter the output reaches the sum.
-    let c = run(&pipeline("[1, 2, 3]", 0.7, ", quantum = 1.0"), tmp.path(), 2);
+    let c = run(
+        &pipeline("[1, 2, 3]", 0.7, ", quantum = 1.0"),
+        tmp.path(),
+        2,
+    );
     assert!(with_status(&c, Status::Ran).contains(&"total".to_string()));
 }
 
@@ -68,10 +108,20 @@ fn targets_compute_only_what_they_need() {
     let tmp = tempfile::tempdir().unwrap();
     let text = pipeline("[1, 2, 3]", 0.0, "");
     let r = run_opts(&text, tmp.path(), 2, false, &["map[params=1]"]);
-    assert_eq!(with_status(&r, Status::Ran), ["map[params=1]", "src[params=1]"]);
-    assert_eq!(r.nodes.len(), 2, "nodes outside the target's closure are not in scope");
+    assert_eq!(
+        with_status(&r, Status::Ran),
+        ["map[params=1]", "src[params=1]"]
+    );
+    assert_eq!(
+        r.nodes.len(),
+        2,
+        "nodes outside the target's closure are not in scope"
+    );
     let r = run_opts(&text, tmp.path(), 2, false, &["src"]);
-    assert_eq!(with_status(&r, Status::Ran), ["src[params=0]", "src[params=2]"]);
+    assert_eq!(
+        with_status(&r, Status::Ran),
+        ["src[params=0]", "src[params=2]"]
+    );
     assert_eq!(with_status(&r, Status::Cached), ["src[params=1]"]);
 }
 
@@ -97,11 +147,27 @@ inputs = { x = "bad" }
     assert!(!r.success());
     assert_eq!(with_status(&r, Status::Failed), ["bad"]);
     let failed = r.nodes.iter().find(|n| n.id == "bad").unwrap();
-    assert!(failed.error.as_deref().unwrap().contains("failing on purpose"));
+    assert!(
+        failed
+            .error
+            .as_deref()
+            .unwrap()
+            .contains("failing on purpose")
+    );
     let skipped = r.nodes.iter().find(|n| n.id == "after_bad").unwrap();
     assert_eq!(skipped.status, Status::Skipped);
-    assert!(skipped.error.as_deref().unwrap().contains("input bad was not produced"));
-    assert!(r.skipped >= 2, "with one thread, the failure stops nodes that have not started: {:?}", r.nodes);
+    assert!(
+        skipped
+            .error
+            .as_deref()
+            .unwrap()
+            .contains("input bad was not produced")
+    );
+    assert!(
+        r.skipped >= 2,
+        "with one thread, the failure stops nodes that have not started: {:?}",
+        r.nodes
+    );
 
     let tmp = tempfile::tempdir().unwrap();
     let r = run_opts(text, tmp.path(), 2, true, &[]);
@@ -113,11 +179,19 @@ inputs = { x = "bad" }
 #[test]
 fn retries_rerun_a_failed_node() {
     let tmp = tempfile::tempdir().unwrap();
-    let r = run("[stages.flaky]\nkind = \"test.source\"\nparams = { fail_first = 1 }\nretries = 2\n", tmp.path(), 1);
+    let r = run(
+        "[stages.flaky]\nkind = \"test.source\"\nparams = { fail_first = 1 }\nretries = 2\n",
+        tmp.path(),
+        1,
+    );
     assert_eq!(r.nodes[0].status, Status::Ran);
     assert_eq!(r.nodes[0].attempts, 2);
     let tmp = tempfile::tempdir().unwrap();
-    let r = run("[stages.flaky]\nkind = \"test.source\"\nparams = { fail_first = 3 }\nretries = 2\n", tmp.path(), 1);
+    let r = run(
+        "[stages.flaky]\nkind = \"test.source\"\nparams = { fail_first = 3 }\nretries = 2\n",
+        tmp.path(),
+        1,
+    );
     assert_eq!(r.nodes[0].status, Status::Failed);
     assert_eq!(r.nodes[0].attempts, 3);
 }

@@ -9,9 +9,19 @@ use crate::fixture::{digests, run};
 enum StageModel {
     /// `test.source`, fanned out over the shared sweep (`value` from it) or over an inline
     /// sweep of `step`, or a single node.
-    Source { fan: Fan, value: i32, step: i32, len: usize },
+    Source {
+        fan: Fan,
+        value: i32,
+        step: i32,
+        len: usize,
+    },
     /// `test.map` of an earlier stage.
-    Map { input: usize, scale: i32, offset: i32, quantum: Option<u8> },
+    Map {
+        input: usize,
+        scale: i32,
+        offset: i32,
+        quantum: Option<u8>,
+    },
     /// `test.sum` gathering an earlier stage.
     Sum { input: usize },
 }
@@ -32,24 +42,62 @@ struct Model {
 impl Model {
     fn toml(&self) -> String {
         let mut s = String::from("[pipeline]\nname = \"model\"\nseed = 5\n");
-        let list = |v: &[i32]| format!("[{}]", v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(", "));
-        s += &format!("[stages.pts]\nkind = \"sweep\"\nsweep.grid.value = {}\n", list(&self.sweep));
+        let list = |v: &[i32]| {
+            format!(
+                "[{}]",
+                v.iter()
+                    .map(|x| x.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        };
+        s += &format!(
+            "[stages.pts]\nkind = \"sweep\"\nsweep.grid.value = {}\n",
+            list(&self.sweep)
+        );
         for (i, st) in self.stages.iter().enumerate() {
             s += &format!("[stages.s{i}]\n");
             match st {
-                StageModel::Source { fan, value, step, len } => {
+                StageModel::Source {
+                    fan,
+                    value,
+                    step,
+                    len,
+                } => {
                     s += "kind = \"test.source\"\n";
                     match fan {
-                        Fan::None => s += &format!("params = {{ value = {value}, step = {step}, len = {len} }}\n"),
-                        Fan::Foreach => s += &format!("foreach = \"pts\"\nparams = {{ step = {step}, len = {len} }}\n"),
-                        Fan::Inline(steps) => s += &format!("sweep.grid.step = {}\nparams = {{ value = {value}, len = {len} }}\n", list(steps)),
+                        Fan::None => {
+                            s += &format!(
+                                "params = {{ value = {value}, step = {step}, len = {len} }}\n"
+                            )
+                        }
+                        Fan::Foreach => {
+                            s += &format!(
+                                "foreach = \"pts\"\nparams = {{ step = {step}, len = {len} }}\n"
+                            )
+                        }
+                        Fan::Inline(steps) => {
+                            s += &format!(
+                                "sweep.grid.step = {}\nparams = {{ value = {value}, len = {len} }}\n",
+                                list(steps)
+                            )
+                        }
                     }
                 }
-                StageModel::Map { input, scale, offset, quantum } => {
+                StageModel::Map {
+                    input,
+                    scale,
+                    offset,
+                    quantum,
+                } => {
                     let q = quantum.map_or(String::new(), |q| format!(", quantum = {q}.0"));
-                    s += &format!("kind = \"test.map\"\ninputs = {{ x = \"s{input}\" }}\nparams = {{ scale = {scale}.0, offset = {offset}.0{q} }}\n");
+                    s += &format!(
+                        "kind = \"test.map\"\ninputs = {{ x = \"s{input}\" }}\nparams = {{ scale = {scale}.0, offset = {offset}.0{q} }}\n"
+                    );
                 }
-                StageModel::Sum { input } => s += &format!("kind = \"test.sum\"\ninputs = {{ xs = \"s{input}[*]\" }}\n"),
+                StageModel::Sum { input } => {
+                    s += &format!("kind = \"test.sum\"\ninputs = {{ xs = \"s{input}[*]\" }}\n")
+                }
             }
         }
         s
@@ -57,14 +105,32 @@ impl Model {
 }
 
 fn stage(i: usize) -> BoxedStrategy<StageModel> {
-    let fan = prop_oneof![Just(Fan::None), Just(Fan::Foreach), prop::collection::vec(-3..3i32, 1..3).prop_map(Fan::Inline)];
-    let source = (fan, -5..5i32, -2..3i32, 1..4usize).prop_map(|(fan, value, step, len)| StageModel::Source { fan, value, step, len });
+    let fan = prop_oneof![
+        Just(Fan::None),
+        Just(Fan::Foreach),
+        prop::collection::vec(-3..3i32, 1..3).prop_map(Fan::Inline)
+    ];
+    let source = (fan, -5..5i32, -2..3i32, 1..4usize).prop_map(|(fan, value, step, len)| {
+        StageModel::Source {
+            fan,
+            value,
+            step,
+            len,
+        }
+    });
     if i == 0 {
         return source.boxed();
     }
     prop_oneof![
         source,
-        (0..i, -2..3i32, -2..3i32, prop::option::of(1..3u8)).prop_map(|(input, scale, offset, quantum)| StageModel::Map { input, scale, offset, quantum }),
+        (0..i, -2..3i32, -2..3i32, prop::option::of(1..3u8)).prop_map(
+            |(input, scale, offset, quantum)| StageModel::Map {
+                input,
+                scale,
+                offset,
+                quantum
+            }
+        ),
         (0..i).prop_map(|input| StageModel::Sum { input }),
     ]
     .boxed()
@@ -88,12 +154,19 @@ fn edit(m: &Model, which: usize, delta: i32) -> Model {
         return m;
     }
     match &mut m.stages[target - 1] {
-        StageModel::Source { fan, value, step, .. } => match fan {
+        StageModel::Source {
+            fan, value, step, ..
+        } => match fan {
             Fan::Inline(steps) if which % 2 == 0 => steps[0] += delta,
             _ if which % 3 == 0 => *step += delta,
             _ => *value += delta,
         },
-        StageModel::Map { offset, quantum, scale, .. } => match which % 3 {
+        StageModel::Map {
+            offset,
+            quantum,
+            scale,
+            ..
+        } => match which % 3 {
             0 => *offset += delta,
             1 => *scale += delta,
             _ => *quantum = if quantum.is_some() { None } else { Some(2) },
