@@ -18,9 +18,42 @@ pub(crate) struct IndexRay {
     inv: f64,
 }
 
+/// The two linear-interpolation taps `(index, weight)` at fractional index `c` on an axis of `n`
+/// voxels (a zero weight marks an absent tap), or `None` when nothing is touched. Along x and y the
+/// field falls linearly to zero beyond the outer voxel centres (as in ASTRA's Joseph projector);
+/// along z (`clamp`) it is constant in the outer half voxels and zero outside the grid, like the
+/// detector-row rule of the parallel projector and the lazy volume.
+#[inline]
+fn taps(c: f64, n: usize, clamp: bool) -> Option<[(usize, f64); 2]> {
+    if clamp {
+        if !(-0.5..=n as f64 - 0.5).contains(&c) {
+            return None;
+        }
+        let c = c.clamp(0.0, (n - 1) as f64);
+        let i = c as usize;
+        let w = c - i as f64;
+        Some([(i, 1.0 - w), ((i + 1).min(n - 1), w)])
+    } else {
+        if !(c > -1.0 && c < n as f64) {
+            return None;
+        }
+        let fl = c.floor();
+        let w = c - fl;
+        if fl < 0.0 {
+            Some([(0, 0.0), (0, w)])
+        } else {
+            let i = fl as usize;
+            Some([
+                (i, 1.0 - w),
+                ((i + 1).min(n - 1), if i + 1 < n { w } else { 0.0 }),
+            ])
+        }
+    }
+}
+
 /// Joseph's method on a 3D grid: the ray is sampled on every voxel-centre plane of the axis it
-/// crosses most steeply and interpolated bilinearly in the other two (constant in the outer half
-/// voxels, zero outside), each sample weighted by the ray length between planes.
+/// crosses most steeply and interpolated bilinearly in the other two (edge rules in [`taps`]), each
+/// sample weighted by the ray length between planes.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Joseph3 {
     n: [usize; 3],
@@ -94,24 +127,21 @@ impl Joseph3 {
         let (s1, s2) = (self.stride[p1], self.stride[p2]);
         for q in q0..q1 {
             let t = (q as f64 - r.a[m]) * r.inv;
-            let c1 = r.a[p1] + t * r.b[p1];
-            let c2 = r.a[p2] + t * r.b[p2];
-            if !(-0.5..=n1 as f64 - 0.5).contains(&c1) || !(-0.5..=n2 as f64 - 0.5).contains(&c2) {
+            let (Some(a), Some(b)) = (
+                taps(r.a[p1] + t * r.b[p1], n1, p1 == 2),
+                taps(r.a[p2] + t * r.b[p2], n2, p2 == 2),
+            ) else {
                 continue;
-            }
-            let c1 = c1.clamp(0.0, (n1 - 1) as f64);
-            let c2 = c2.clamp(0.0, (n2 - 1) as f64);
-            let (i1, i2) = (c1 as usize, c2 as usize);
-            let (w1, w2) = (c1 - i1 as f64, c2 - i2 as f64);
-            let base = q * self.stride[m] + i1 * s1 + i2 * s2;
-            f(base, (r.len * (1.0 - w1) * (1.0 - w2)) as f32);
-            if w1 > 0.0 {
-                f(base + s1, (r.len * w1 * (1.0 - w2)) as f32);
-            }
-            if w2 > 0.0 {
-                f(base + s2, (r.len * (1.0 - w1) * w2) as f32);
-                if w1 > 0.0 {
-                    f(base + s1 + s2, (r.len * w1 * w2) as f32);
+            };
+            let base = q * self.stride[m];
+            for (ia, wa) in a {
+                if wa == 0.0 {
+                    continue;
+                }
+                for (ib, wb) in b {
+                    if wb != 0.0 {
+                        f(base + ia * s1 + ib * s2, (r.len * wa * wb) as f32);
+                    }
                 }
             }
         }
@@ -121,7 +151,7 @@ impl Joseph3 {
     pub(crate) fn full_range(&self, r: &IndexRay) -> (usize, usize) {
         let (mut t0, mut t1) = (f64::NEG_INFINITY, f64::INFINITY);
         for i in 0..3 {
-            let (lo, hi) = (-0.5, self.n[i] as f64 - 0.5);
+            let (lo, hi) = (-1.0, self.n[i] as f64);
             if r.b[i] == 0.0 {
                 if r.a[i] < lo || r.a[i] > hi {
                     return (0, 0);

@@ -74,7 +74,8 @@ impl ParallelProjector {
     ///
     /// Joseph's method: the ray is sampled on every row (or column, whichever it crosses more
     /// steeply), linearly interpolated between the two nearest voxel centres, each sample weighted by
-    /// the ray length per row. The field is constant in the outer half voxels and zero outside.
+    /// the ray length per row. Beyond the outer voxel centres the field falls linearly to zero over
+    /// one voxel (as in ASTRA's `linear` projector).
     pub fn slice_weights(&self, view: usize, iu: usize, buf: &mut Vec<(usize, f32)>) {
         buf.clear();
         let g = &self.grid;
@@ -99,17 +100,22 @@ impl ParallelProjector {
                 let t = (u * c - x) / s;
                 u * s + t * c
             };
-            let f = interp / d_interp + half;
-            if !(0.0..=n_interp as f64).contains(&f) {
+            // Fractional index between voxel centres; zero beyond the outer centres' neighbours.
+            let f = interp / d_interp + half - 0.5;
+            if !(f > -1.0 && f < n_interp as f64) {
                 continue;
             }
-            let f = (f - 0.5).clamp(0.0, (n_interp - 1) as f64);
-            let i0 = f as usize;
-            let w1 = f - i0 as f64;
-            let base = q * stride_step + i0 * stride_interp;
-            buf.push((base, (len * (1.0 - w1)) as f32));
-            if w1 > 0.0 {
-                buf.push((base + stride_interp, (len * w1) as f32));
+            let fl = f.floor();
+            let w1 = f - fl;
+            let base = q * stride_step;
+            if fl >= 0.0 {
+                let i0 = fl as usize;
+                buf.push((base + i0 * stride_interp, (len * (1.0 - w1)) as f32));
+                if w1 > 0.0 && i0 + 1 < n_interp {
+                    buf.push((base + (i0 + 1) * stride_interp, (len * w1) as f32));
+                }
+            } else if w1 > 0.0 {
+                buf.push((base, (len * w1) as f32));
             }
         }
     }

@@ -341,6 +341,7 @@ fn projection_error(grid: &VolumeGrid, geometry: &Geometry, ph: &dyn Phantom) ->
 
 fn parallel_64() -> (VolumeGrid, Geometry) {
     let grid = VolumeGrid::cube(64);
+    // The same five views as `astra_compare.py`.
     let angles = vec![0.0, 0.37, std::f64::consts::FRAC_PI_4, 1.2, 2.9];
     (
         grid,
@@ -386,11 +387,27 @@ fn gaussian_blob_matches_its_line_integrals() {
     let (grid, g) = parallel_64();
     let e = projection_error(&grid, &g, &ph);
     println!("gaussian parallel: {e}");
-    assert!(e < 1.6e-3, "parallel: {e}");
+    assert!(e < 1.421e-3, "parallel: {e}");
+    // A view 180° from another is computed as its mirror image: it is as accurate.
+    let single = |angles: Vec<f64>| {
+        let g = Geometry::Parallel(ParallelBeam {
+            angles,
+            detector: Detector::matching(&grid),
+        });
+        projection_error(&grid, &g, &ph)
+    };
+    let (one, pair) = (
+        single(vec![0.37]),
+        single(vec![0.37, 0.37 + std::f64::consts::PI]),
+    );
+    assert!(
+        (one - pair).abs() < 1e-3 * one,
+        "mirrored view: {pair} vs {one}"
+    );
     let (grid, g) = cone_64();
     let e = projection_error(&grid, &g, &ph);
     println!("gaussian cone: {e}");
-    assert!(e < 2.8e-3, "cone: {e}");
+    assert!(e < 2.5e-3, "cone: {e}");
 }
 
 #[test]
@@ -412,9 +429,9 @@ fn sphere_ellipsoid_cylinder_match_their_line_integrals() {
         z2: 20.6,
     };
     for (name, ph, bound) in [
-        ("sphere", &sphere as &dyn Phantom, 2.1e-2),
-        ("ellipsoid", &ellipsoid, 2.2e-2),
-        ("cylinder", &cylinder, 8.5e-2),
+        ("sphere", &sphere as &dyn Phantom, 1.92e-2),
+        ("ellipsoid", &ellipsoid, 2.01e-2),
+        ("cylinder", &cylinder, 7.75e-2),
     ] {
         let e = projection_error(&grid, &g, ph);
         println!("{name}: {e}");
@@ -423,5 +440,5 @@ fn sphere_ellipsoid_cylinder_match_their_line_integrals() {
     let (grid, g) = cone_64();
     let e = projection_error(&grid, &g, &sphere);
     println!("cone sphere: {e}");
-    assert!(e < 2.6e-2, "cone sphere: {e}");
+    assert!(e < 2.4e-2, "cone sphere: {e}");
 }
