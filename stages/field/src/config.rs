@@ -301,15 +301,18 @@ impl FinetuneConfig {
     }
 }
 
-/// A classical reconstruction run beside the fields.
+/// A classical reconstruction run beside the fields (all from `sdt-xray`, on the fitted views).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Baseline {
+    /// Filtered back-projection (parallel beam) or FDK (cone beam), Ram–Lak filter.
+    Fbp,
     /// Conjugate gradients on the normal equations, 3D voxels through the projector.
     Cgls,
     /// Simultaneous iterative reconstruction, 3D voxels, non-negative.
     Sirt,
-    /// Abel inversion (least squares on the exact Abel operator; parallel beam only).
+    /// Abel inversion (regularised least squares on the exact Abel matrix, averaged over the
+    /// fitted views; parallel beam only, skipped for cone beams).
     Abel,
 }
 
@@ -320,8 +323,13 @@ pub struct EvaluateConfig {
     /// Angles (degrees) of the angular table; each row uses the nearest view. Default
     /// `[0, 90, 180, 270, 360]`.
     pub angles_deg: Vec<f64>,
-    /// Classical baselines. Default `["cgls", "sirt", "abel"]`.
+    /// Classical baselines. Default `["fbp", "sirt", "cgls", "abel"]`.
     pub baselines: Vec<Baseline>,
+    /// Most held-out views rendered per frame (evenly subsampled; the angular table's views are
+    /// always included). Default 72, range 1..=100_000.
+    pub max_views: usize,
+    /// Regularisation weight λ of the Abel inversion. Default 1e-3, range [0, 1e6].
+    pub abel_lambda: f64,
     /// Iterations of the iterative baselines. Default 30, range 1..=10_000.
     pub baseline_iterations: usize,
     /// Region radius as a multiple of each perturbation's radius. Default 1.5, range (0, 100].
@@ -336,7 +344,9 @@ impl Default for EvaluateConfig {
     fn default() -> Self {
         Self {
             angles_deg: vec![0.0, 90.0, 180.0, 270.0, 360.0],
-            baselines: vec![Baseline::Cgls, Baseline::Sirt, Baseline::Abel],
+            baselines: vec![Baseline::Fbp, Baseline::Sirt, Baseline::Cgls, Baseline::Abel],
+            max_views: 72,
+            abel_lambda: 1e-3,
             baseline_iterations: 30,
             region_scale: 1.5,
             descriptor_epsilon: 0.05,
@@ -355,6 +365,8 @@ impl EvaluateConfig {
             return Err(ParamError::new("angles_deg", a, "finite angles in degrees"));
         }
         check_range("baseline_iterations", self.baseline_iterations, 1, 10_000)?;
+        check_range("max_views", self.max_views, 1, 100_000)?;
+        check_nonneg("abel_lambda", self.abel_lambda, 1e6)?;
         check_pos("region_scale", self.region_scale, 100.0)?;
         if !(self.descriptor_epsilon > 0.0 && self.descriptor_epsilon < 0.5) {
             return Err(ParamError::new("descriptor_epsilon", self.descriptor_epsilon, "(0, 0.5)"));

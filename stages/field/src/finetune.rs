@@ -62,7 +62,7 @@ impl FinetuneResult {
 /// The mean of the training latent rows, as a one-row latent module (the fit's start).
 fn mean_latents(weights: &Weights) -> Weights {
     fn mean_row<const D: usize>(p: &Param<Tensor<D>>) -> Param<Tensor<D>> {
-        Param::from_tensor(p.val().mean_dim(0).detach().require_grad())
+        crate::model::param(p.val().mean_dim(0).detach(), p.id.val())
     }
     match weights {
         Weights::Paper(n, l) => Weights::Paper(
@@ -85,7 +85,6 @@ fn mean_latents(weights: &Weights) -> Weights {
 /// # Errors
 /// [`FieldError::Checkpoint`] if the latents do not belong to this model.
 pub fn fitted_weights(model: &TrainedModel, fit: &FinetuneResult) -> Result<Weights, FieldError> {
-    let device = device();
     Ok(match (mean_latents(&model.weights), &model.layout) {
         (Weights::Paper(n, l), Layout::Paper(_)) => Weights::Paper(n, load_module(l, &fit.latents)?),
         (Weights::Default(n, l), Layout::Default(_)) => Weights::Default(n, load_module(l, &fit.latents)?),

@@ -2,6 +2,8 @@
 mod config;
 mod data;
 mod error;
+mod evaluate;
+pub mod figures;
 mod finetune;
 mod fit;
 pub mod loss;
@@ -15,6 +17,7 @@ mod train;
 pub use config::*;
 pub use data::*;
 pub use error::{FieldError, ParamError};
+pub use evaluate::*;
 pub use finetune::{FinetuneRecord, FinetuneResult, finetune, fitted_weights};
 pub use model::{Layout, TrainedModel, Weights, device};
 pub use train::{TrainProgress, train};

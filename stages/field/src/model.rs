@@ -229,3 +229,11 @@ impl TrainedModel {
         Ok(Self::decode(bytes, None)?.0)
     }
 }
+
+/// A trainable parameter with a fixed id, so that records (and thus artifacts) are bit-identical
+/// across runs (burn's default ids are random).
+pub(crate) fn param<const D: usize>(t: Tensor<D>, id: u64) -> burn::module::Param<Tensor<D>> {
+    let mut p = burn::module::Param::from_tensor(t);
+    p.id = burn::module::ParamId::from(id);
+    p
+}

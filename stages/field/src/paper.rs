@@ -14,6 +14,7 @@ use sdt_xray::{Geometry, VolumeGrid};
 use serde::{Deserialize, Serialize};
 
 use crate::PaperConfig;
+use crate::model::param;
 use crate::time_axis::TimeAxis;
 
 /// A dense layer `y = x W + b`.
@@ -26,13 +27,13 @@ pub struct Dense {
 }
 
 impl Dense {
-    fn new(rng: &mut impl Rng, fan_in: usize, fan_out: usize, device: &Device) -> Self {
+    fn new(rng: &mut impl Rng, fan_in: usize, fan_out: usize, id: u64, device: &Device) -> Self {
         // He-uniform initialisation from the crate's own seeded generator (deterministic).
         let a = (6.0 / fan_in as f64).sqrt() as f32;
         let w: Vec<f32> = (0..fan_in * fan_out).map(|_| (rng.random::<f32>() * 2.0 - 1.0) * a).collect();
         Self {
-            weight: Param::from_tensor(Tensor::from_data(TensorData::new(w, [fan_in, fan_out]), device)),
-            bias: Param::from_tensor(Tensor::zeros([fan_out], device)),
+            weight: param(Tensor::from_data(TensorData::new(w, [fan_in, fan_out]), device), id),
+            bias: param(Tensor::zeros([fan_out], device), id + 1),
         }
     }
     fn forward(&self, x: Tensor<2>) -> Tensor<2> {
@@ -89,27 +90,29 @@ impl PaperLayout {
     pub fn init_net(&self, rng: &mut impl Rng, device: &Device) -> PaperNet {
         let c = &self.config;
         let e = self.encoding_len();
-        let mut output = Dense::new(rng, c.width, 1, device);
+        let mut output = Dense::new(rng, c.width, 1, 1, device);
         // Start near a uniform attenuation of about half the scale: softplus(b) = 0.5.
-        output.bias = Param::from_tensor(Tensor::from_data(TensorData::new(vec![(0.5f64.exp() - 1.0).ln() as f32], [1]), device));
+        let b0 = (0.5f64.exp() - 1.0).ln() as f32;
+        output.bias = param(Tensor::from_data(TensorData::new(vec![b0], [1]), device), 2);
         PaperNet {
-            input: Dense::new(rng, e, c.width, device),
-            shape_in: Dense::new(rng, c.shape_latent, c.width, device),
-            hidden: (0..c.depth - 1).map(|_| Dense::new(rng, c.width, c.width, device)).collect(),
-            skip: Dense::new(rng, e, c.width, device),
-            app_in: Dense::new(rng, c.appearance_latent, c.width, device),
+            input: Dense::new(rng, e, c.width, 3, device),
+            shape_in: Dense::new(rng, c.shape_latent, c.width, 5, device),
+            hidden: (0..c.depth - 1).map(|k| Dense::new(rng, c.width, c.width, 100 + 2 * k as u64, device)).collect(),
+            skip: Dense::new(rng, e, c.width, 7, device),
+            app_in: Dense::new(rng, c.appearance_latent, c.width, 9, device),
             output,
         }
     }
 
     /// Latents for `n` sequences, small random values (as GRAF/MedNeRF initialise codes).
     pub fn init_latents(&self, n: usize, rng: &mut impl Rng, device: &Device) -> PaperLatents {
-        let mk = |rng: &mut dyn FnMut() -> f32, d: usize| {
+        let mk = |rng: &mut dyn FnMut() -> f32, d: usize, id: u64| {
             let v: Vec<f32> = (0..n * d).map(|_| rng()).collect();
-            Param::from_tensor(Tensor::from_data(TensorData::new(v, [n, d]), device))
+            param(Tensor::from_data(TensorData::new(v, [n, d]), device), id)
         };
         let mut g = || (rng.random::<f32>() * 2.0 - 1.0) * 0.1;
-        PaperLatents { shape: mk(&mut g, self.config.shape_latent), appearance: mk(&mut g, self.config.appearance_latent) }
+        let shape = mk(&mut g, self.config.shape_latent, 1001);
+        PaperLatents { shape, appearance: mk(&mut g, self.config.appearance_latent, 1002) }
     }
 
     pub(crate) fn encode_point(&self, p: [f64; 3], t: f64, out: &mut Vec<f32>) {

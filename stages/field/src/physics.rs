@@ -27,6 +27,7 @@ use crate::data::Sequence;
 use crate::operator::{AxisymmetricSampler, Composed, GridSampler, SharedOperator, ray_operator, voxel_operator};
 use crate::project_op::{OperatorBatch, project};
 use crate::time_axis::TimeAxis;
+use crate::model::param;
 use crate::{FieldError, PhysicsConfig};
 
 /// The shared (frozen at fine-tuning) parameters.
@@ -126,10 +127,10 @@ impl PhysicsLayout {
         let b = softplus_inv(0.5) as f32;
         let app_b = Tensor::from_data(TensorData::new(vec![b, b], [2]), device);
         PhysicsNet {
-            base: Param::from_tensor(base),
-            app_w: Param::from_tensor(app_w),
-            app_b: Param::from_tensor(app_b),
-            log_sharpness: Param::from_tensor(Tensor::from_data(TensorData::new(vec![0.0f32], [1]), device)),
+            base: param(base, 1),
+            app_w: param(app_w, 2),
+            app_b: param(app_b, 3),
+            log_sharpness: param(Tensor::from_data(TensorData::new(vec![0.0f32], [1]), device), 4),
         }
     }
 
@@ -137,12 +138,9 @@ impl PhysicsLayout {
     pub fn init_latents(&self, n: usize, rng: &mut impl Rng, device: &Device) -> PhysicsLatents {
         let da = self.appearance_latent;
         PhysicsLatents {
-            shape: Param::from_tensor(Tensor::zeros([n, self.time.nodes, self.profile_len()], device)),
-            appearance: Param::from_tensor(Tensor::from_data(
-                TensorData::new(uniform(rng, n * da, 0.01), [n, da]),
-                device,
-            )),
-            residual: Param::from_tensor(Tensor::zeros([n, self.time.nodes, self.residual_len()], device)),
+            shape: param(Tensor::zeros([n, self.time.nodes, self.profile_len()], device), 1001),
+            appearance: param(Tensor::from_data(TensorData::new(uniform(rng, n * da, 0.01), [n, da]), device), 1002),
+            residual: param(Tensor::zeros([n, self.time.nodes, self.residual_len()], device), 1003),
         }
     }
 }

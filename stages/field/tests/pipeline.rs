@@ -1,7 +1,8 @@
-//! Train → finetune → evaluate on tiny synthetic data.
+//! Train → finetune → evaluate on tiny synthetic data, checkpoints, resume, determinism.
 
 mod common;
 
+use ndarray::{Axis, s};
 use sdt_field::*;
 
 fn training_set(n: usize) -> TrainingSet {
@@ -14,38 +15,184 @@ fn training_set(n: usize) -> TrainingSet {
     TrainingSet { sequences: seqs }
 }
 
+fn quiet(_: &TrainProgress) {}
+
 #[test]
-fn physics_model_trains_and_finetunes() {
+fn physics_model_trains_finetunes_and_evaluates_consistently() {
     let set = training_set(16);
     let cfg = TrainConfig { iterations: 60, report_every: 20, ..TrainConfig::quick(ModelKind::Default) };
     let mut reports = vec![];
-    let t0 = std::time::Instant::now();
     let model = train(&cfg, &set, None, &mut |p| reports.push(*p)).unwrap();
-    eprintln!("train {:.1}s {:?}", t0.elapsed().as_secs_f64(), reports.last());
-    assert_eq!(reports.len(), 3);
+    assert_eq!(reports.iter().map(|r| r.iteration).collect::<Vec<_>>(), vec![20, 40, 60]);
     assert!(reports[2].psnr > reports[0].psnr, "{reports:?}");
-    let (held, _) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
+    // A held-out sequence with a dense sphere, fitted from one view per frame.
+    let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, Some([0.3, 0.2, 1.2]));
     let ft = FinetuneConfig { iterations: 60, record_every: 20, ..FinetuneConfig::default() };
-    let t0 = std::time::Instant::now();
     let fit = finetune(&ft, &model, &held).unwrap();
-    eprintln!("finetune {:.1}s {:?}", t0.elapsed().as_secs_f64(), fit.progression);
-    let first = fit.progression.first().unwrap().psnr;
-    let last = fit.progression.last().unwrap().psnr;
-    assert!(last > first + 3.0, "{:?}", fit.progression);
+    assert!(fit.views.iter().all(|v| v == &vec![0]));
+    let (first, last) = (fit.progression[0].psnr, fit.progression.last().unwrap().psnr);
+    assert!(last > first + 3.0, "PSNR must rise during fine-tuning: {:?}", fit.progression);
+    let ev = evaluate(&EvaluateConfig::default(), &model, &[EvalCase { sequence: &held, volumes: truth.view(), fit: &fit }]).unwrap();
+    let m = &ev.metrics.cases[0];
+    let out = &ev.outputs[0];
+    // Independent recomputation from the returned arrays.
+    let vpeak = f64::from(truth.iter().copied().fold(f32::MIN, f32::max) - truth.iter().copied().fold(f32::MAX, f32::min));
+    assert!((m.volume_peak - vpeak).abs() < 1e-9);
+    for t in 0..3 {
+        let a = truth.index_axis(Axis(0), t);
+        let b = out.volumes.index_axis(Axis(0), t);
+        let p = sdt_metrics::psnr(a.into_dyn(), b.into_dyn(), vpeak).unwrap();
+        assert!((p - m.volume.psnr_per_frame[t]).abs() < 1e-9, "{p} vs {}", m.volume.psnr_per_frame[t]);
+        let s3 = sdt_metrics::ssim_3d(a, b, vpeak).unwrap();
+        assert!((s3 - m.volume.ssim_per_frame[t]).abs() < 1e-9);
+    }
+    let ppeak = m.projection_peak;
+    let mut sum = 0.0;
+    for t in 0..3 {
+        let views = &m.heldout_views[t];
+        assert!(!views.contains(&0) && views.len() == 7);
+        let mut pt = 0.0;
+        for (k, &v) in views.iter().enumerate() {
+            pt += sdt_metrics::psnr(held.image(t, v).into_dyn(), out.projections.slice(s![t, k, .., ..]).into_dyn(), ppeak).unwrap();
+        }
+        sum += pt / views.len() as f64;
+    }
+    assert!((sum / 3.0 - m.heldout.psnr).abs() < 1e-9, "{} vs {}", sum / 3.0, m.heldout.psnr);
+    // Parallel beam over 360° with 8 views: one fitted view is one direction; 0° and 180° share one.
+    assert_eq!(m.unique_fit_directions, vec![1, 1, 1]);
+    assert_eq!(unique_directions(&held.geometry, &[0, 2, 4, 6]), 2);
+    assert_eq!(m.angular.len(), 5);
+    assert_eq!(m.angular[0].view, 0);
+    assert_eq!(m.angular[4].view, 0, "360° is the 0° view");
+    assert!(m.angular[0].fitted);
+    assert_eq!(m.region_count(), 1);
+    // Baselines ran on the same single view and are reported.
+    let methods: Vec<_> = m.baselines.iter().map(|b| b.method).collect();
+    assert_eq!(methods, vec![Baseline::Fbp, Baseline::Sirt, Baseline::Cgls, Baseline::Abel]);
+    // The Abel inversion of an (almost) symmetric scene from one view beats 3D CGLS from one view.
+    let vol = |b: Baseline| m.baselines.iter().find(|x| x.method == b).unwrap().volume.mean.psnr;
+    assert!(vol(Baseline::Abel) > vol(Baseline::Cgls), "{:?}", m.baselines);
+    // Figures are PNGs.
+    assert!(ev.figures.len() >= 4);
+    for (name, bytes) in &ev.figures {
+        assert!(name.ends_with(".png") && bytes.starts_with(b"\x89PNG"), "{name}");
+    }
+    let json = ev.metrics_json();
+    assert!(json["cases"][0]["volume"]["mean"]["psnr"].as_f64().unwrap().is_finite());
+}
+
+trait RegionCount {
+    fn region_count(&self) -> usize;
+}
+impl RegionCount for CaseMetrics {
+    fn region_count(&self) -> usize {
+        self.volume.region_psnr.len()
+    }
 }
 
 #[test]
 fn paper_model_trains_and_finetunes() {
     let set = training_set(16);
-    let cfg = TrainConfig { iterations: 60, report_every: 20, ..TrainConfig::quick(ModelKind::Paper) };
+    let cfg = TrainConfig {
+        iterations: 40,
+        report_every: 20,
+        paper: PaperConfig { width: 32, samples_per_ray: 16, ..PaperConfig::default() },
+        ..TrainConfig::quick(ModelKind::Paper)
+    };
     let mut reports = vec![];
-    let t0 = std::time::Instant::now();
     let model = train(&cfg, &set, None, &mut |p| reports.push(*p)).unwrap();
-    eprintln!("train {:.1}s {:?}", t0.elapsed().as_secs_f64(), reports);
-    let (held, _) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
+    assert!(reports[1].loss < reports[0].loss, "{reports:?}");
+    let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
     let ft = FinetuneConfig { iterations: 40, record_every: 20, ..FinetuneConfig::default() };
-    let t0 = std::time::Instant::now();
     let fit = finetune(&ft, &model, &held).unwrap();
-    eprintln!("finetune {:.1}s {:?}", t0.elapsed().as_secs_f64(), fit.progression);
     assert!(fit.progression.last().unwrap().psnr > fit.progression[0].psnr, "{:?}", fit.progression);
+    let cfg = EvaluateConfig { baselines: vec![], max_views: 2, ..EvaluateConfig::default() };
+    let ev = evaluate(&cfg, &model, &[EvalCase { sequence: &held, volumes: truth.view(), fit: &fit }]).unwrap();
+    assert_eq!(ev.metrics.model, ModelKind::Paper);
+    assert!(ev.metrics.cases[0].volume.mean.psnr.is_finite());
+}
+
+#[test]
+fn training_is_deterministic_and_models_round_trip_through_bytes() {
+    let set = training_set(12);
+    let cfg = TrainConfig { iterations: 20, ..TrainConfig::quick(ModelKind::Default) };
+    let a = train(&cfg, &set, None, &mut quiet).unwrap().to_bytes().unwrap();
+    let b = train(&cfg, &set, None, &mut quiet).unwrap().to_bytes().unwrap();
+    assert_eq!(a, b, "same seed, same bytes");
+    let other = TrainConfig { seed: 1, ..cfg.clone() };
+    assert_ne!(train(&other, &set, None, &mut quiet).unwrap().to_bytes().unwrap(), a);
+    let m = TrainedModel::from_bytes(&a).unwrap();
+    assert_eq!(m.iteration, 20);
+    assert_eq!(m.sequence_ids, vec!["s0", "s1"]);
+    assert_eq!(m.to_bytes().unwrap(), a);
+    assert!(matches!(TrainedModel::from_bytes(&a[..a.len() / 2]), Err(FieldError::Checkpoint(_))));
+    assert!(matches!(TrainedModel::from_bytes(b"nonsense"), Err(FieldError::Checkpoint(_))));
+}
+
+#[test]
+fn interrupted_training_resumes_to_the_same_result() {
+    let set = training_set(12);
+    let dir = std::env::temp_dir().join(format!("sdt-field-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let full_cfg = TrainConfig { iterations: 30, checkpoint_every: 10, ..TrainConfig::quick(ModelKind::Default) };
+    let full_cfg = TrainConfig { report_every: 10, ..full_cfg };
+    let full = train(&full_cfg, &set, None, &mut quiet).unwrap().to_bytes().unwrap();
+    // "Crash" after 20 iterations: a run that stops there leaves its checkpoint behind.
+    let mut seen = vec![];
+    let mut stop_at_20 = |p: &TrainProgress| {
+        seen.push(p.iteration);
+        if p.iteration == 20 {
+            panic!("simulated crash");
+        }
+    };
+    let crashed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        train(&full_cfg, &set, Some(&dir), &mut stop_at_20)
+    }));
+    assert!(crashed.is_err());
+    assert!(dir.join("checkpoint.sdtf").exists());
+    let mut first = None;
+    let resumed = train(&full_cfg, &set, Some(&dir), &mut |p| {
+        first.get_or_insert(p.iteration);
+    })
+    .unwrap();
+    // The checkpoint at 10 was the last written before the crash at 20 (reports come first).
+    assert_eq!(first, Some(20));
+    assert_eq!(resumed.to_bytes().unwrap(), full, "resumed run = uninterrupted run, bit for bit");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_non_finite_loss_stops_with_a_clear_error_and_keeps_the_checkpoint() {
+    let mut set = training_set(12);
+    let dir = std::env::temp_dir().join(format!("sdt-field-nan-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let cfg = TrainConfig { iterations: 10, checkpoint_every: 5, ..TrainConfig::quick(ModelKind::Default) };
+    train(&cfg, &set, Some(&dir), &mut quiet).unwrap();
+    let good = std::fs::read(dir.join("checkpoint.sdtf")).unwrap();
+    // Finite data so large that the rendered projections overflow f32: the loss is not finite.
+    set.sequences[0].projections.fill(3.0e38);
+    let cfg2 = TrainConfig { iterations: 20, ..cfg };
+    let err = train(&cfg2, &set, Some(&dir), &mut quiet).unwrap_err();
+    assert!(matches!(err, FieldError::NonFiniteLoss { .. }), "{err}");
+    assert!(err.to_string().contains("not finite"), "{err}");
+    assert_eq!(std::fs::read(dir.join("checkpoint.sdtf")).unwrap(), good, "the last good checkpoint is kept");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_configuration_names_the_key() {
+    let set = training_set(12);
+    let cfg = TrainConfig { physics: PhysicsConfig { residual_stride: 99, ..PhysicsConfig::default() }, ..TrainConfig::default() };
+    match train(&cfg, &set, None, &mut quiet) {
+        Err(FieldError::Param(e)) => {
+            assert_eq!(e.parameter, "physics.residual_stride");
+            assert_eq!(e.value, "99");
+        }
+        other => panic!("{other:?}"),
+    }
+    let unknown = serde_json::from_str::<TrainConfig>(r#"{"iteratons": 3}"#);
+    assert!(unknown.unwrap_err().to_string().contains("unknown field"));
+    let mut bad = set.clone();
+    bad.sequences[1].usable.fill(false);
+    assert!(matches!(train(&TrainConfig::default(), &bad, None, &mut quiet), Err(FieldError::Data(_))));
 }

@@ -1,0 +1,504 @@
+//! `evaluate`: held-out views, the angular table, the fine-tuning progression, volumes against
+//! ground truth, regions around perturbations, mixing descriptors, and classical baselines on
+//! the same views.
+
+use std::time::Instant;
+
+use ndarray::{Array3, Array4, ArrayView3, ArrayView4, Axis, s};
+use sdt_metrics::{MixingDescriptors, azimuthal_average, ball_mask, masked_psnr, mixing_descriptors, psnr, ssim_3d};
+use sdt_volume::LiftedSequence;
+use sdt_xray::{AbelInversion, Filter, Geometry, IterOptions, LinearOperator, VolumeProjector, cgls, fbp, fdk, rows_to_grid, sirt};
+use serde::{Deserialize, Serialize};
+
+use crate::finetune::{FinetuneRecord, FinetuneResult, fitted_weights, view_scores};
+use crate::fit::{Bound, render_views, render_volume, truth_views};
+use crate::model::device;
+use crate::{Baseline, EvaluateConfig, FieldError, ModelKind, Sequence, TrainedModel, figures};
+
+/// One held-out case: a sequence's ground truth and its fine-tuning result.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalCase<'a> {
+    /// The sequence with the projections of all views (ground truth).
+    pub sequence: &'a Sequence,
+    /// Ground-truth volumes `[t, z, y, x]` (attenuation).
+    pub volumes: ArrayView4<'a, f32>,
+    /// The fine-tuned latents of this sequence.
+    pub fit: &'a FinetuneResult,
+}
+
+/// PSNR (dB) and SSIM, means.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Scores {
+    /// Mean PSNR in dB.
+    pub psnr: f64,
+    /// Mean SSIM.
+    pub ssim: f64,
+}
+
+/// One row of the angular table.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AngleRow {
+    /// The requested angle (degrees).
+    pub angle_deg: f64,
+    /// The nearest view.
+    pub view: usize,
+    /// Its angle (degrees).
+    pub view_angle_deg: f64,
+    /// Whether that view was fitted in some frame.
+    pub fitted: bool,
+    /// Mean over frames.
+    pub scores: Scores,
+}
+
+/// Volume metrics of one reconstruction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VolumeMetrics {
+    /// PSNR per frame (dB, peak = the case's `volume_peak`).
+    pub psnr_per_frame: Vec<f64>,
+    /// 3D SSIM per frame.
+    pub ssim_per_frame: Vec<f64>,
+    /// Means over frames.
+    pub mean: Scores,
+    /// PSNR inside each perturbation region (mean over frames), same peak.
+    pub region_psnr: Vec<f64>,
+    /// Mean PSNR of held-out views reprojected from this volume (baselines only; NaN otherwise).
+    pub heldout_psnr: f64,
+}
+
+/// Descriptors of one frame, truth against reconstruction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DescriptorRow {
+    /// Frame time.
+    pub time: f64,
+    /// From the ground-truth volume.
+    pub truth: MixingDescriptors,
+    /// From the field's reconstruction.
+    pub reconstruction: MixingDescriptors,
+}
+
+/// A classical baseline's metrics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BaselineMetrics {
+    /// Which method.
+    pub method: Baseline,
+    /// Volume metrics.
+    pub volume: VolumeMetrics,
+    /// Seconds.
+    pub seconds: f64,
+}
+
+/// Everything measured on one case.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CaseMetrics {
+    /// The sequence.
+    pub sequence_id: String,
+    /// Fitted views per frame.
+    pub fitted_views: Vec<Vec<usize>>,
+    /// Unique view directions fitted per frame (θ and θ + 180° count once in parallel beam).
+    pub unique_fit_directions: Vec<usize>,
+    /// Views rendered as held-out per frame.
+    pub heldout_views: Vec<Vec<usize>>,
+    /// Peak of every projection PSNR/SSIM: max − min of the sequence's ground-truth projections.
+    pub projection_peak: f64,
+    /// Peak of every volume PSNR/SSIM: max − min of the ground-truth volumes.
+    pub volume_peak: f64,
+    /// Held-out views.
+    pub heldout: Scores,
+    /// Fitted views.
+    pub fitted: Scores,
+    /// The angular table.
+    pub angular: Vec<AngleRow>,
+    /// Fine-tuning progression (peak: its own, see [`FinetuneResult::peak`]).
+    pub finetune: Vec<FinetuneRecord>,
+    /// The field's volumes.
+    pub volume: VolumeMetrics,
+    /// Mixing descriptors over time.
+    pub descriptors: Vec<DescriptorRow>,
+    /// Classical baselines on the fitted views.
+    pub baselines: Vec<BaselineMetrics>,
+    /// Seconds spent on this case.
+    pub seconds: f64,
+}
+
+/// The JSON-serialisable metrics of an evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvaluationMetrics {
+    /// Which model.
+    pub model: ModelKind,
+    /// Per case.
+    pub cases: Vec<CaseMetrics>,
+}
+
+/// Arrays returned for one case.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseOutput {
+    /// The sequence.
+    pub sequence_id: String,
+    /// The field's volumes `[t, z, y, x]`.
+    pub volumes: Array4<f32>,
+    /// Rendered held-out projections `[t, k, v, u]` of views `heldout_views[t][k]`.
+    pub projections: Array4<f32>,
+    /// Baseline volumes `[t, z, y, x]`.
+    pub baselines: Vec<(Baseline, Array4<f32>)>,
+}
+
+/// Metrics, figures and arrays.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// Metrics.
+    pub metrics: EvaluationMetrics,
+    /// PNG figures `(file name, bytes)`.
+    pub figures: Vec<(String, Vec<u8>)>,
+    /// Arrays per case.
+    pub outputs: Vec<CaseOutput>,
+}
+
+impl Evaluation {
+    /// The metrics as JSON.
+    pub fn metrics_json(&self) -> serde_json::Value {
+        serde_json::to_value(&self.metrics).unwrap_or(serde_json::Value::Null)
+    }
+}
+
+fn range_of<'a>(it: impl Iterator<Item = &'a f32>) -> f64 {
+    let (lo, hi) = it.fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| (l.min(v), h.max(v)));
+    if lo > hi { 0.0 } else { (f64::from(hi) - f64::from(lo)).max(f64::MIN_POSITIVE) }
+}
+
+/// Unique directions among `angles`: θ mod π for parallel beams, θ mod 2π for cone beams.
+pub fn unique_directions(geometry: &Geometry, views: &[usize]) -> usize {
+    let period = if matches!(geometry, Geometry::Parallel(_)) { std::f64::consts::PI } else { std::f64::consts::TAU };
+    let mut d: Vec<i64> = views
+        .iter()
+        .map(|&v| {
+            let a = geometry.angles()[v].rem_euclid(period);
+            let k = (a * 1e6).round() as i64;
+            if k == (period * 1e6).round() as i64 { 0 } else { k }
+        })
+        .collect();
+    d.sort_unstable();
+    d.dedup();
+    d.len()
+}
+
+fn restrict(geometry: &Geometry, views: &[usize]) -> Geometry {
+    let pick = |a: &[f64]| views.iter().map(|&v| a[v]).collect::<Vec<_>>();
+    match geometry {
+        Geometry::Parallel(p) => Geometry::Parallel(sdt_xray::ParallelBeam { angles: pick(&p.angles), detector: p.detector.clone() }),
+        Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam { angles: pick(&c.angles), ..c.clone() }),
+    }
+}
+
+fn xerr(e: sdt_xray::XrayError) -> FieldError {
+    FieldError::Data(e.to_string())
+}
+
+fn heavy_fraction(vol: ArrayView3<f32>, seq: &Sequence) -> Array3<f32> {
+    let (lo, hi) = seq.fluid_attenuations();
+    vol.mapv(|m| ((f64::from(m) - lo) / (hi - lo)).clamp(0.0, 1.0) as f32)
+}
+
+fn descriptors(vol: ArrayView3<f32>, seq: &Sequence, eps: f64) -> Result<MixingDescriptors, FieldError> {
+    let g = seq.grid;
+    let nr = g.nx / 2;
+    let frame = azimuthal_average(heavy_fraction(vol, seq).view(), g.dx, g.dy, nr, seq.radius / nr as f64);
+    Ok(mixing_descriptors(frame.view(), g.z0, g.dz, seq.interface_height, eps)?)
+}
+
+fn volume_metrics(
+    truth: ArrayView4<f32>,
+    recon: &Array4<f32>,
+    seq: &Sequence,
+    cfg: &EvaluateConfig,
+    peak: f64,
+) -> Result<VolumeMetrics, FieldError> {
+    let g = seq.grid;
+    let masks: Vec<_> = seq
+        .regions
+        .iter()
+        .map(|r| {
+            let c = [(r.centre[2] - g.z_centre(0)) / g.dz, (r.centre[1] - g.y_centre(0)) / g.dy, (r.centre[0] - g.x_centre(0)) / g.dx];
+            let rad = r.radius * cfg.region_scale;
+            ball_mask(g.shape(), c, [rad / g.dz, rad / g.dy, rad / g.dx])
+        })
+        .collect::<Result<_, _>>()?;
+    let (mut ps, mut ss) = (vec![], vec![]);
+    let mut region = vec![0.0; masks.len()];
+    let nt = truth.dim().0;
+    for t in 0..nt {
+        let (a, b) = (truth.index_axis(Axis(0), t), recon.index_axis(Axis(0), t));
+        ps.push(psnr(a.into_dyn(), b.into_dyn(), peak)?);
+        ss.push(if g.nx >= 11 && g.ny >= 11 && g.nz >= 11 { ssim_3d(a, b, peak)? } else { f64::NAN });
+        for (k, m) in masks.iter().enumerate() {
+            region[k] += masked_psnr(a.into_dyn(), b.into_dyn(), m.view().into_dyn(), peak)? / nt as f64;
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    Ok(VolumeMetrics {
+        mean: Scores { psnr: mean(&ps), ssim: mean(&ss) },
+        psnr_per_frame: ps,
+        ssim_per_frame: ss,
+        region_psnr: region,
+        heldout_psnr: f64::NAN,
+    })
+}
+
+fn baseline_volume(method: Baseline, seq: &Sequence, t: usize, views: &[usize], cfg: &EvaluateConfig) -> Result<Option<Array3<f32>>, FieldError> {
+    let g = seq.grid;
+    let geo = restrict(&seq.geometry, views).resolved(&g);
+    let b: Vec<f32> = truth_views(seq, t, views).iter().copied().collect();
+    let flat = match (method, &geo) {
+        (Baseline::Fbp, Geometry::Parallel(p)) => fbp(&g, p, &b, Filter::RamLak).map_err(xerr)?,
+        (Baseline::Fbp, Geometry::Cone(c)) => fdk(&g, c, &b, Filter::RamLak).map_err(xerr)?,
+        (Baseline::Sirt, _) => {
+            let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
+            sirt(&a, &b, None, IterOptions { iterations: cfg.baseline_iterations, ..IterOptions::default() }).0
+        }
+        (Baseline::Cgls, _) => {
+            let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
+            cgls(&a, &b, cfg.baseline_iterations).0
+        }
+        (Baseline::Abel, Geometry::Parallel(p)) => {
+            let nr = g.nx / 2 + 1;
+            let dr = seq.radius / (nr - 1) as f64;
+            let inv = AbelInversion::new(&p.detector, nr, dr, cfg.abel_lambda).map_err(xerr)?;
+            let det = &p.detector;
+            let mut mean = vec![0.0f32; det.nv * nr];
+            for k in 0..views.len() {
+                let prof = inv.invert(&b[k * det.len()..(k + 1) * det.len()]).map_err(xerr)?;
+                for (m, v) in mean.iter_mut().zip(prof) {
+                    *m += v / views.len() as f32;
+                }
+            }
+            let rows = rows_to_grid(&mean, det, &g, nr);
+            let prof = Array3::from_shape_vec((1, g.nz, nr), rows).map_err(|e| FieldError::Data(e.to_string()))?;
+            let lifted = LiftedSequence::from_profiles(g, prof, seq.radius, 3).map_err(|e| FieldError::Data(e.to_string()))?;
+            return Ok(Some(lifted.materialize(0)));
+        }
+        (Baseline::Abel, Geometry::Cone(_)) => return Ok(None),
+    };
+    Ok(Some(Array3::from_shape_vec(g.shape(), flat).map_err(|e| FieldError::Data(e.to_string()))?))
+}
+
+fn heldout_for(seq: &Sequence, fitted: &[usize], table: &[usize], max: usize) -> Vec<usize> {
+    let rest: Vec<usize> = (0..seq.geometry.num_views()).filter(|v| !fitted.contains(v)).collect();
+    let mut pick: Vec<usize> = if rest.len() <= max {
+        rest.clone()
+    } else {
+        (0..max).map(|k| rest[k * rest.len() / max]).collect()
+    };
+    pick.extend(table.iter().filter(|v| !fitted.contains(v)));
+    pick.sort_unstable();
+    pick.dedup();
+    pick
+}
+
+fn nearest_view(geometry: &Geometry, deg: f64) -> usize {
+    let target = deg.to_radians().rem_euclid(std::f64::consts::TAU);
+    let dist = |a: f64| {
+        let d = (a.rem_euclid(std::f64::consts::TAU) - target).abs();
+        d.min(std::f64::consts::TAU - d)
+    };
+    (0..geometry.num_views())
+        .min_by(|&a, &b| dist(geometry.angles()[a]).total_cmp(&dist(geometry.angles()[b])))
+        .unwrap_or(0)
+}
+
+/// Evaluate `model` on `cases`.
+///
+/// # Errors
+/// Invalid configuration, mismatched inputs, or a failing baseline.
+pub fn evaluate(cfg: &EvaluateConfig, model: &TrainedModel, cases: &[EvalCase]) -> Result<Evaluation, FieldError> {
+    cfg.validate()?;
+    let device = device();
+    let bound = Bound::new(&model.layout);
+    let mut metrics = vec![];
+    let mut figs = vec![];
+    let mut outputs = vec![];
+    for case in cases {
+        let clock = Instant::now();
+        let seq = case.sequence;
+        seq.validate()?;
+        let nt = seq.num_frames();
+        let g = seq.grid;
+        if case.volumes.shape() != [nt, g.nz, g.ny, g.nx] {
+            return Err(FieldError::Data(format!("sequence `{}`: volumes have shape {:?}, expected {:?}", seq.id, case.volumes.shape(), [nt, g.nz, g.ny, g.nx])));
+        }
+        if case.fit.sequence_id != seq.id || case.fit.views.len() != nt {
+            return Err(FieldError::Data(format!("fine-tuning result `{}` does not belong to sequence `{}`", case.fit.sequence_id, seq.id)));
+        }
+        let weights = fitted_weights(model, case.fit)?;
+        let ppeak = range_of(seq.projections.iter());
+        let vpeak = range_of(case.volumes.iter());
+        let table: Vec<usize> = cfg.angles_deg.iter().map(|&a| nearest_view(&seq.geometry, a)).collect();
+        let fitted_any: Vec<usize> = case.fit.views.iter().flatten().copied().collect();
+        // Field volumes and held-out projections.
+        let mut vols = Array4::<f32>::zeros((nt, g.nz, g.ny, g.nx));
+        let mut held_views = vec![];
+        let mut held_imgs = vec![];
+        let (mut hp, mut hs, mut fp, mut fs, mut nh) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let mut angle_scores = vec![(0.0, 0.0); table.len()];
+        for t in 0..nt {
+            vols.slice_mut(s![t, .., .., ..]).assign(&render_volume(&bound, &weights, 0, seq.times[t], &device)?);
+            let fitted = &case.fit.views[t];
+            let held = heldout_for(seq, fitted, &table, cfg.max_views);
+            let mut all: Vec<usize> = held.iter().chain(fitted).chain(&table).copied().collect();
+            all.sort_unstable();
+            all.dedup();
+            let pred = render_views(&bound, &weights, seq, 0, t, &all, &device)?;
+            let truth = truth_views(seq, t, &all);
+            let sel = |vs: &[usize]| -> Vec<usize> { vs.iter().map(|v| all.iter().position(|a| a == v).expect("rendered")).collect() };
+            let sub = |a: &Array3<f32>, idx: &[usize]| a.select(Axis(0), idx);
+            if !held.is_empty() {
+                let idx = sel(&held);
+                let (p, s) = view_scores(&sub(&truth, &idx), &sub(&pred, &idx), ppeak)?;
+                hp += p;
+                hs += s;
+                nh += 1.0;
+                held_imgs.push(sub(&pred, &idx));
+            } else {
+                held_imgs.push(Array3::zeros((0, seq.geometry.detector().nv, seq.geometry.detector().nu)));
+            }
+            if !fitted.is_empty() {
+                let idx = sel(fitted);
+                let (p, s) = view_scores(&sub(&truth, &idx), &sub(&pred, &idx), ppeak)?;
+                fp += p / nt as f64;
+                fs += s / nt as f64;
+            }
+            for (k, &v) in table.iter().enumerate() {
+                let idx = sel(&[v]);
+                let (p, s) = view_scores(&sub(&truth, &idx), &sub(&pred, &idx), ppeak)?;
+                angle_scores[k].0 += p / nt as f64;
+                angle_scores[k].1 += s / nt as f64;
+            }
+            held_views.push(held);
+        }
+        let kmax = held_imgs.iter().map(|a| a.dim().0).max().unwrap_or(0);
+        let det = seq.geometry.detector();
+        let mut projections = Array4::<f32>::zeros((nt, kmax, det.nv, det.nu));
+        for (t, a) in held_imgs.iter().enumerate() {
+            projections.slice_mut(s![t, ..a.dim().0, .., ..]).assign(a);
+        }
+        let volume = volume_metrics(case.volumes, &vols, seq, cfg, vpeak)?;
+        let mut desc = vec![];
+        for t in 0..nt {
+            desc.push(DescriptorRow {
+                time: seq.times[t],
+                truth: descriptors(case.volumes.index_axis(Axis(0), t), seq, cfg.descriptor_epsilon)?,
+                reconstruction: descriptors(vols.index_axis(Axis(0), t), seq, cfg.descriptor_epsilon)?,
+            });
+        }
+        // Baselines on the same fitted views.
+        let mut baselines = vec![];
+        let mut base_vols = vec![];
+        for &method in &cfg.baselines {
+            let bc = Instant::now();
+            let mut bv = Array4::<f32>::zeros((nt, g.nz, g.ny, g.nx));
+            let mut ok = true;
+            let mut held_p = 0.0;
+            for t in 0..nt {
+                match baseline_volume(method, seq, t, &case.fit.views[t], cfg)? {
+                    Some(v) => bv.slice_mut(s![t, .., .., ..]).assign(&v),
+                    None => ok = false,
+                }
+                if ok && !held_views[t].is_empty() {
+                    let geo = restrict(&seq.geometry, &held_views[t]);
+                    let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
+                    let mut y = vec![0.0f32; a.range_len()];
+                    a.forward(bv.slice(s![t, .., .., ..]).as_slice().expect("contiguous"), &mut y);
+                    let pred = Array3::from_shape_vec((held_views[t].len(), det.nv, det.nu), y).map_err(|e| FieldError::Data(e.to_string()))?;
+                    held_p += view_scores(&truth_views(seq, t, &held_views[t]), &pred, ppeak)?.0 / nh.max(1.0);
+                }
+            }
+            if !ok {
+                continue;
+            }
+            let mut vm = volume_metrics(case.volumes, &bv, seq, cfg, vpeak)?;
+            vm.heldout_psnr = held_p;
+            baselines.push(BaselineMetrics { method, volume: vm, seconds: bc.elapsed().as_secs_f64() });
+            base_vols.push((method, bv));
+        }
+        let angular = table
+            .iter()
+            .zip(&cfg.angles_deg)
+            .zip(&angle_scores)
+            .map(|((&v, &a), &(p, s))| AngleRow {
+                angle_deg: a,
+                view: v,
+                view_angle_deg: seq.geometry.angles()[v].to_degrees(),
+                fitted: fitted_any.contains(&v),
+                scores: Scores { psnr: p, ssim: s },
+            })
+            .collect::<Vec<_>>();
+        if cfg.figures {
+            figs.extend(case_figures(seq, case, &vols, &projections, &held_views, &angular)?);
+        }
+        metrics.push(CaseMetrics {
+            sequence_id: seq.id.clone(),
+            unique_fit_directions: case.fit.views.iter().map(|v| unique_directions(&seq.geometry, v)).collect(),
+            fitted_views: case.fit.views.clone(),
+            heldout_views: held_views,
+            projection_peak: ppeak,
+            volume_peak: vpeak,
+            heldout: Scores { psnr: hp / nh.max(1.0), ssim: hs / nh.max(1.0) },
+            fitted: Scores { psnr: fp, ssim: fs },
+            angular,
+            finetune: case.fit.progression.clone(),
+            volume,
+            descriptors: desc,
+            baselines,
+            seconds: clock.elapsed().as_secs_f64(),
+        });
+        outputs.push(CaseOutput { sequence_id: seq.id.clone(), volumes: vols, projections, baselines: base_vols });
+    }
+    Ok(Evaluation { metrics: EvaluationMetrics { model: model.config.model, cases: metrics }, figures: figs, outputs })
+}
+
+fn case_figures(
+    seq: &Sequence,
+    case: &EvalCase,
+    vols: &Array4<f32>,
+    projections: &Array4<f32>,
+    held: &[Vec<usize>],
+    angular: &[AngleRow],
+) -> Result<Vec<(String, Vec<u8>)>, FieldError> {
+    let nt = seq.num_frames();
+    let frames: Vec<usize> = if nt <= 4 { (0..nt).collect() } else { (0..4).map(|k| k * (nt - 1) / 3).collect() };
+    let id = &seq.id;
+    let mut out = vec![];
+    // Radiographs: per frame, truth | field for the first fitted and the first held-out view.
+    let mut imgs = vec![];
+    let hi = seq.projections.iter().fold(0.0f32, |m, &v| m.max(v));
+    let mut owned = vec![];
+    for &t in &frames {
+        if let Some(&fv) = case.fit.views[t].first() {
+            owned.push(seq.image(t, fv).to_owned());
+        }
+        if let Some(&hv) = held[t].first() {
+            owned.push(seq.image(t, hv).to_owned());
+            owned.push(projections.slice(s![t, 0, .., ..]).to_owned());
+        }
+    }
+    imgs.extend(owned.iter().map(|a| a.view()));
+    let cols = if held.iter().any(|h| !h.is_empty()) { 3 } else { 1 };
+    out.push((format!("{id}_radiographs.png"), figures::image_grid(&imgs, cols, 0.0, hi)));
+    // Central x–z slices: truth | field | 4 × |difference|.
+    let j = seq.grid.ny / 2;
+    let vmax = case.volumes.iter().fold(0.0f32, |m, &v| m.max(v));
+    let mut sl = vec![];
+    for &t in &frames {
+        let a = case.volumes.slice(s![t, .., j, ..]).to_owned();
+        let b = vols.slice(s![t, .., j, ..]).to_owned();
+        let d = (&a - &b).mapv(|v| 4.0 * v.abs());
+        sl.extend([a, b, d]);
+    }
+    let views: Vec<_> = sl.iter().map(|a| a.view()).collect();
+    out.push((format!("{id}_slices.png"), figures::image_grid(&views, 3, 0.0, vmax)));
+    let prog = &case.fit.progression;
+    out.push((
+        format!("{id}_finetune.png"),
+        figures::curves(&[prog.iter().map(|r| (r.iteration as f64, r.psnr)).collect()], 320, 200),
+    ));
+    out.push((format!("{id}_angular.png"), figures::bars(&angular.iter().map(|r| r.scores.psnr).collect::<Vec<_>>(), 250, 150)));
+    Ok(out)
+}
