@@ -485,6 +485,37 @@ impl Ctx<'_> {
             run(j + 1, X, 1),
         ];
         let inv_r = &grid.inv_r[..nr];
+        // Half-step prediction at the cell centres (kept in `xm` for the moment); the z pressure
+        // slope is replaced by the full pressure difference across the cell.
+        {
+            let sr = view5(&out.sr, nr);
+            let [sz0, sz1, sz2, sz3, sz4] = split5(&mut out.sz, nr);
+            let h5 = split5(&mut out.xm, nr);
+            let pc = &mut out.pc[..nr];
+            for i in 0..nr {
+                let (rho, vr, vz, p, x) = (c[RHO][i], c[VR][i], c[VZ][i], c[P][i], c[X][i]);
+                let s_r = [sr[0][i], sr[1][i], sr[2][i], sr[3][i], sr[4][i]];
+                let s_z = [sz0[i], sz1[i], sz2[i], sz3[i], sz4[i]];
+                let dpz = s_z[P] - 2.0 * (hg * rho);
+                let inv_rho = 1.0 / rho;
+                let geo = half_dt * vr * inv_r[i];
+                h5[RHO][i] = rho
+                    - a * (vr * s_r[RHO] + rho * s_r[VR])
+                    - b * (vz * s_z[RHO] + rho * s_z[VZ])
+                    - geo * rho;
+                h5[VR][i] = vr - a * (vr * s_r[VR] + s_r[P] * inv_rho) - b * (vz * s_z[VR]);
+                h5[VZ][i] = vz - a * (vr * s_r[VZ]) - b * (vz * s_z[VZ] + s_z[P] * inv_rho);
+                let ph = p
+                    - a * (vr * s_r[P] + gamma * p * s_r[VR])
+                    - b * (vz * dpz + gamma * p * s_z[VZ])
+                    - geo * gamma * p;
+                h5[P][i] = ph;
+                h5[X][i] = x - a * vr * s_r[X] - b * vz * s_z[X];
+                pc[i] = ph;
+                sz3[i] = dpz;
+            }
+        }
+        // Face states, one variable at a time.
         {
             let sr = view5(&out.sr, nr);
             let sz = view5(&out.sz, nr);
@@ -492,40 +523,30 @@ impl Ctx<'_> {
             let xp = split5(&mut out.xp, nr);
             let zm = split5(&mut out.zm, nr);
             let zp = split5(&mut out.zp, nr);
-            let pc = &mut out.pc[..nr];
+            for (v, (((xm, xp), zm), zp)) in xm.into_iter().zip(xp).zip(zm).zip(zp).enumerate() {
+                let (sr, sz) = (sr[v], sz[v]);
+                for i in 0..nr {
+                    let h = xm[i];
+                    xm[i] = h - 0.5 * sr[i];
+                    xp[i] = h + 0.5 * sr[i];
+                    zm[i] = h - 0.5 * sz[i];
+                    zp[i] = h + 0.5 * sz[i];
+                }
+            }
+        }
+        // Cells whose predicted face states are not positive and finite.
+        {
+            let (xm, xp, zm, zp) = (
+                view5(&out.xm, nr),
+                view5(&out.xp, nr),
+                view5(&out.zm, nr),
+                view5(&out.zp, nr),
+            );
             let low = &mut out.low[..nr];
             for i in 0..nr {
-                let (rho, vr, vz, p, x) = (c[RHO][i], c[VR][i], c[VZ][i], c[P][i], c[X][i]);
-                let s_r = [sr[0][i], sr[1][i], sr[2][i], sr[3][i], sr[4][i]];
-                let s_z = [sz[0][i], sz[1][i], sz[2][i], sz[3][i], sz[4][i]];
-                let dpz = s_z[P] - 2.0 * (hg * rho);
-                let inv_rho = 1.0 / rho;
-                let geo = half_dt * vr * inv_r[i];
-                let h = [
-                    rho - a * (vr * s_r[RHO] + rho * s_r[VR])
-                        - b * (vz * s_z[RHO] + rho * s_z[VZ])
-                        - geo * rho,
-                    vr - a * (vr * s_r[VR] + s_r[P] * inv_rho) - b * (vz * s_z[VR]),
-                    vz - a * (vr * s_r[VZ]) - b * (vz * s_z[VZ] + s_z[P] * inv_rho),
-                    p - a * (vr * s_r[P] + gamma * p * s_r[VR])
-                        - b * (vz * dpz + gamma * p * s_z[VZ])
-                        - geo * gamma * p,
-                    x - a * vr * s_r[X] - b * vz * s_z[X],
-                ];
-                for v in 0..NV {
-                    xm[v][i] = h[v] - 0.5 * s_r[v];
-                    xp[v][i] = h[v] + 0.5 * s_r[v];
-                }
-                for v in [RHO, VR, VZ, X] {
-                    zm[v][i] = h[v] - 0.5 * s_z[v];
-                    zp[v][i] = h[v] + 0.5 * s_z[v];
-                }
-                zm[P][i] = h[P] - 0.5 * dpz;
-                zp[P][i] = h[P] + 0.5 * dpz;
-                pc[i] = h[P];
-                let rho_min = fmin(h[RHO] - 0.5 * s_r[RHO].abs(), h[RHO] - 0.5 * s_z[RHO].abs());
-                let p_min = fmin(h[P] - 0.5 * s_r[P].abs(), h[P] - 0.5 * dpz.abs());
-                let finite = (h[VR] + h[VZ] + h[X]).abs() < f64::INFINITY;
+                let rho_min = fmin(fmin(xm[RHO][i], xp[RHO][i]), fmin(zm[RHO][i], zp[RHO][i]));
+                let p_min = fmin(fmin(xm[P][i], xp[P][i]), fmin(zm[P][i], zp[P][i]));
+                let finite = (xm[VR][i] + zp[VZ][i] + xp[X][i]).abs() < f64::INFINITY;
                 low[i] = !(rho_min > 0.0 && p_min > 0.0 && finite);
             }
         }
@@ -730,6 +751,7 @@ impl Ctx<'_> {
         let rhs = view5(&faces.rhs, nr);
         let gb = view5(gb, nr);
         let gt = view5(gt, nr);
+        let (gtm, gbm) = (gt[0], gb[0]);
         let un = split5(u_out, nr);
         let [wn0, wn1, wn2, wn3, wn4] = split5(w_out, nc);
         let (wn0, wn1, wn2, wn3, wn4) = (
@@ -742,19 +764,33 @@ impl Ctx<'_> {
         let mut rate = result.rate;
         let mut any_bad = false;
         let rates = &mut scratch[..nr];
+        // Conservative update, one variable at a time (the sources need ρ and the mass fluxes).
+        let mut un = un;
+        for v in [0, 1, 3, 4] {
+            let (u, un, rhs, gt, gb) = (u[v], &mut *un[v], rhs[v], gt[v], gb[v]);
+            if v == 3 {
+                let (gt0, gb0) = (gtm, gbm);
+                for i in 0..nr {
+                    let div = rhs[i] - (gt[i] - gb[i]) * idz;
+                    un[i] = u[i] + dt * (div - g * 0.5 * (gt0[i] + gb0[i]));
+                }
+            } else {
+                for i in 0..nr {
+                    un[i] = u[i] + dt * (rhs[i] - (gt[i] - gb[i]) * idz);
+                }
+            }
+        }
+        {
+            let [un0, _, un2, ..] = &mut un;
+            let (rho0, rho1, un2) = (u[0], &**un0, &mut **un2);
+            let (u2, rhs2, gt2, gb2) = (u[2], rhs[2], gt[2], gb[2]);
+            for i in 0..nr {
+                let div = rhs2[i] - (gt2[i] - gb2[i]) * idz;
+                un2[i] = u2[i] + dt * (div - g * 0.5 * (rho0[i] + rho1[i]));
+            }
+        }
         for i in 0..nr {
-            let div = |v: usize| rhs[v][i] - (gt[v][i] - gb[v][i]) * idz;
-            let rho0 = u[0][i];
-            let rho1 = rho0 + dt * div(0);
-            let mr = u[1][i] + dt * div(1);
-            let mz = u[2][i] + dt * (div(2) - g * 0.5 * (rho0 + rho1));
-            let e = u[3][i] + dt * (div(3) - g * 0.5 * (gt[0][i] + gb[0][i]));
-            let s = u[4][i] + dt * div(4);
-            un[0][i] = rho1;
-            un[1][i] = mr;
-            un[2][i] = mz;
-            un[3][i] = e;
-            un[4][i] = s;
+            let (rho1, mr, mz, e, s) = (un[0][i], un[1][i], un[2][i], un[3][i], un[4][i]);
             let inv = 1.0 / rho1;
             let vr = mr * inv;
             let vz = mz * inv;
