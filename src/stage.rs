@@ -108,6 +108,12 @@ pub trait Stage: Send + Sync + 'static {
     fn validate(&self, _config: &Self::Config) -> Result<(), ParamError> {
         Ok(())
     }
+    /// Fills in what the parameters depend on outside the pipeline file, after validation and
+    /// before the key is computed (e.g. `import` records the digest of the file it reads, so that
+    /// editing the file changes the key).
+    fn resolve(&self, _config: &mut Self::Config) -> Result<(), ParamError> {
+        Ok(())
+    }
     /// Computes the artifact.
     fn run(&self, config: &Self::Config, ctx: &mut StageContext<'_>) -> Result<(), StageError>;
 }
@@ -296,7 +302,7 @@ impl<S: Stage> DynStage for S {
         Stage::outputs(self)
     }
     fn canonicalize(&self, params: Json) -> Result<Json, ConfigError> {
-        let config: S::Config = serde_path_to_error::deserialize(params).map_err(|e| {
+        let mut config: S::Config = serde_path_to_error::deserialize(params).map_err(|e| {
             let path = path_of(e.path());
             let mut message = e.into_inner().to_string();
             // serde_json appends " at line L column C" for text input; our input is a value.
@@ -306,6 +312,10 @@ impl<S: Stage> DynStage for S {
             ConfigError { path, message }
         })?;
         self.validate(&config).map_err(|e| ConfigError {
+            path: dotted_path(&e.parameter),
+            message: e.message,
+        })?;
+        self.resolve(&mut config).map_err(|e| ConfigError {
             path: dotted_path(&e.parameter),
             message: e.message,
         })?;

@@ -1,0 +1,346 @@
+//! `import`: bring-your-own data. Reads 2D frames `[t, z, r]` or 3D volumes `[t, z, y, x]` of
+//! density from a `.npy` file or a Zarr array, with declared spacing, validates them
+//! (`sdt_volume::validate_frames` / `validate_volumes`) and writes a frames artifact (for `lift`)
+//! or a voxel-volume artifact (for `project`).
+//!
+//! ```toml
+//! [stages.flash]
+//! kind = "import"
+//! params = { path = "data/flash_rt.npy", layout = "frames", radius = 1.0, height = 4.0, dt = 0.1 }
+//!
+//! [stages.athena]
+//! kind = "import"
+//! params = { path = "data/athena.zarr", array = "rho", layout = "volumes", spacing = [0.05, 0.05, 0.05] }
+//! ```
+//! Parameters: `path` (a `.npy` file, or a Zarr v3 array directory; with `array`, the array of
+//! that name inside a Zarr group), `layout` (`"frames"` or `"volumes"`), for frames `radius` and
+//! `height` (cells are uniform: `r_j = (j + ½)·R/nr`, `z_k = (k + ½)·H/nz`), for volumes `spacing =
+//! [dz, dy, dx]` and `z0` (bottom, default 0), `times` (explicit frame times) or `dt` (times
+//! `t·dt`, default 1), `physical` (`{ gravity, atwood, amplitude }`, recorded as metadata) and
+//! `interface_height` (default mid-height). `float32` and `float64` data are accepted.
+//!
+//! The node's key includes the blake3 digest of the data (`source_digest`, filled in when
+//! planning), so editing the file re-runs the import and everything downstream of it.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use ndarray::{Array3, Array4, ArrayD, Ix3, Ix4, IxDyn};
+use sdt_volume::{VolumeGrid, validate_frames, validate_volumes};
+use serde::{Deserialize, Serialize};
+
+use super::common::{FramesInfo, Physical, failed, own_sequence, write_vec, write3, write4};
+use crate::stage::{ParamError, Stage, StageContext, StageError};
+
+/// The `import` kind.
+pub struct Import;
+
+/// What the data holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Layout {
+    /// 2D axisymmetric frames `[t, z, r]`.
+    Frames,
+    /// 3D volumes `[t, z, y, x]`.
+    Volumes,
+}
+
+/// Parameters of `import`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImportConfig {
+    /// A `.npy` file or a Zarr array (or group, with `array`).
+    pub path: PathBuf,
+    /// The array inside a Zarr group.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub array: Option<String>,
+    /// `"frames"` or `"volumes"`.
+    pub layout: Layout,
+    /// Frames: the radius R of the domain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
+    /// Frames: the height of the domain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height: Option<f64>,
+    /// Volumes: voxel spacing `[dz, dy, dx]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spacing: Option<[f64; 3]>,
+    /// Volumes: bottom of the grid (default 0).
+    #[serde(default)]
+    pub z0: f64,
+    /// Frame times (default `t·dt`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub times: Option<Vec<f64>>,
+    /// Time between frames when `times` is not given (default 1).
+    #[serde(default = "one")]
+    pub dt: f64,
+    /// (g, A, a0) of the data, recorded as metadata (default zeros: unknown).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub physical: Option<Physical>,
+    /// Height of the unperturbed interface (default mid-height).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub interface_height: Option<f64>,
+    /// blake3 of the data, filled in when planning (any value given is replaced).
+    #[serde(default)]
+    pub source_digest: String,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn bad(parameter: &str, message: String) -> ParamError {
+    ParamError::new(parameter, message)
+}
+
+/// The files that make up the data, in a fixed order.
+fn data_files(path: &Path) -> std::io::Result<Vec<PathBuf>> {
+    if path.is_file() {
+        return Ok(vec![path.to_path_buf()]);
+    }
+    let mut out = Vec::new();
+    let mut stack = vec![path.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir)? {
+            let p = e?.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// blake3 over every file's relative name, length and bytes.
+fn digest_data(path: &Path) -> std::io::Result<String> {
+    let mut h = blake3::Hasher::new();
+    for f in data_files(path)? {
+        let rel = f
+            .strip_prefix(path)
+            .unwrap_or(&f)
+            .to_string_lossy()
+            .into_owned();
+        let bytes = std::fs::read(&f)?;
+        h.update(&(rel.len() as u64).to_le_bytes());
+        h.update(rel.as_bytes());
+        h.update(&(bytes.len() as u64).to_le_bytes());
+        h.update(&bytes);
+    }
+    Ok(h.finalize().to_hex().to_string())
+}
+
+fn read_npy(path: &Path) -> Result<ArrayD<f32>, String> {
+    use ndarray_npy::ReadNpyExt;
+    let open = || std::fs::File::open(path).map_err(|e| e.to_string());
+    match ArrayD::<f32>::read_npy(open()?) {
+        Ok(a) => Ok(a),
+        Err(_) => ArrayD::<f64>::read_npy(open()?)
+            .map(|a| a.mapv(|v| v as f32))
+            .map_err(|e| format!("not a float32 or float64 .npy file: {e}")),
+    }
+}
+
+fn read_zarr(path: &Path, array: Option<&str>) -> Result<ArrayD<f32>, String> {
+    let store = Arc::new(zarrs::filesystem::FilesystemStore::new(path).map_err(|e| e.to_string())?);
+    let node = array.map_or("/".to_string(), |a| {
+        format!("/{}", a.trim_start_matches('/'))
+    });
+    let a = zarrs::array::Array::open(store, &node).map_err(|e| e.to_string())?;
+    let shape: Vec<usize> = a.shape().iter().map(|&s| s as usize).collect();
+    let all = a.subset_all();
+    let v: Vec<f32> = match a.retrieve_array_subset::<Vec<f32>>(&all) {
+        Ok(v) => v,
+        Err(_) => a
+            .retrieve_array_subset::<Vec<f64>>(&all)
+            .map_err(|e| format!("not a float32 or float64 array: {e}"))?
+            .into_iter()
+            .map(|x| x as f32)
+            .collect(),
+    };
+    ArrayD::from_shape_vec(IxDyn(&shape), v).map_err(|e| e.to_string())
+}
+
+impl Stage for Import {
+    type Config = ImportConfig;
+    const KIND: &'static str = "import";
+    const VERSION: u32 = 1;
+    const SUMMARY: &'static str =
+        "reads your own 2D frames [t, z, r] or 3D volumes [t, z, y, x] from .npy or Zarr";
+
+    fn validate(&self, c: &ImportConfig) -> Result<(), ParamError> {
+        if !c.path.exists() {
+            return Err(bad(
+                "path",
+                format!("path = {:?} does not exist", c.path.display().to_string()),
+            ));
+        }
+        match c.layout {
+            Layout::Frames => {
+                for (name, v) in [("radius", c.radius), ("height", c.height)] {
+                    match v {
+                        None => {
+                            return Err(bad(
+                                name,
+                                format!(
+                                    "layout = \"frames\" needs `{name}` (the domain's extent, > 0)"
+                                ),
+                            ));
+                        }
+                        Some(x) if !(x.is_finite() && x > 0.0) => {
+                            return Err(bad(name, format!("{name} = {x} must be finite and > 0")));
+                        }
+                        Some(_) => {}
+                    }
+                }
+            }
+            Layout::Volumes => match c.spacing {
+                None => {
+                    return Err(bad(
+                        "spacing",
+                        "layout = \"volumes\" needs `spacing = [dz, dy, dx]`".into(),
+                    ));
+                }
+                Some(s) if s.iter().any(|d| !(d.is_finite() && *d > 0.0)) => {
+                    return Err(bad(
+                        "spacing",
+                        format!("spacing = {s:?}: every entry must be finite and > 0"),
+                    ));
+                }
+                Some(_) => {}
+            },
+        }
+        if !(c.dt.is_finite() && c.dt > 0.0) {
+            return Err(bad("dt", format!("dt = {} must be finite and > 0", c.dt)));
+        }
+        if let Some(t) = &c.times
+            && t.windows(2).any(|w| !(w[1] > w[0]))
+        {
+            return Err(bad("times", "times must be strictly increasing".into()));
+        }
+        Ok(())
+    }
+
+    fn resolve(&self, c: &mut ImportConfig) -> Result<(), ParamError> {
+        c.source_digest = digest_data(&c.path)
+            .map_err(|e| bad("path", format!("reading {}: {e}", c.path.display())))?;
+        Ok(())
+    }
+
+    fn run(&self, c: &ImportConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
+        let is_npy = c.path.extension().is_some_and(|e| e == "npy");
+        let data = if is_npy {
+            read_npy(&c.path)
+        } else {
+            read_zarr(&c.path, c.array.as_deref())
+        }
+        .map_err(|e| StageError::failed(format!("reading {}: {e}", c.path.display())))?;
+        if digest_data(&c.path).ok().as_deref() != Some(c.source_digest.as_str()) {
+            return Err(StageError::failed(format!(
+                "{} changed after planning; plan again",
+                c.path.display()
+            )));
+        }
+        let nt = data.shape().first().copied().unwrap_or(0);
+        let times: Vec<f64> = match &c.times {
+            Some(t) if t.len() != nt => {
+                return Err(StageError::failed(format!(
+                    "times has {} entries but the data has {nt} frames",
+                    t.len()
+                )));
+            }
+            Some(t) => t.clone(),
+            None => (0..nt).map(|t| t as f64 * c.dt).collect(),
+        };
+        let physical = c.physical.unwrap_or(Physical {
+            gravity: 0.0,
+            atwood: 0.0,
+            amplitude: 0.0,
+        });
+        match c.layout {
+            Layout::Frames => {
+                let frames: Array3<f32> = data.into_dimensionality::<Ix3>().map_err(|_| {
+                    StageError::failed("layout = \"frames\" needs a 3-D array [t, z, r]")
+                })?;
+                let (_, nz, nr) = frames.dim();
+                let (radius, height) = (c.radius.unwrap_or(1.0), c.height.unwrap_or(1.0));
+                let r: Vec<f64> = (0..nr)
+                    .map(|j| (j as f64 + 0.5) * radius / nr as f64)
+                    .collect();
+                let z: Vec<f64> = (0..nz)
+                    .map(|k| (k as f64 + 0.5) * height / nz as f64)
+                    .collect();
+                validate_frames(frames.view(), &r, &z, radius, height)
+                    .map_err(|e| failed(&c.path.display().to_string(), e))?;
+                let (lo, hi) = frames
+                    .iter()
+                    .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                        (a.min(v), b.max(v))
+                    });
+                write3(ctx, "density", ["t", "z", "r"], &frames)?;
+                write_vec(ctx, "r", "r", &r)?;
+                write_vec(ctx, "z", "z", &z)?;
+                write_vec(ctx, "time", "t", &times)?;
+                ctx.output.attr(
+                    "frames",
+                    FramesInfo {
+                        radius,
+                        height,
+                        geometry: "cylindrical".into(),
+                        rho_light: f64::from(lo),
+                        rho_heavy: f64::from(hi),
+                        interface_height: c.interface_height.unwrap_or(height / 2.0),
+                    },
+                )?;
+            }
+            Layout::Volumes => {
+                let vol: Array4<f32> = data.into_dimensionality::<Ix4>().map_err(|_| {
+                    StageError::failed("layout = \"volumes\" needs a 4-D array [t, z, y, x]")
+                })?;
+                let s = c.spacing.unwrap_or([1.0; 3]);
+                validate_volumes(vol.view(), s)
+                    .map_err(|e| failed(&c.path.display().to_string(), e))?;
+                let (_, nz, ny, nx) = vol.dim();
+                let grid = VolumeGrid {
+                    nx,
+                    ny,
+                    nz,
+                    dx: s[2],
+                    dy: s[1],
+                    dz: s[0],
+                    z0: c.z0,
+                };
+                let height = nz as f64 * s[0];
+                write4(ctx, "volume", ["t", "z", "y", "x"], &vol)?;
+                write_vec(ctx, "time", "t", &times)?;
+                ctx.output
+                    .attr("grid", grid)?
+                    .attr("radius", nx as f64 * s[2] / 2.0)?
+                    .attr("variant", "imported")?
+                    .attr("perturbations", Vec::<sdt_volume::FramePerturbation>::new())?
+                    .attr(
+                        "frames",
+                        FramesInfo {
+                            radius: nx as f64 * s[2] / 2.0,
+                            height,
+                            geometry: "volume".into(),
+                            rho_light: 0.0,
+                            rho_heavy: 0.0,
+                            interface_height: c.interface_height.unwrap_or(c.z0 + height / 2.0),
+                        },
+                    )?;
+            }
+        }
+        let sequence = own_sequence(ctx);
+        ctx.output
+            .attr("physical", physical)?
+            .attr("sequence", sequence)?
+            .attr(
+                "source",
+                serde_json::json!({ "path": c.path, "digest": c.source_digest }),
+            )?;
+        Ok(())
+    }
+}

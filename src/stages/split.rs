@@ -1,0 +1,385 @@
+//! `split`: deterministic, seeded evaluation splits over every sequence of a `project` stage.
+//!
+//! ```toml
+//! [stages.split]
+//! kind = "split"
+//! inputs = { projections = "project[*]" }
+//! params = { hold_out_sequences = 1, hold_out_time_fraction = 0.25, train_views = 3 }
+//! ```
+//! It combines three hold-outs:
+//! - **sequences**: whole (g, A, a0) points are held out (with every variant of them), drawn with
+//!   the node seed (`hold_out_sequences = N`), or listed by sequence id (`hold_out = ["params=3"]`,
+//!   matching a sequence id or its `params=…` prefix);
+//! - **times**: the last `ceil(fraction · frames)` frames of training sequences are test frames;
+//! - **views**: `train_views` views per frame for training (evenly spread over the distinct
+//!   directions — over 180° in parallel beam, where θ and θ + 180° are mirror images — or listed
+//!   in `train_view_indices`), evaluation on `test_views` other views (default: all others), and
+//!   `finetune_views` views (the first training views) for fitting a held-out sequence.
+//!
+//! The artifact is `roles` `u8 [sequence, t, view]` with the attributes described in
+//! `docs/artifacts.md`, "split".
+
+use std::collections::BTreeSet;
+
+use ndarray::Array3;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use serde_json::Value as Json;
+
+use super::common::{SequenceInfo, attr};
+use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+
+/// The `split` kind.
+pub struct Split;
+
+/// Role codes of `roles`.
+pub mod role {
+    /// Not used.
+    pub const UNUSED: u8 = 0;
+    /// Training sample.
+    pub const TRAIN: u8 = 1;
+    /// Training sequence and time, held-out angle.
+    pub const TEST_VIEW: u8 = 2;
+    /// Training sequence, held-out later time.
+    pub const TEST_TIME: u8 = 3;
+    /// Held-out sequence: a view fine-tuning may use.
+    pub const FINETUNE: u8 = 4;
+    /// Held-out sequence: every other sample.
+    pub const TEST_SEQUENCE: u8 = 5;
+    /// Names by code.
+    pub const NAMES: [&str; 6] = [
+        "unused",
+        "train",
+        "test_view",
+        "test_time",
+        "finetune",
+        "test_sequence",
+    ];
+}
+
+/// How training views are chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ViewSelection {
+    /// Evenly spread over the distinct directions, the same in every frame (default).
+    #[default]
+    Even,
+    /// Drawn at random per (sequence, frame) with the node seed.
+    Random,
+}
+
+/// Parameters of `split`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SplitConfig {
+    /// How many (g, A, a0) points to hold out at random (default 0).
+    #[serde(default)]
+    pub hold_out_sequences: usize,
+    /// Sequence ids (or `params=…` prefixes) to hold out, in addition.
+    #[serde(default)]
+    pub hold_out: Vec<String>,
+    /// Fraction of the last frames held out of training (default 0, allowed [0, 1)).
+    #[serde(default)]
+    pub hold_out_time_fraction: f64,
+    /// Training views per frame (default 3, allowed ≥ 1).
+    #[serde(default = "three")]
+    pub train_views: usize,
+    /// Explicit training view indices (override `train_views` and `view_selection`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_view_indices: Option<Vec<usize>>,
+    /// `"even"` (default) or `"random"`.
+    #[serde(default)]
+    pub view_selection: ViewSelection,
+    /// Evaluation views per training frame among the others (default: all of them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub test_views: Option<usize>,
+    /// Views a fine-tuning of a held-out sequence may see per frame (default 1).
+    #[serde(default = "one")]
+    pub finetune_views: usize,
+    /// Extra seed mixed into the node seed (default 0).
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn three() -> usize {
+    3
+}
+fn one() -> usize {
+    1
+}
+
+/// One entry of the `sequences` attribute.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SplitSequence {
+    /// Sequence id.
+    pub id: String,
+    /// The `project` node.
+    pub node: String,
+    /// Its content digest.
+    pub digest: String,
+    /// Held out of training.
+    pub held_out: bool,
+    /// (g, A, a0).
+    pub physical: Json,
+    /// Perturbation family.
+    pub variant: Json,
+}
+
+/// Evenly spread `k` of the views at `angles` over the distinct directions.
+fn even_views(angles: &[f64], k: usize, parallel: bool) -> Vec<usize> {
+    let period = if parallel {
+        std::f64::consts::PI
+    } else {
+        2.0 * std::f64::consts::PI
+    };
+    // Distinct directions: the first view of each direction modulo the period.
+    let mut distinct: Vec<(f64, usize)> = Vec::new();
+    for (i, a) in angles.iter().enumerate() {
+        let d = a.rem_euclid(period);
+        if !distinct
+            .iter()
+            .any(|(e, _)| (e - d).abs() < 1e-9 || (period - (e - d).abs()) < 1e-9)
+        {
+            distinct.push((d, i));
+        }
+    }
+    distinct.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let n = distinct.len();
+    let k = k.min(n);
+    let mut out: Vec<usize> = (0..k).map(|j| distinct[j * n / k].1).collect();
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+impl Stage for Split {
+    type Config = SplitConfig;
+    const KIND: &'static str = "split";
+    const VERSION: u32 = 1;
+    const SEEDED: bool = true;
+    const SUMMARY: &'static str = "evaluation splits: held-out sequences, later times and views, as roles [sequence, t, view]";
+
+    fn inputs(&self) -> &'static [InputSlot] {
+        &[InputSlot {
+            name: "projections",
+            arity: Arity::Many,
+            required: true,
+            accepts: &["project"],
+            doc: "every sequence's projections (`project[*]`)",
+        }]
+    }
+
+    fn outputs(&self) -> &'static [&'static str] {
+        &["roles"]
+    }
+
+    fn validate(&self, c: &SplitConfig) -> Result<(), ParamError> {
+        if !(c.hold_out_time_fraction.is_finite() && (0.0..1.0).contains(&c.hold_out_time_fraction))
+        {
+            return Err(ParamError::new(
+                "hold_out_time_fraction",
+                format!(
+                    "hold_out_time_fraction = {} is out of range: allowed 0 <= fraction < 1",
+                    c.hold_out_time_fraction
+                ),
+            ));
+        }
+        if c.train_views == 0 {
+            return Err(ParamError::new(
+                "train_views",
+                "train_views = 0 is out of range: allowed >= 1",
+            ));
+        }
+        if c.finetune_views == 0 {
+            return Err(ParamError::new(
+                "finetune_views",
+                "finetune_views = 0 is out of range: allowed >= 1",
+            ));
+        }
+        if let Some(v) = &c.train_view_indices
+            && v.is_empty()
+        {
+            return Err(ParamError::new(
+                "train_view_indices",
+                "train_view_indices is empty: list at least one view index",
+            ));
+        }
+        Ok(())
+    }
+
+    fn run(&self, c: &SplitConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
+        let inputs = ctx.inputs("projections");
+        if inputs.is_empty() {
+            return Err(StageError::failed("`split` needs at least one sequence"));
+        }
+        // Shapes and metadata of every sequence.
+        let mut seqs = Vec::with_capacity(inputs.len());
+        let mut shape: Option<(usize, usize)> = None;
+        let mut angles: Vec<f64> = Vec::new();
+        let mut parallel = true;
+        for b in inputs {
+            let a = &b.artifact;
+            let rec = a.array_record("projections")?;
+            let (nt, nviews) = (rec.shape[0] as usize, rec.shape[1] as usize);
+            match shape {
+                None => {
+                    shape = Some((nt, nviews));
+                    angles = super::common::read_vec(a, "angles")?;
+                    let g: sdt_xray::Geometry = attr(a, "geometry")?;
+                    parallel = matches!(g, sdt_xray::Geometry::Parallel(_));
+                }
+                Some(s) if s != (nt, nviews) => {
+                    return Err(StageError::failed(format!(
+                        "{} has {nt} frames × {nviews} views, but {} has {} × {}: a split needs one shape",
+                        b.node, inputs[0].node, s.0, s.1
+                    )));
+                }
+                Some(_) => {}
+            }
+            let seq: SequenceInfo = attr(a, "sequence")?;
+            seqs.push((b, seq));
+        }
+        let (nt, nviews) = shape.expect("at least one input");
+
+        // Hold out whole (g, A, a0) points: group sequences by their frames node.
+        let points: BTreeSet<String> = seqs.iter().map(|(_, s)| s.frames_node.clone()).collect();
+        let points: Vec<String> = points.into_iter().collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed ^ c.seed);
+        let mut order = points.clone();
+        order.shuffle(&mut rng);
+        if c.hold_out_sequences >= points.len() && c.hold_out_sequences > 0 {
+            return Err(StageError::failed(format!(
+                "hold_out_sequences = {} leaves nothing to train on: there are {} (g, A, a0) points",
+                c.hold_out_sequences,
+                points.len()
+            )));
+        }
+        let mut held: BTreeSet<String> = order.into_iter().take(c.hold_out_sequences).collect();
+        for want in &c.hold_out {
+            let hits: Vec<&String> = seqs
+                .iter()
+                .filter(|(_, s)| s.id == *want || s.id.split(',').next() == Some(want.as_str()))
+                .map(|(_, s)| &s.frames_node)
+                .collect();
+            if hits.is_empty() {
+                let ids: Vec<&str> = seqs.iter().map(|(_, s)| s.id.as_str()).collect();
+                return Err(StageError::failed(format!(
+                    "hold_out names `{want}`, which is no sequence; sequences are {ids:?}"
+                )));
+            }
+            held.extend(hits.into_iter().cloned());
+        }
+
+        // Views.
+        let train_views: Vec<usize> = match &c.train_view_indices {
+            Some(v) => {
+                if let Some(bad) = v.iter().find(|&&i| i >= nviews) {
+                    return Err(StageError::failed(format!(
+                        "train_view_indices has {bad}, but there are {nviews} views (0..{nviews})"
+                    )));
+                }
+                let mut v = v.clone();
+                v.sort_unstable();
+                v.dedup();
+                v
+            }
+            None => even_views(&angles, c.train_views, parallel),
+        };
+        let n_train_frames =
+            nt - ((c.hold_out_time_fraction * nt as f64).ceil() as usize).min(nt - 1);
+        let mut roles = Array3::<u8>::zeros((seqs.len(), nt, nviews));
+        let mut entries = Vec::with_capacity(seqs.len());
+        for (s, (b, seq)) in seqs.iter().enumerate() {
+            let held_out = held.contains(&seq.frames_node);
+            for t in 0..nt {
+                let train_here: Vec<usize> = match (c.view_selection, &c.train_view_indices) {
+                    (ViewSelection::Random, None) => {
+                        let mut v: Vec<usize> = (0..nviews).collect();
+                        v.shuffle(&mut rng);
+                        v.truncate(c.train_views.min(nviews));
+                        v.sort_unstable();
+                        v
+                    }
+                    _ => train_views.clone(),
+                };
+                let fit: Vec<usize> = train_here.iter().copied().take(c.finetune_views).collect();
+                let others: Vec<usize> = (0..nviews).filter(|v| !train_here.contains(v)).collect();
+                let tests: Vec<usize> = match c.test_views {
+                    Some(k) if k < others.len() => {
+                        (0..k).map(|j| others[j * others.len() / k]).collect()
+                    }
+                    _ => others.clone(),
+                };
+                for v in 0..nviews {
+                    roles[[s, t, v]] = if held_out {
+                        if t < n_train_frames && fit.contains(&v) {
+                            role::FINETUNE
+                        } else {
+                            role::TEST_SEQUENCE
+                        }
+                    } else if t >= n_train_frames {
+                        role::TEST_TIME
+                    } else if train_here.contains(&v) {
+                        role::TRAIN
+                    } else if tests.contains(&v) {
+                        role::TEST_VIEW
+                    } else {
+                        role::UNUSED
+                    };
+                }
+            }
+            let a = &b.artifact;
+            entries.push(SplitSequence {
+                id: seq.id.clone(),
+                node: b.node.clone(),
+                digest: a.digest().to_string(),
+                held_out,
+                physical: a.attrs().get("physical").cloned().unwrap_or(Json::Null),
+                variant: a.attrs().get("variant").cloned().unwrap_or(Json::Null),
+            });
+        }
+        let mut ids: Vec<&str> = entries.iter().map(|e| e.id.as_str()).collect();
+        ids.sort_unstable();
+        if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+            return Err(StageError::failed(format!(
+                "two inputs have the sequence id `{}`; give each project node its own coordinates",
+                w[0]
+            )));
+        }
+        ctx.output
+            .array("roles", &["sequence", "t", "view"], roles.view().into_dyn())?;
+        ctx.output
+            .attr("role_names", role::NAMES)?
+            .attr("sequences", &entries)?
+            .attr("train_frames", n_train_frames)?
+            .attr("train_views", &train_views)?
+            .attr(
+                "finetune_views",
+                train_views
+                    .iter()
+                    .copied()
+                    .take(c.finetune_views)
+                    .collect::<Vec<_>>(),
+            )?
+            .attr("split_params", c)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::even_views;
+
+    #[test]
+    fn even_views_spread_over_distinct_parallel_directions() {
+        let angles = sdt_xray::even_angles(72);
+        // Parallel beam: 36 distinct directions; 4 views 45° apart, all in [0°, 180°).
+        assert_eq!(even_views(&angles, 4, true), vec![0, 9, 18, 27]);
+        // Cone beam: 72 distinct directions; 4 views 90° apart.
+        assert_eq!(even_views(&angles, 4, false), vec![0, 18, 36, 54]);
+        // Asking for more than there are gives every distinct direction once.
+        assert_eq!(even_views(&angles, 100, true).len(), 36);
+    }
+}
