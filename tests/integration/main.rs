@@ -6,6 +6,7 @@ mod bad_pipelines;
 mod cli;
 mod concurrency;
 mod crash;
+mod data_stages;
 mod determinism;
 mod incremental;
 mod model;
