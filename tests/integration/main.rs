@@ -8,6 +8,7 @@ mod concurrency;
 mod crash;
 mod data_stages;
 mod determinism;
+mod fuzz_corpus;
 mod incremental;
 mod model;
 mod slurm;

@@ -9,8 +9,11 @@ It builds the sdt bench binary (release, portable; or takes it from $SDT_XRAY_BE
 its `project` mode on the very volumes it hands to ASTRA, so both see identical f32 voxels.
 
 Tables:
-1. timing: 128^3 -> 72 views x 128^2, medians of interleaved rounds, and the sdt/ASTRA sinogram
-   difference (relative L2) for ASTRA's "linear" (Joseph) projector;
+1. timing: 128^3 -> 72 views x 128^2, medians of interleaved rounds (SDT_BENCH_REPEATS, default 5)
+   of sdt on 2 threads and on 1 (RAYON_NUM_THREADS=1) and ASTRA's linear, strip and line
+   projectors, wall and CPU time (sdt: per call from /proc/self/stat; ASTRA: process_time), and the
+   sdt/ASTRA sinogram differences (relative L2, max relative to the peak) on that volume and on an
+   off-centre Gaussian blob;
 2. accuracy: analytic phantoms voxelised on 64^3, projected by sdt and by ASTRA's linear, strip and
    line projectors, relative L2 error against the exact line integrals.
 """
@@ -44,16 +47,21 @@ def bench_binary():
     sys.exit("could not find the projectors bench binary")
 
 
-def sdt_project(binary, vol, angles, reps, tmp):
+def sdt_project(binary, vol, angles, reps, tmp, threads=None):
+    """Runs sdt's parallel projector; returns (median wall ms, CPU ms per call, sinogram)."""
     n = vol.shape[0]
+    env = dict(os.environ)
+    if threads:
+        env["RAYON_NUM_THREADS"] = str(threads)
     vin, vout = os.path.join(tmp, "vol.f32"), os.path.join(tmp, "sino.f32")
     vol.astype("<f4").tofile(vin)
     arg = ",".join(repr(float(a)) for a in angles)
     out = subprocess.run([binary, "project", "--n", str(n), "--angles", arg, "--input", vin, "--output", vout, "--reps", str(reps)],
-                         check=True, capture_output=True, text=True).stdout
+                         check=True, capture_output=True, text=True, env=env).stdout
     ms = float(out.split("median_ms")[1].split()[0])
+    cpu = float(out.split("cpu_ms")[1].split()[0])
     sino = np.fromfile(vout, dtype="<f4").reshape(len(angles), n, n)  # [view, v, u]
-    return ms, sino
+    return ms, cpu, sino
 
 
 def astra_project(vol, angles, kind):
@@ -146,6 +154,15 @@ def rel_l2(a, b):
     return float(np.sqrt(np.sum((a.astype(np.float64) - b) ** 2) / np.sum(b.astype(np.float64) ** 2)))
 
 
+def max_rel(a, b):
+    b = b.astype(np.float64)
+    return float(np.max(np.abs(a.astype(np.float64) - b)) / np.max(np.abs(b)))
+
+
+def load():
+    return open("/proc/loadavg").read().split()[0]
+
+
 def main():
     binary = bench_binary()
     print(f"date: {time.strftime('%Y-%m-%d %H:%M:%S %Z')}, astra {astra.__version__}, numpy {np.__version__}")
@@ -158,23 +175,44 @@ def main():
         vol = (np.exp(-(x ** 2 + y ** 2) / (2 * 30.0 ** 2)) * (1 + 0.3 * np.sin(z / 9.0)) + 0.1 * rng.random((n, n, n))).astype(np.float32)
         vol[x ** 2 + y ** 2 > 60.0 ** 2] = 0
         angles = 2 * np.pi * np.arange(72) / 72
-        sdt_ms, astra_ms = [], {"linear": [], "strip": [], "line": []}
-        sino_sdt = None
+        blob = np.exp(-((x - 11.3) ** 2 + (y + 7.9) ** 2 + (z - 4.2) ** 2) / (2 * 18.0 ** 2)).astype(np.float32)
+        angles = 2 * np.pi * np.arange(72) / 72
+        rounds = int(os.environ.get("SDT_BENCH_REPEATS", "5"))
+        kinds = ("linear", "strip", "line")
+        sdt_t = {2: ([], []), 1: ([], [])}
+        astra_t = {k: ([], []) for k in kinds}
         sinos = {}
-        for _ in range(3):
-            ms, sino_sdt = sdt_project(binary, vol, angles, 9, tmp)
-            sdt_ms.append(ms)
-            for kind in astra_ms:
-                t0 = time.perf_counter()
+        print(f"load before: {load()}, {rounds} rounds")
+        for _ in range(rounds):
+            for threads, (w, c) in sdt_t.items():
+                ms, cpu, sino_sdt = sdt_project(binary, vol, angles, 9, tmp, threads)
+                w.append(ms)
+                c.append(cpu)
+            for kind in kinds:
+                c0, t0 = time.process_time(), time.perf_counter()
                 sinos[kind] = astra_project(vol, angles, kind)
-                astra_ms[kind].append((time.perf_counter() - t0) * 1e3)
-        sdt_med = float(np.median(sdt_ms))
-        print("\n| projector (128³ → 72 × 128², parallel) | median ms | ASTRA / sdt | rel. L2 difference to sdt |")
-        print("|---|---|---|---|")
-        print(f"| sdt (Joseph, all slices at once) | {sdt_med:.1f} | 1 | 0 |")
-        for kind, ts in astra_ms.items():
-            med = float(np.median(ts))
-            print(f"| ASTRA CPU `{kind}`, per z-slice | {med:.0f} | {med / sdt_med:.1f} | {rel_l2(sinos[kind], sino_sdt.astype(np.float64)):.2e} |")
+                astra_t[kind][0].append((time.perf_counter() - t0) * 1e3)
+                astra_t[kind][1].append((time.process_time() - c0) * 1e3)
+        print(f"load after: {load()}")
+        med = {f"sdt{t}": (float(np.median(w)), float(np.median(c))) for t, (w, c) in sdt_t.items()}
+        med.update({k: (float(np.median(w)), float(np.median(c))) for k, (w, c) in astra_t.items()})
+        ref_w, ref_c = med["sdt2"]
+        print("\n| projector (128³ → 72 × 128², parallel) | median wall ms | CPU ms | wall / sdt 2 thr. | CPU / sdt 2 thr. |")
+        print("|---|---|---|---|---|")
+        names = {"sdt2": "sdt (Joseph, all slices at once), 2 threads", "sdt1": "sdt, 1 thread"}
+        for key, (w, c) in med.items():
+            name = names.get(key, f"ASTRA CPU `{key}`, per z-slice")
+            print(f"| {name} | {w:.1f} | {c:.1f} | {w / ref_w:.1f} | {c / ref_c:.1f} |")
+        print(f"\nsdt 2-thread wall times per round: {', '.join(f'{t:.1f}' for t in sdt_t[2][0])}")
+        print(f"ASTRA linear wall times per round: {', '.join(f'{t:.0f}' for t in astra_t['linear'][0])}")
+
+        print("\n| sinogram difference, ASTRA vs sdt | rel. L2 | max abs / peak |")
+        print("|---|---|---|")
+        _, _, blob_sdt = sdt_project(binary, blob, angles, 1, tmp)
+        for kind in kinds:
+            blob_astra = astra_project(blob, angles, kind)
+            print(f"| `{kind}`, timing volume | {rel_l2(sinos[kind], sino_sdt.astype(np.float64)):.2e} | {max_rel(sinos[kind], sino_sdt):.2e} |")
+            print(f"| `{kind}`, Gaussian blob σ = 18 voxels | {rel_l2(blob_astra, blob_sdt.astype(np.float64)):.2e} | {max_rel(blob_astra, blob_sdt):.2e} |")
 
         # 2. Accuracy against exact line integrals, 64^3.
         n = 64
@@ -191,7 +229,7 @@ def main():
         for name, (dens, line, sub) in phantoms:
             v = voxelize(n, dens, sub)
             exact = line(o, d)
-            _, s = sdt_project(binary, v, angles, 1, tmp)
+            _, _, s = sdt_project(binary, v, angles, 1, tmp)
             errs = [rel_l2(s, exact)] + [rel_l2(astra_project(v, angles, k), exact) for k in ("linear", "strip", "line")]
             print(f"| {name} | " + " | ".join(f"{e:.2e}" for e in errs) + " |")
 

@@ -1,10 +1,11 @@
-//! Projector benchmarks: prints tables of medians (recorded in BENCHMARKS.md, "volume and xray").
+//! Projector benchmarks: prints tables of medians (recorded in BENCHMARKS.md, `## xray`).
 //!
 //! `cargo bench -p sdt-xray --bench projectors` prints every table. `-- project ARGS` is the mode
 //! the ASTRA driver (`astra_compare.py`) uses: project a raw f32 `[z, y, x]` cube with the parallel
 //! projector and write the sinogram `[view, v, u]`:
 //! `-- project --n 128 --views 72 --input vol.f32 --output sino.f32 --reps 9`
-//! (or `--angles 0,0.37,...` in radians).
+//! (or `--angles 0,0.37,...` in radians). It prints the median wall time and the process CPU time
+//! per call (all threads, from `/proc/self/stat`), which stays meaningful on a shared machine.
 
 use std::time::Instant;
 
@@ -28,6 +29,30 @@ fn median_ms(reps: usize, mut f: impl FnMut()) -> f64 {
         .collect();
     t.sort_by(f64::total_cmp);
     t[t.len() / 2]
+}
+
+/// CPU seconds of this process so far (user + system, all threads), from `/proc/self/stat` in
+/// clock ticks of 1/100 s (Linux's `USER_HZ`); `None` elsewhere.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// The load average over the last minute, as `uptime` prints it.
+fn load() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().map(str::to_owned))
+        .unwrap_or_else(|| "?".into())
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 fn pool(threads: usize) -> rayon::ThreadPool {
@@ -74,12 +99,21 @@ fn project_mode(args: &[String]) {
     });
     let a = VolumeProjector::new(grid, &g).expect("geometry");
     let mut y = vec![0.0; a.range_len()];
+    a.forward(&x, &mut y); // warm-up, outside the CPU-time window
+    let cpu0 = cpu_seconds();
     let ms = median_ms(reps, || a.forward(&x, &mut y));
+    // median_ms calls the closure reps + 1 times.
+    let cpu_ms = cpu0
+        .zip(cpu_seconds())
+        .map_or(f64::NAN, |(a, b)| (b - a) * 1e3 / (reps.max(1) + 1) as f64);
     if let Some(out) = arg(args, "--output") {
         let b: Vec<u8> = y.iter().flat_map(|v| v.to_le_bytes()).collect();
         std::fs::write(out, b).expect("write sinogram");
     }
-    println!("median_ms {ms:.3}");
+    println!(
+        "median_ms {ms:.3} cpu_ms {cpu_ms:.3} threads {}",
+        rayon::current_num_threads()
+    );
 }
 
 fn rt_sequence(size: usize) -> LiftedSequence {
@@ -124,7 +158,10 @@ fn volume_tables() {
     let x: Vec<f32> = (0..grid.len())
         .map(|i| ((i * 2_654_435_761) % 1000) as f32 / 1000.0)
         .collect();
-    println!("## volume projectors, {n}³ f32 → 72 views × {n}² (medians)\n");
+    println!(
+        "## volume projectors, {n}³ f32 → 72 views × {n}² (medians of rounds interleaving 2 and 1 threads; load {})\n",
+        load()
+    );
     println!("| case | threads | forward ms | adjoint ms |\n|---|---|---|---|");
     let par = Geometry::Parallel(ParallelBeam {
         angles: even_angles(72),
@@ -144,27 +181,47 @@ fn volume_tables() {
         source_distance: 256.0,
         detector_distance: 128.0,
     });
-    for (name, g, reps) in [("parallel", &par, 9), ("cone", &cone, 3)] {
+    let pools = [(2, pool(2)), (1, pool(1))];
+    for (name, g, rounds) in [("parallel", &par, 9), ("cone", &cone, 3)] {
         let a = VolumeProjector::new(grid, g).expect("geometry");
         let mut y = vec![0.0; a.range_len()];
         let mut xb = vec![0.0; a.domain_len()];
-        for threads in [2, 1] {
-            let (f, b) = pool(threads).install(|| {
-                (
-                    median_ms(reps, || a.forward(&x, &mut y)),
-                    median_ms(reps, || a.adjoint(&y, &mut xb)),
-                )
-            });
-            println!("| {name} | {threads} | {f:.1} | {b:.1} |");
+        let mut times = vec![(Vec::new(), Vec::new()); pools.len()];
+        for round in 0..=rounds {
+            for ((_, p), (f, b)) in pools.iter().zip(&mut times) {
+                p.install(|| {
+                    let t = Instant::now();
+                    a.forward(&x, &mut y);
+                    let tf = t.elapsed().as_secs_f64() * 1e3;
+                    let t = Instant::now();
+                    a.adjoint(&y, &mut xb);
+                    let tb = t.elapsed().as_secs_f64() * 1e3;
+                    if round > 0 {
+                        // Round 0 warms up.
+                        f.push(tf);
+                        b.push(tb);
+                    }
+                });
+            }
+        }
+        for ((threads, _), (f, b)) in pools.iter().zip(&mut times) {
+            println!(
+                "| {name} | {threads} | {:.1} | {:.1} |",
+                median(f),
+                median(b)
+            );
         }
     }
-    println!();
+    println!("\n(load after: {})\n", load());
 }
 
 fn scene_tables() {
     let seq = rt_sequence(128);
     let dx = seq.grid.dx;
-    println!("## symmetric scene, 128³ lazy volume → 72 views × 128² (parallel beam, 2 threads)\n");
+    println!(
+        "## symmetric scene, 128³ lazy volume → 72 views × 128² (parallel beam, 2 threads; load {})\n",
+        load()
+    );
     println!("| path | ms | max rel. difference to Abel |\n|---|---|---|");
     let base = ProjectParams::default();
     let run = |p: &ProjectParams, reps: usize| {
@@ -208,21 +265,26 @@ fn scene_tables() {
     println!();
 
     println!(
-        "## ray-march step vs error (64³ symmetric scene, 8 parallel views, against the exact Abel path)\n"
+        "## ray-march step vs error (64³ symmetric scene, 8 parallel views, against the exact Abel path; load {})\n",
+        load()
     );
-    println!("| step / dx | ms | max rel. error |\n|---|---|---|");
     let small = rt_sequence(64);
     let p8 = ProjectParams {
         num_views: 8,
         ..ProjectParams::default()
     };
-    let exact = SceneProjector::new(&small, &p8)
-        .expect("params")
-        .project(&[], 0)
-        .expect("project")
-        .0
-        .into_raw_vec_and_offset()
-        .0;
+    let abel_sp = SceneProjector::new(&small, &p8).expect("params");
+    let mut exact = Vec::new();
+    let abel_small_ms = median_ms(9, || {
+        exact = abel_sp
+            .project(&[], 0)
+            .expect("project")
+            .0
+            .into_raw_vec_and_offset()
+            .0;
+    });
+    println!("| step / dx | ms | × Abel time | max rel. error |\n|---|---|---|---|");
+    println!("| Abel (exact) | {abel_small_ms:.2} | 1 | 0 |");
     for f in [2.0, 1.0, 0.5, 0.25, 0.125] {
         let p = ProjectParams {
             method: Method::RayMarch,
@@ -237,9 +299,13 @@ fn scene_tables() {
                 .expect("project")
                 .0
                 .into_raw_vec_and_offset()
-                .0
+                .0;
         });
-        println!("| {f} | {ms:.1} | {:.2e} |", max_rel(&out, &exact));
+        println!(
+            "| {f} | {ms:.1} | {:.0} | {:.2e} |",
+            ms / abel_small_ms,
+            max_rel(&out, &exact)
+        );
     }
     println!();
 
