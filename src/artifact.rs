@@ -233,7 +233,9 @@ pub fn chunk_shape(shape: &[u64], elem_bytes: usize) -> Vec<u64> {
     chunk
 }
 
-fn array_digest<T: Elem>(
+/// The digest of one array: blake3 over its name, data type, shape, dimension names, array
+/// attributes and element bytes (little-endian, C order), as recorded in [`ArrayRecord::digest`].
+pub fn array_digest<T: Elem>(
     name: &str,
     shape: &[u64],
     dims: &[String],

@@ -34,6 +34,7 @@ pub mod explain;
 pub mod key;
 pub mod plan;
 pub mod registry;
+pub mod release;
 pub mod runs;
 pub mod schedule;
 pub mod spec;
