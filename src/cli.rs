@@ -126,6 +126,8 @@ pub enum Command {
         /// A kind to describe.
         kind: Option<String>,
     },
+    /// Write a self-contained dataset directory (Zarr v3 + manifest + card) from a pipeline.
+    Release(ReleaseArgs),
     /// Run one node (used by the Slurm executor's jobs).
     #[command(hide = true)]
     ExecNode {
@@ -161,6 +163,34 @@ pub struct RunArgs {
     /// Keep running what does not depend on a failed node.
     #[arg(long)]
     pub keep_going: bool,
+    /// Print a JSON summary on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Where nodes run.
+    #[arg(long, value_enum, default_value = "local")]
+    pub executor: ExecutorKind,
+}
+
+/// `sdt release`.
+#[derive(Debug, Args)]
+pub struct ReleaseArgs {
+    /// Pipeline file (default: the embedded quick pipeline).
+    pub pipeline: Option<PathBuf>,
+    /// The dataset directory to create (see docs/dataset-format.md).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The cache directory.
+    #[command(flatten)]
+    pub cache: CacheArg,
+    /// Nodes to run at once (default: the number of CPUs).
+    #[arg(short, long)]
+    pub jobs: Option<usize>,
+    /// Leave out the 3D voxel volumes (they are rebuilt from the lazy volume artifacts).
+    #[arg(long)]
+    pub no_volumes: bool,
+    /// Replace --out if it exists and is not empty.
+    #[arg(long)]
+    pub force: bool,
     /// Print a JSON summary on stdout.
     #[arg(long)]
     pub json: bool,
@@ -314,6 +344,7 @@ fn dispatch(cli: Cli) -> Result<i32, Error> {
     let registry = Registry::standard();
     match cli.command {
         Command::Run(args) => cmd_run(args, &registry, cli.quiet),
+        Command::Release(args) => cmd_release(args, &registry, cli.quiet),
         Command::Plan(args) => cmd_plan(args, &registry),
         Command::Graph {
             pipeline,
@@ -367,6 +398,12 @@ fn dispatch(cli: Cli) -> Result<i32, Error> {
 }
 
 fn cmd_run(args: RunArgs, registry: &Registry, quiet: bool) -> Result<i32, Error> {
+    run_pipeline(args, registry, quiet).map(|(code, _)| code)
+}
+
+/// `sdt run`'s work (also `sdt release`'s first step): runs, records, prints; returns the exit
+/// code and the totals.
+fn run_pipeline(args: RunArgs, registry: &Registry, quiet: bool) -> Result<(i32, Totals), Error> {
     let spec = load_pipeline(args.pipeline.as_deref())?;
     let pipeline_file = spec.source.name.clone();
     let text = spec.source.text.clone();
@@ -508,13 +545,76 @@ fn cmd_run(args: RunArgs, registry: &Registry, quiet: bool) -> Result<i32, Error
             );
         }
     }
-    Ok(if report.cancelled {
+    let code = if report.cancelled {
         130
     } else if report.success() {
         0
     } else {
         1
-    })
+    };
+    Ok((code, record.totals))
+}
+
+fn cmd_release(args: ReleaseArgs, registry: &Registry, quiet: bool) -> Result<i32, Error> {
+    let plan = plan_of(args.pipeline.as_deref(), registry)?;
+    let target = crate::release::inputs::release_stages(&plan);
+    if target.is_empty() {
+        return Err(Error::User(format!(
+            "pipeline `{}` has no stage of a kind a release reads (simulate, import, lift, \
+             perturb, project, split)",
+            plan.spec.name
+        )));
+    }
+    let run = RunArgs {
+        pipeline: args.pipeline.clone(),
+        cache: args.cache.clone(),
+        jobs: args.jobs,
+        target,
+        keep_going: false,
+        json: false,
+        executor: args.executor,
+    };
+    let (code, totals) = run_pipeline(run, registry, quiet || args.json)?;
+    if code != 0 {
+        eprintln!("release: the pipeline did not finish; nothing was released");
+        return Ok(code);
+    }
+    // The card shows the command on the release's own copy of the pipeline: no local paths.
+    let mut command = String::from("sdt release pipeline.toml --out DIR");
+    if args.no_volumes {
+        command.push_str(" --no-volumes");
+    }
+    let opts = crate::release::ReleaseOptions {
+        out: args.out.clone(),
+        volumes: !args.no_volumes,
+        force: args.force,
+        command,
+    };
+    let cache = Cache::open(&args.cache.cache)?;
+    let _gc = cache.hold_against_gc()?;
+    let started = std::time::Instant::now();
+    let summary = crate::release::release(&plan, &cache, &opts)?;
+    let seconds = started.elapsed().as_secs_f64();
+    if args.json {
+        let v = json!({ "ran": totals.ran, "cached": totals.cached, "release": summary, "release_seconds": seconds });
+        println!("{}", serde_json::to_string_pretty(&v).expect("json"));
+    } else if !quiet {
+        eprintln!(
+            "released {} sequences, {} samples, {} frame groups, {} volumes, {} splits: {} arrays, \
+             {} bytes in {:.2} s to {} (dataset digest {})",
+            summary.sequences,
+            summary.samples,
+            summary.frames,
+            summary.volumes,
+            summary.splits,
+            summary.arrays,
+            summary.bytes,
+            seconds,
+            summary.out.display(),
+            summary.dataset_digest.short()
+        );
+    }
+    Ok(0)
 }
 
 fn install_ctrlc(cancel: Arc<AtomicBool>) {
