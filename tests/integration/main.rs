@@ -11,4 +11,5 @@ mod determinism;
 mod fuzz_corpus;
 mod incremental;
 mod model;
+mod release;
 mod slurm;
