@@ -75,8 +75,11 @@ pub fn check_with(text: &str, registry: &Registry) -> Verdict {
 
 /// The plan, or the error's location after checking that the error renders.
 fn plan(text: &str, registry: &Registry) -> Result<Plan, Option<(usize, usize)>> {
-    let built = PipelineSpec::parse(Source::new(FILE, text), "fuzz")
-        .and_then(|spec| Plan::build(spec, registry));
+    // A `match`, not `and_then`: a closure returning `SpecError` trips `result_large_err`.
+    let built = match PipelineSpec::parse(Source::new(FILE, text), "fuzz") {
+        Ok(spec) => Plan::build(spec, registry),
+        Err(e) => Err(e),
+    };
     built.map_err(|e| {
         let rendered = e.render();
         assert!(
