@@ -303,33 +303,134 @@ fn slurm_runs_are_bit_identical_to_local_runs() {
         (Some(0), Some(10))
     );
     assert!(submissions(&on_slurm, &again).1.is_empty());
+}
 
-    // The embedded quick pipeline, the same way.
-    let (q_slurm, q_local) = (
-        tmp.path().join("quick-slurm"),
-        tmp.path().join("quick-local"),
+/// Runs `cmd` with its output in files under `dir`, killing it (and failing) after `limit`, so
+/// that a lost job cannot hang the test suite.
+fn output_within(mut cmd: Command, limit: Duration, dir: &Path, name: &str) -> Output {
+    let (out, err) = (
+        dir.join(format!("{name}.out")),
+        dir.join(format!("{name}.err")),
     );
-    let out = sdt_on(&conf)
-        .args(["run", "--executor", "slurm", "--json", "--cache"])
-        .arg(&q_slurm)
-        .output()
+    let mut child = cmd
+        .stdout(std::fs::File::create(&out).unwrap())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
         .unwrap();
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "`{name}` did not finish in {limit:?}; stderr:\n{}",
+                std::fs::read_to_string(&err).unwrap_or_default()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    Output {
+        status,
+        stdout: std::fs::read(&out).unwrap(),
+        stderr: std::fs::read(&err).unwrap(),
+    }
+}
+
+/// The embedded quick pipeline (`pipelines/quick.toml`, every stage of sdt) through Slurm and
+/// locally: every node's artifact has the same content digest, and the Slurm cache verifies.
+#[test]
+fn the_quick_pipeline_through_slurm_matches_a_local_run() {
+    let Some(conf) = slurm() else { return };
+    let _turn = CLUSTER.lock().unwrap_or_else(|p| p.into_inner());
+    let tmp = tempfile::tempdir().unwrap();
+    let (on_slurm, local) = (tmp.path().join("slurm"), tmp.path().join("local"));
+    let limit = Duration::from_secs(900);
+
+    let mut cmd = sdt();
+    cmd.args(["run", "--json", "--cache"]).arg(&local);
+    let out = output_within(cmd, limit, tmp.path(), "local");
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let quick = json_of(&out);
-    assert!(quick["ran"].as_u64().unwrap() > 0);
+    let here = json_of(&out);
+
+    let mut cmd = sdt_on(&conf);
+    cmd.args(["run", "--executor", "slurm", "--json", "--cache"])
+        .arg(&on_slurm);
+    let out = output_within(cmd, limit, tmp.path(), "slurm");
     assert!(
-        sdt()
-            .args(["run", "-q", "--cache"])
-            .arg(&q_local)
-            .status()
-            .unwrap()
-            .success()
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
     );
-    assert_eq!(array_bytes(&q_slurm), array_bytes(&q_local));
+    let run = json_of(&out);
+
+    // Every node ran in both, to the same content.
+    let nodes = here["nodes"].as_array().unwrap();
+    assert_eq!(
+        (run["ran"].as_u64(), run["failed"].as_u64()),
+        (Some(nodes.len() as u64), Some(0)),
+        "{run}"
+    );
+    let mut stages = std::collections::BTreeSet::new();
+    for n in nodes {
+        let id = n["id"].as_str().unwrap();
+        assert_eq!(n["status"], "ran", "{n}");
+        assert!(n["digest"].is_string(), "{n}");
+        assert_eq!(
+            node(&run, id)["digest"],
+            n["digest"],
+            "{id}: Slurm and local artifacts differ"
+        );
+        stages.insert(id.split('[').next().unwrap().to_string());
+    }
+    assert!(
+        stages.len() >= 6,
+        "the quick pipeline has only the stages {stages:?}"
+    );
+
+    // Each node was one array task of its stage's submissions, and ended with exit code 0.
+    let (dir, jobs) = submissions(&on_slurm, &run);
+    assert_eq!(
+        jobs.iter().map(|j| j.2).sum::<usize>(),
+        nodes.len(),
+        "{jobs:?}"
+    );
+    let submitted: std::collections::BTreeSet<String> = jobs.iter().map(|j| j.1.clone()).collect();
+    assert_eq!(submitted, stages);
+    for (job, _, n) in &jobs {
+        for i in 0..*n {
+            let exit = std::fs::read_to_string(dir.join("exit").join(format!("{job}_{i}")));
+            assert_eq!(exit.unwrap().trim(), "0", "task {job}_{i}");
+        }
+    }
+    // The jobs ran this test's sdt binary against the cache by its absolute path.
+    let script = std::fs::read_to_string(dir.join(format!("sub-0001-{}.sh", jobs[0].1))).unwrap();
+    let bin = std::fs::canonicalize(env!("CARGO_BIN_EXE_sdt")).unwrap();
+    let cache = std::fs::canonicalize(&on_slurm).unwrap();
+    assert!(
+        script.contains(&format!("{} exec-node", bin.display()))
+            && script.contains(&format!("--cache {}", cache.display())),
+        "{script}"
+    );
+
+    // What the jobs published re-hashes to the digests recorded.
+    let out = sdt()
+        .args(["cache", "verify", "--cache"])
+        .arg(&on_slurm)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
