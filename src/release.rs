@@ -336,7 +336,7 @@ fn write_release(
                 "id": id,
                 "node": p.id,
                 "projections": format!("projections/{}", p.name),
-                "frames": format!("frames/{}", inputs.frames[s.frames].name),
+                "frames": s.frames.map(|f| format!("frames/{}", inputs.frames[f].name)),
                 "volume": s.volume.filter(|_| volumes > 0).map(|v| format!("volumes/{}", inputs.volumes[v].name)),
                 "physical": f.physical,
                 "variant": f.variant,

@@ -179,7 +179,7 @@ pub fn render(c: &CardInputs<'_>) -> String {
             };
             let _ = writeln!(
                 s,
-                "| `{}` | {} | {} | {} | {} | {} | {} | {noise} | `frames/{}` |",
+                "| `{}` | {} | {} | {} | {} | {} | {} | {noise} | {} |",
                 q.projections.name,
                 f.physical.gravity,
                 f.physical.atwood,
@@ -187,7 +187,11 @@ pub fn render(c: &CardInputs<'_>) -> String {
                 f.variant,
                 f.time.len(),
                 f.angles.len(),
-                c.inputs.frames[q.frames].name
+                q.frames
+                    .map_or("(imported volume)".to_string(), |f| format!(
+                        "`frames/{}`",
+                        c.inputs.frames[f].name
+                    ))
             );
         }
         let _ = writeln!(s);

@@ -1,5 +1,6 @@
-//! What a release is made of, found in the plan by stage kind: 2D frames (`simulate`, `import`),
-//! volumes (`lift`, `perturb`), projections (`project`: one sequence each) and splits (`split`).
+//! What a release is made of, found in the plan by stage kind: 2D frames (`simulate`, `import`
+//! of frames), volumes (`lift`, `perturb`, `import` of volumes), projections (`project`: one
+//! sequence each) and splits (`split`).
 
 use std::collections::VecDeque;
 
@@ -18,6 +19,40 @@ pub const VOLUME_KINDS: &[&str] = &["lift", "perturb"];
 pub const PROJECT_KIND: &str = "project";
 /// The kind whose artifacts are evaluation splits.
 pub const SPLIT_KIND: &str = "split";
+
+/// What a node's artifact is to a release.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// 2D frames `[t, z, r]`.
+    Frames,
+    /// A lazy or voxel volume.
+    Volume,
+    /// Projections: one sequence.
+    Projections,
+    /// An evaluation split.
+    Split,
+}
+
+/// The role of node `n`, from its kind (and, for `import`, its `layout` parameter).
+pub fn role(plan: &Plan, n: NodeIdx) -> Option<Role> {
+    let kind = plan.stage_of(n).kind.kind();
+    if kind == "import" {
+        let volumes =
+            plan.nodes[n].params.get("layout").and_then(|v| v.as_str()) == Some("volumes");
+        return Some(if volumes { Role::Volume } else { Role::Frames });
+    }
+    if FRAMES_KINDS.contains(&kind) {
+        Some(Role::Frames)
+    } else if VOLUME_KINDS.contains(&kind) {
+        Some(Role::Volume)
+    } else if kind == PROJECT_KIND {
+        Some(Role::Projections)
+    } else if kind == SPLIT_KIND {
+        Some(Role::Split)
+    } else {
+        None
+    }
+}
 
 /// Whether a release reads artifacts of this kind.
 pub fn is_release_kind(kind: &str) -> bool {
@@ -60,8 +95,8 @@ pub struct Source {
 pub struct Sequence {
     /// The projections.
     pub projections: Source,
-    /// Index into [`Inputs::frames`] of the 2D frames it came from.
-    pub frames: usize,
+    /// Index into [`Inputs::frames`] of the 2D frames it came from (`None` for imported volumes).
+    pub frames: Option<usize>,
     /// Index into [`Inputs::volumes`] of the volume it projects.
     pub volume: Option<usize>,
 }
@@ -104,14 +139,14 @@ pub fn group_names(plan: &Plan, nodes: &[NodeIdx]) -> Vec<String> {
         .collect()
 }
 
-/// The nearest upstream node (breadth first, slots in name order) whose kind is in `kinds`.
-fn nearest_upstream(plan: &Plan, from: NodeIdx, kinds: &[&str]) -> Option<NodeIdx> {
+/// The nearest upstream node (breadth first, slots in name order) with role `want`.
+fn nearest_upstream(plan: &Plan, from: NodeIdx, want: Role) -> Option<NodeIdx> {
     let mut seen = vec![false; plan.nodes.len()];
     let mut queue: VecDeque<NodeIdx> = VecDeque::new();
     queue.push_back(from);
     seen[from] = true;
     while let Some(n) = queue.pop_front() {
-        if n != from && kinds.contains(&plan.stage_of(n).kind.kind()) {
+        if n != from && role(plan, n) == Some(want) {
             return Some(n);
         }
         for (_, ups) in &plan.nodes[n].inputs {
@@ -128,14 +163,14 @@ fn nearest_upstream(plan: &Plan, from: NodeIdx, kinds: &[&str]) -> Option<NodeId
 /// Finds the release's nodes in `plan` and opens their artifacts in `cache`. Every one must be
 /// computed (run the pipeline first).
 pub fn gather(plan: &Plan, cache: &Cache) -> Result<Inputs, Error> {
-    let of_kinds = |kinds: &[&str]| -> Vec<NodeIdx> {
+    let of_role = |r: Role| -> Vec<NodeIdx> {
         (0..plan.nodes.len())
-            .filter(|&n| kinds.contains(&plan.stage_of(n).kind.kind()))
+            .filter(|&n| role(plan, n) == Some(r))
             .collect()
     };
-    let frame_nodes = of_kinds(FRAMES_KINDS);
-    let project_nodes = of_kinds(&[PROJECT_KIND]);
-    let split_nodes = of_kinds(&[SPLIT_KIND]);
+    let frame_nodes = of_role(Role::Frames);
+    let project_nodes = of_role(Role::Projections);
+    let split_nodes = of_role(Role::Split);
     if frame_nodes.is_empty() && project_nodes.is_empty() {
         let kinds: Vec<&str> = plan.stages.iter().map(|s| s.kind.kind()).collect();
         return Err(Error::User(format!(
@@ -149,14 +184,16 @@ pub fn gather(plan: &Plan, cache: &Cache) -> Result<Inputs, Error> {
     let mut volume_nodes: Vec<NodeIdx> = Vec::new();
     let mut links = Vec::new();
     for &p in &project_nodes {
-        let f = nearest_upstream(plan, p, FRAMES_KINDS).ok_or_else(|| {
-            Error::User(format!(
+        let v = nearest_upstream(plan, p, Role::Volume);
+        // Imported voxel volumes have no 2D frames; every other volume does.
+        let f = nearest_upstream(plan, p, Role::Frames);
+        if f.is_none() && !v.is_some_and(|v| plan.stage_of(v).kind.kind() == "import") {
+            return Err(Error::User(format!(
                 "node {} has no `simulate` or `import` node upstream: a release needs the 2D \
                  frames of every sequence",
                 plan.nodes[p].id
-            ))
-        })?;
-        let v = nearest_upstream(plan, p, VOLUME_KINDS);
+            )));
+        }
         if let Some(v) = v
             && !volume_nodes.contains(&v)
         {
@@ -223,10 +260,7 @@ pub fn gather(plan: &Plan, cache: &Cache) -> Result<Inputs, Error> {
         .zip(links)
         .map(|(projections, (_, f, v))| Sequence {
             projections,
-            frames: frame_nodes
-                .iter()
-                .position(|&x| x == f)
-                .expect("a frames node"),
+            frames: f.map(|f| frame_nodes.iter().position(|&x| x == f).expect("listed")),
             volume: v.map(|v| volume_nodes.iter().position(|&x| x == v).expect("listed")),
         })
         .collect();

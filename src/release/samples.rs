@@ -158,7 +158,12 @@ pub fn table(
         .iter()
         .map(|s| s.projections.name.clone())
         .collect();
-    let frames_keys: Vec<String> = inputs.frames.iter().map(|f| f.key.to_hex()).collect();
+    let mut frames_keys: Vec<String> = inputs.frames.iter().map(|f| f.key.to_hex()).collect();
+    // Sequences of imported voxel volumes have no 2D frames: their code is that of "none".
+    let none_code = frames_keys.len() as u32;
+    if inputs.sequences.iter().any(|s| s.frames.is_none()) {
+        frames_keys.push("none".into());
+    }
 
     let mut sequence = Vec::new();
     let mut t_col = Vec::new();
@@ -177,8 +182,11 @@ pub fn table(
     let mut roles: Vec<Vec<u8>> = vec![Vec::new(); splits.len()];
 
     for (si, (seq, f)) in inputs.sequences.iter().zip(facts).enumerate() {
-        let fr = &inputs.frames[seq.frames];
-        let frame_times = fr.artifact.read::<f64>("time")?.into_raw_vec_and_offset().0;
+        let fr = seq.frames.map(|f| &inputs.frames[f]);
+        let frame_times = match fr {
+            Some(fr) => Some(fr.artifact.read::<f64>("time")?.into_raw_vec_and_offset().0),
+            None => None,
+        };
         let perts: Vec<FramePerturbation> = match seq.volume {
             Some(v)
                 if inputs.volumes[v]
@@ -196,12 +204,15 @@ pub fn table(
             .position(|v| *v == f.variant)
             .expect("listed") as u8;
         for (t, &tt) in f.time.iter().enumerate() {
-            let fi = frame_index(&frame_times, tt).ok_or_else(|| {
-                Error::Failed(format!(
-                    "{}: frame time {tt} (t = {t}) is not a time of its frames {}",
-                    seq.projections.id, fr.id
-                ))
-            })?;
+            let fi = match (&frame_times, fr) {
+                (Some(times), Some(fr)) => frame_index(times, tt).ok_or_else(|| {
+                    Error::Failed(format!(
+                        "{}: frame time {tt} (t = {t}) is not a time of its frames {}",
+                        seq.projections.id, fr.id
+                    ))
+                })?,
+                _ => t,
+            };
             let p = perts.iter().find(|p| p.frame == t);
             let spheres = p.map_or(&[][..], |p| p.spheres.as_slice());
             for (v, &a) in f.angles.iter().enumerate() {
@@ -209,7 +220,7 @@ pub fn table(
                 t_col.push(t as u32);
                 time.push(tt);
                 frame.push(fi as u32);
-                frames_key.push(seq.frames as u32);
+                frames_key.push(seq.frames.map_or(none_code, |f| f as u32));
                 view.push(v as u32);
                 angle.push(a);
                 gravity.push(f.physical.gravity);
@@ -259,13 +270,16 @@ pub fn table(
         col(
             "frame",
             Values::U32(frame),
-            attrs("frame index into frames/FRAMES (the 2D frame S_t)", None),
+            attrs(
+                "frame index into frames/FRAMES (the 2D frame S_t; t for imported volumes)",
+                None,
+            ),
         ),
         col(
             "frames_key",
             Values::U32(frames_key),
             categorical(
-                "key of the 2D-frame artifact S_t came from (code into categories; its group is in the manifest)",
+                "key of the 2D-frame artifact S_t came from (code into categories; its group is in the manifest; none: an imported volume)",
                 &frames_keys,
             ),
         ),

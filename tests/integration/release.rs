@@ -434,3 +434,75 @@ fn release_is_complete_reproducible_and_readable_by_zarr_python() {
         "temporary directories left: {leftovers:?}"
     );
 }
+
+/// A sequence projected from imported voxels has no 2D frames: the release copies the voxels,
+/// writes no `frames/` group, and marks the samples' frames key `none`.
+#[test]
+fn imported_volumes_release_without_frames() {
+    use ndarray_npy::WriteNpyExt;
+    let tmp = tempfile::tempdir().unwrap();
+    let data = tmp.path().join("vol.npy");
+    let vol = ndarray::Array4::<f32>::from_shape_fn((2, 8, 8, 8), |(t, k, j, i)| {
+        let (x, y) = (i as f32 - 3.5, j as f32 - 3.5);
+        if x * x + y * y < 9.0 {
+            1.0 + 0.1 * (t + k) as f32
+        } else {
+            0.0
+        }
+    });
+    vol.write_npy(std::fs::File::create(&data).unwrap())
+        .unwrap();
+    let text = format!(
+        r#"
+[pipeline]
+name = "imported"
+[stages.mine]
+kind = "import"
+params = {{ path = {:?}, layout = "volumes", spacing = [0.25, 0.25, 0.25], dt = 0.5 }}
+[stages.project]
+kind = "project"
+inputs = {{ volume = "mine" }}
+params = {{ num_views = 4 }}
+[stages.split]
+kind = "split"
+inputs = {{ projections = "project[*]" }}
+params = {{ train_views = 2 }}
+"#,
+        data.display().to_string()
+    );
+    let pipeline = write(tmp.path(), "imported.toml", &text);
+    let (cache, out) = (tmp.path().join("cache"), tmp.path().join("out"));
+    let r = release(&pipeline, &cache, &out, &[]);
+    assert_eq!(r["release"]["sequences"], 1);
+    assert_eq!(r["release"]["frames"], 0);
+    assert_eq!(r["release"]["volumes"], 1);
+    let manifest: Json =
+        serde_json::from_slice(&std::fs::read(out.join("manifest.json")).unwrap()).unwrap();
+    let arrays = manifest["arrays"].as_object().unwrap();
+    assert!(arrays.keys().all(|k| !k.starts_with("frames/")));
+    assert_eq!(arrays["volumes/mine/volume"]["origin"], "copied");
+    assert_eq!(arrays["volumes/mine/volume"]["shape"], json!([2, 8, 8, 8]));
+    assert_eq!(arrays["projections/project/projections"]["shape"][1], 4);
+    let store = Arc::new(FilesystemStore::new(out.join("data.zarr")).unwrap());
+    let back = le_bytes_zarr(&store, "volumes/mine/volume", "float32");
+    let want: Vec<u8> = vol.iter().flat_map(|x| x.to_le_bytes()).collect();
+    assert!(back == want, "the imported voxels are released unchanged");
+    let key = Array::open(store.clone(), "/samples/frames_key").unwrap();
+    assert_eq!(key.attributes()["categories"], json!(["none"]));
+    let frame = le_bytes_zarr(&store, "samples/frame", "uint32");
+    let t: Vec<u8> = [0u32, 0, 0, 0, 1, 1, 1, 1]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    assert_eq!(frame, t, "without 2D frames, a sample's frame is its t");
+    if let Some(py) = python() {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_release.py");
+        let o = Command::new(&py).arg(&script).arg(&out).output().unwrap();
+        assert!(
+            o.status.success(),
+            "check_release.py failed:\n{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Checks an `sdt release` directory with zarr-python, independently of sdt.
 
-    check_release.py DIR EXPECT
+    check_release.py DIR [EXPECT]
 
-DIR is the release; EXPECT is a directory that sdt's test wrote: `expect.json` lists arrays as sdt
+DIR is the release; EXPECT (optional: without it values are not compared) is a directory that
+sdt's test wrote: `expect.json` lists arrays as sdt
 reads them (from the cache artifacts, or rebuilt with sdt's own library), each as a raw
 little-endian file beside it. The checker asserts that:
 
@@ -46,9 +47,10 @@ def same_bits(a, b):
 
 
 def main():
-    out, expect_dir = sys.argv[1], sys.argv[2]
+    out = sys.argv[1]
+    expect_dir = sys.argv[2] if len(sys.argv) > 2 else None
     manifest = json.load(open(os.path.join(out, "manifest.json")))
-    expect = json.load(open(os.path.join(expect_dir, "expect.json")))
+    expect = json.load(open(os.path.join(expect_dir, "expect.json"))) if expect_dir else {"arrays": []}
     for f in ("pipeline.toml", "README.md"):
         check(os.path.isfile(os.path.join(out, f)), f"{f} is in the release")
     readme = open(os.path.join(out, "README.md")).read()
@@ -89,7 +91,7 @@ def main():
         want = raw.reshape(e["shape"]).astype(np.dtype(e["dtype"]))
         got = root[e["path"]][...]
         check(same_bits(got, want), f"{e['path']}: values differ from sdt's reading ({e['source']})")
-    check(len(expect["arrays"]) > 0, "sdt's test gave values to compare")
+    check(expect_dir is None or len(expect["arrays"]) > 0, "sdt's test gave values to compare")
 
     # Root attributes.
     ra = root.attrs.asdict()
@@ -136,11 +138,14 @@ def main():
             check(np.all(cols[col][sl] == phys[key]), f"{s['name']}: {col} = physical.{key}")
         check(phys == s["physical"], f"{s['name']}: root and group agree on physical")
         check(all(variants[c] == p.attrs["variant"] for c in cols["variant"][sl]), f"{s['name']}: variant")
-        fr = root[s["frames"]]
-        fkey = manifest["groups"][s["frames"]][0]["key"]
-        check(all(frames_keys[c] == fkey for c in cols["frames_key"][sl]), f"{s['name']}: frames_key is the key of {s['frames']}")
-        check(same_bits(fr["time"][...][cols["frame"][sl]], cols["time"][sl]), f"{s['name']}: frames time[frame] = time")
-        check(fr["density"].shape[0] > int(cols["frame"][sl].max()), f"{s['name']}: frame indices within frames")
+        if s["frames"] is not None:
+            fr = root[s["frames"]]
+            fkey = manifest["groups"][s["frames"]][0]["key"]
+            check(all(frames_keys[c] == fkey for c in cols["frames_key"][sl]), f"{s['name']}: frames_key is the key of {s['frames']}")
+            check(same_bits(fr["time"][...][cols["frame"][sl]], cols["time"][sl]), f"{s['name']}: frames time[frame] = time")
+            check(fr["density"].shape[0] > int(cols["frame"][sl].max()), f"{s['name']}: frame indices within frames")
+        else:
+            check(all(frames_keys[c] == "none" for c in cols["frames_key"][sl]), f"{s['name']}: no frames key")
         noise = sm["noise"].attrs["categories"]
         pp = p.attrs["project_params"]["noise"]
         check(all(noise[c] == pp["model"] for c in cols["noise"][sl]), f"{s['name']}: noise model")
