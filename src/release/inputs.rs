@@ -187,7 +187,7 @@ pub fn gather(plan: &Plan, cache: &Cache) -> Result<Inputs, Error> {
         let v = nearest_upstream(plan, p, Role::Volume);
         // Imported voxel volumes have no 2D frames; every other volume does.
         let f = nearest_upstream(plan, p, Role::Frames);
-        if f.is_none() && !v.is_some_and(|v| plan.stage_of(v).kind.kind() == "import") {
+        if f.is_none() && v.is_none_or(|v| plan.stage_of(v).kind.kind() != "import") {
             return Err(Error::User(format!(
                 "node {} has no `simulate` or `import` node upstream: a release needs the 2D \
                  frames of every sequence",
