@@ -28,8 +28,8 @@
 //! Volumes are rebuilt from the lazy `lift`/`perturb` artifacts with
 //! `sdt_volume::LiftedSequence::from_profiles` and `sdt_volume::materialize_perturbed` (or copied
 //! when the artifact materialised them): they are the ground truth that reconstructions are judged
-//! against, so they are in by default; `--no-volumes` leaves them out (the paper set's 54 × 25 ×
-//! 128³ float32 voxels are 11 GB before compression).
+//! against, so they are in by default; `--no-volumes` leaves them out (the paper set's 108 × 25 ×
+//! 128³ float32 voxels are 23 GB before compression). One sequence is held in memory at a time.
 
 pub mod card;
 pub mod inputs;
