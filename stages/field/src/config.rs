@@ -178,7 +178,11 @@ impl Default for PhysicsConfig {
 impl PhysicsConfig {
     fn validate(&self) -> Result<(), ParamError> {
         if self.radial_nodes == 1 || self.radial_nodes > 4096 {
-            return Err(ParamError::new("physics.radial_nodes", self.radial_nodes, "0 (auto) or 2..=4096"));
+            return Err(ParamError::new(
+                "physics.radial_nodes",
+                self.radial_nodes,
+                "0 (auto) or 2..=4096",
+            ));
         }
         check_range("physics.time_nodes", self.time_nodes, 0, 256)?;
         check_range("physics.residual_stride", self.residual_stride, 0, 16)?;
@@ -237,8 +241,16 @@ impl TrainConfig {
     /// The quick preset: a paper or default model small enough for the quick pipeline.
     pub fn quick(model: ModelKind) -> Self {
         match model {
-            ModelKind::Paper => Self { model, iterations: 300, ..Self::default() },
-            ModelKind::Default => Self { model, iterations: 150, ..Self::default() },
+            ModelKind::Paper => Self {
+                model,
+                iterations: 300,
+                ..Self::default()
+            },
+            ModelKind::Default => Self {
+                model,
+                iterations: 150,
+                ..Self::default()
+            },
         }
     }
 
@@ -251,7 +263,11 @@ impl TrainConfig {
         check_nonneg("mse_weight", self.mse_weight, 1e6)?;
         check_nonneg("ssim_weight", self.ssim_weight, 1e6)?;
         if self.mse_weight == 0.0 && self.ssim_weight == 0.0 {
-            return Err(ParamError::new("mse_weight", 0, "mse_weight and ssim_weight not both 0"));
+            return Err(ParamError::new(
+                "mse_weight",
+                0,
+                "mse_weight and ssim_weight not both 0",
+            ));
         }
         check_range("checkpoint_every", self.checkpoint_every, 1, 10_000_000)?;
         check_range("report_every", self.report_every, 1, 10_000_000)?;
@@ -283,7 +299,14 @@ pub struct FinetuneConfig {
 
 impl Default for FinetuneConfig {
     fn default() -> Self {
-        Self { iterations: 300, num_views: 1, lr: 0.0, latent_penalty: 1e-4, record_every: 10, seed: 0 }
+        Self {
+            iterations: 300,
+            num_views: 1,
+            lr: 0.0,
+            latent_penalty: 1e-4,
+            record_every: 10,
+            seed: 0,
+        }
     }
 }
 
@@ -338,19 +361,30 @@ pub struct EvaluateConfig {
     pub descriptor_epsilon: f64,
     /// Produce PNG figures. Default true.
     pub figures: bool,
+    /// Also score the training sequences, with the latent codes training learned for them, at
+    /// their held-out views and later frames (a split's `test_view` and `test_time` samples).
+    /// [`crate::evaluate`] scores the cases it is given; this tells the caller which to build.
+    /// Default true.
+    pub training_sequences: bool,
 }
 
 impl Default for EvaluateConfig {
     fn default() -> Self {
         Self {
             angles_deg: vec![0.0, 90.0, 180.0, 270.0, 360.0],
-            baselines: vec![Baseline::Fbp, Baseline::Sirt, Baseline::Cgls, Baseline::Abel],
+            baselines: vec![
+                Baseline::Fbp,
+                Baseline::Sirt,
+                Baseline::Cgls,
+                Baseline::Abel,
+            ],
             max_views: 72,
             abel_lambda: 1e-3,
             baseline_iterations: 30,
             region_scale: 1.5,
             descriptor_epsilon: 0.05,
             figures: true,
+            training_sequences: true,
         }
     }
 }
@@ -369,7 +403,11 @@ impl EvaluateConfig {
         check_nonneg("abel_lambda", self.abel_lambda, 1e6)?;
         check_pos("region_scale", self.region_scale, 100.0)?;
         if !(self.descriptor_epsilon > 0.0 && self.descriptor_epsilon < 0.5) {
-            return Err(ParamError::new("descriptor_epsilon", self.descriptor_epsilon, "(0, 0.5)"));
+            return Err(ParamError::new(
+                "descriptor_epsilon",
+                self.descriptor_epsilon,
+                "(0, 0.5)",
+            ));
         }
         Ok(())
     }

@@ -69,7 +69,9 @@ impl Sequence {
         if nt == 0 {
             return bad("has no frames".into());
         }
-        if self.times.windows(2).any(|w| !(w[1] > w[0])) || self.times.iter().any(|t| !t.is_finite()) {
+        if self.times.windows(2).any(|w| w[1] <= w[0])
+            || self.times.iter().any(|t| !t.is_finite())
+        {
             return bad("frame times must be finite and strictly increasing".into());
         }
         if let Err(e) = self.geometry.validate() {
@@ -84,14 +86,25 @@ impl Sequence {
             ));
         }
         if self.usable.shape() != [nt, nv_views] {
-            return bad(format!("usable mask has shape {:?}, expected {:?}", self.usable.shape(), [nt, nv_views]));
+            return bad(format!(
+                "usable mask has shape {:?}, expected {:?}",
+                self.usable.shape(),
+                [nt, nv_views]
+            ));
         }
         if !self.usable.iter().any(|&u| u) {
             return bad("no (t, view) pair is marked usable".into());
         }
         for ((t, v), &u) in self.usable.indexed_iter() {
-            if u && self.projections.slice(ndarray::s![t, v, .., ..]).iter().any(|p| !p.is_finite()) {
-                return bad(format!("projection (t = {t}, view = {v}) has non-finite values"));
+            if u && self
+                .projections
+                .slice(ndarray::s![t, v, .., ..])
+                .iter()
+                .any(|p| !p.is_finite())
+            {
+                return bad(format!(
+                    "projection (t = {t}, view = {v}) has non-finite values"
+                ));
             }
         }
         if !(self.radius > 0.0 && self.attenuation > 0.0) {
@@ -105,7 +118,9 @@ impl Sequence {
 
     /// The usable views of frame `t`, in view order.
     pub fn usable_views(&self, t: usize) -> Vec<usize> {
-        (0..self.usable.ncols()).filter(|&v| self.usable[[t, v]]).collect()
+        (0..self.usable.ncols())
+            .filter(|&v| self.usable[[t, v]])
+            .collect()
     }
 
     /// The projection of frame `t`, view `v` as `[v, u]`.
@@ -120,7 +135,10 @@ impl Sequence {
 
     /// Attenuations of the light and heavy fluids, `κ(1 − A)` and `κ(1 + A)`.
     pub fn fluid_attenuations(&self) -> (f64, f64) {
-        (self.attenuation * (1.0 - self.params.atwood), self.attenuation * (1.0 + self.params.atwood))
+        (
+            self.attenuation * (1.0 - self.params.atwood),
+            self.attenuation * (1.0 + self.params.atwood),
+        )
     }
 }
 
@@ -137,7 +155,10 @@ impl TrainingSet {
     /// # Errors
     /// [`FieldError::Data`].
     pub fn validate(&self) -> Result<(), FieldError> {
-        let first = self.sequences.first().ok_or_else(|| FieldError::Data("the training set is empty".into()))?;
+        let first = self
+            .sequences
+            .first()
+            .ok_or_else(|| FieldError::Data("the training set is empty".into()))?;
         for s in &self.sequences {
             s.validate()?;
             if s.grid != first.grid {
@@ -148,7 +169,10 @@ impl TrainingSet {
             }
             let (a, b) = (s.geometry.detector(), first.geometry.detector());
             if (a.nu, a.nv) != (b.nu, b.nv) {
-                return Err(FieldError::Data(format!("sequence `{}` has a different detector size", s.id)));
+                return Err(FieldError::Data(format!(
+                    "sequence `{}` has a different detector size",
+                    s.id
+                )));
             }
         }
         let mut ids: Vec<&str> = self.sequences.iter().map(|s| s.id.as_str()).collect();

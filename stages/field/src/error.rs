@@ -15,14 +15,26 @@ pub struct ParamError {
 
 impl ParamError {
     /// A new error for `parameter`.
-    pub fn new(parameter: impl Into<String>, value: impl fmt::Display, allowed: impl Into<String>) -> Self {
-        Self { parameter: parameter.into(), value: value.to_string(), allowed: allowed.into() }
+    pub fn new(
+        parameter: impl Into<String>,
+        value: impl fmt::Display,
+        allowed: impl Into<String>,
+    ) -> Self {
+        Self {
+            parameter: parameter.into(),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
     }
 }
 
 impl fmt::Display for ParamError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "parameter `{}` = {} is invalid; allowed: {}", self.parameter, self.value, self.allowed)
+        write!(
+            f,
+            "parameter `{}` = {} is invalid; allowed: {}",
+            self.parameter, self.value, self.allowed
+        )
     }
 }
 
@@ -48,6 +60,13 @@ pub enum FieldError {
         loss: f64,
         /// The iteration of the last good checkpoint (0 if none was written).
         last_good: usize,
+    },
+    /// The caller asked to stop (a checkpoint of the iterations done is kept when training with a
+    /// scratch directory).
+    #[error("cancelled after {iteration} iterations")]
+    Cancelled {
+        /// Iterations done.
+        iteration: usize,
     },
     /// A checkpoint or model could not be read or written.
     #[error("checkpoint: {0}")]

@@ -5,9 +5,14 @@
 use std::time::Instant;
 
 use ndarray::{Array3, Array4, ArrayView3, ArrayView4, Axis, s};
-use sdt_metrics::{MixingDescriptors, azimuthal_average, ball_mask, masked_psnr, mixing_descriptors, psnr, ssim_3d};
+use sdt_metrics::{
+    MixingDescriptors, azimuthal_average, ball_mask, masked_psnr, mixing_descriptors, psnr, ssim_3d,
+};
 use sdt_volume::LiftedSequence;
-use sdt_xray::{AbelInversion, Filter, Geometry, IterOptions, LinearOperator, VolumeProjector, cgls, fbp, fdk, rows_to_grid, sirt};
+use sdt_xray::{
+    AbelInversion, Filter, Geometry, IterOptions, LinearOperator, VolumeProjector, cgls, fbp, fdk,
+    rows_to_grid, sirt,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::finetune::{FinetuneRecord, FinetuneResult, fitted_weights, view_scores};
@@ -24,6 +29,9 @@ pub struct EvalCase<'a> {
     pub volumes: ArrayView4<'a, f32>,
     /// The fine-tuned latents of this sequence.
     pub fit: &'a FinetuneResult,
+    /// The views to score as held out, per frame (`None`: every view not fitted in that frame).
+    /// At most `max_views` of them are rendered per frame.
+    pub heldout: Option<&'a [Vec<usize>]>,
 }
 
 /// PSNR (dB) and SSIM, means.
@@ -53,27 +61,45 @@ pub struct AngleRow {
 /// Volume metrics of one reconstruction.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VolumeMetrics {
-    /// PSNR per frame (dB, peak = the case's `volume_peak`).
+    /// PSNR per frame (dB, peak = the case's `volume_peak`); NaN for a frame not reconstructed
+    /// (a baseline in a frame without fitted views).
     pub psnr_per_frame: Vec<f64>,
-    /// 3D SSIM per frame.
+    /// 3D SSIM per frame (NaN likewise, and for grids under 11 voxels a side).
     pub ssim_per_frame: Vec<f64>,
-    /// Means over frames.
+    /// Means over the reconstructed frames.
     pub mean: Scores,
-    /// PSNR inside each perturbation region (mean over frames), same peak.
+    /// PSNR inside each perturbation region (mean over the reconstructed frames), same peak.
     pub region_psnr: Vec<f64>,
     /// Mean PSNR of held-out views reprojected from this volume (baselines only; NaN otherwise).
     pub heldout_psnr: f64,
 }
 
-/// Descriptors of one frame, truth against reconstruction.
+/// Interface fronts by `sdt_hydro::diagnostics::interface_positions` (topmost and lowest 0.5
+/// crossings of the heavy fraction, heights in domain units; `None` when there is none).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Fronts {
+    /// Bubble front height.
+    pub bubble: Option<f64>,
+    /// Spike front height.
+    pub spike: Option<f64>,
+    /// `bubble − spike`.
+    pub mixing_width: Option<f64>,
+}
+
+/// Descriptors of one frame, truth against reconstruction, both from the azimuthal average of
+/// the volume's heavy fraction `(μ − μ_l)/(μ_h − μ_l)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DescriptorRow {
     /// Frame time.
     pub time: f64,
-    /// From the ground-truth volume.
+    /// Layer-mean descriptors (`sdt_metrics`) of the ground truth.
     pub truth: MixingDescriptors,
-    /// From the field's reconstruction.
+    /// Layer-mean descriptors of the field's reconstruction.
     pub reconstruction: MixingDescriptors,
+    /// Fronts (`sdt_hydro::diagnostics`) of the ground truth.
+    pub truth_fronts: Fronts,
+    /// Fronts of the reconstruction.
+    pub reconstruction_fronts: Fronts,
 }
 
 /// A classical baseline's metrics.
@@ -102,9 +128,11 @@ pub struct CaseMetrics {
     pub projection_peak: f64,
     /// Peak of every volume PSNR/SSIM: max − min of the ground-truth volumes.
     pub volume_peak: f64,
-    /// Held-out views.
+    /// Held-out views: the mean over frames with held-out views of each frame's mean.
     pub heldout: Scores,
-    /// Fitted views.
+    /// Held-out views per frame (NaN in a frame without any).
+    pub heldout_per_frame: Vec<Scores>,
+    /// Fitted views: the mean over frames with fitted views.
     pub fitted: Scores,
     /// The angular table.
     pub angular: Vec<AngleRow>,
@@ -161,19 +189,33 @@ impl Evaluation {
 }
 
 fn range_of<'a>(it: impl Iterator<Item = &'a f32>) -> f64 {
-    let (lo, hi) = it.fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| (l.min(v), h.max(v)));
-    if lo > hi { 0.0 } else { (f64::from(hi) - f64::from(lo)).max(f64::MIN_POSITIVE) }
+    let (lo, hi) = it.fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+        (l.min(v), h.max(v))
+    });
+    if lo > hi {
+        0.0
+    } else {
+        (f64::from(hi) - f64::from(lo)).max(f64::MIN_POSITIVE)
+    }
 }
 
 /// Unique directions among `angles`: θ mod π for parallel beams, θ mod 2π for cone beams.
 pub fn unique_directions(geometry: &Geometry, views: &[usize]) -> usize {
-    let period = if matches!(geometry, Geometry::Parallel(_)) { std::f64::consts::PI } else { std::f64::consts::TAU };
+    let period = if matches!(geometry, Geometry::Parallel(_)) {
+        std::f64::consts::PI
+    } else {
+        std::f64::consts::TAU
+    };
     let mut d: Vec<i64> = views
         .iter()
         .map(|&v| {
             let a = geometry.angles()[v].rem_euclid(period);
             let k = (a * 1e6).round() as i64;
-            if k == (period * 1e6).round() as i64 { 0 } else { k }
+            if k == (period * 1e6).round() as i64 {
+                0
+            } else {
+                k
+            }
         })
         .collect();
     d.sort_unstable();
@@ -184,8 +226,14 @@ pub fn unique_directions(geometry: &Geometry, views: &[usize]) -> usize {
 fn restrict(geometry: &Geometry, views: &[usize]) -> Geometry {
     let pick = |a: &[f64]| views.iter().map(|&v| a[v]).collect::<Vec<_>>();
     match geometry {
-        Geometry::Parallel(p) => Geometry::Parallel(sdt_xray::ParallelBeam { angles: pick(&p.angles), detector: p.detector.clone() }),
-        Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam { angles: pick(&c.angles), ..c.clone() }),
+        Geometry::Parallel(p) => Geometry::Parallel(sdt_xray::ParallelBeam {
+            angles: pick(&p.angles),
+            detector: p.detector.clone(),
+        }),
+        Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam {
+            angles: pick(&c.angles),
+            ..c.clone()
+        }),
     }
 }
 
@@ -198,16 +246,38 @@ fn heavy_fraction(vol: ArrayView3<f32>, seq: &Sequence) -> Array3<f32> {
     vol.mapv(|m| ((f64::from(m) - lo) / (hi - lo)).clamp(0.0, 1.0) as f32)
 }
 
-fn descriptors(vol: ArrayView3<f32>, seq: &Sequence, eps: f64) -> Result<MixingDescriptors, FieldError> {
+fn descriptors(
+    vol: ArrayView3<f32>,
+    seq: &Sequence,
+    eps: f64,
+) -> Result<(MixingDescriptors, Fronts), FieldError> {
     let g = seq.grid;
     let nr = g.nx / 2;
-    let frame = azimuthal_average(heavy_fraction(vol, seq).view(), g.dx, g.dy, nr, seq.radius / nr as f64);
-    Ok(mixing_descriptors(frame.view(), g.z0, g.dz, seq.interface_height, eps)?)
+    let frame = azimuthal_average(
+        heavy_fraction(vol, seq).view(),
+        g.dx,
+        g.dy,
+        nr,
+        seq.radius / nr as f64,
+    );
+    let z: Vec<f64> = (0..g.nz).map(|k| g.z_centre(k)).collect();
+    let p = sdt_hydro::diagnostics::interface_positions(frame.view(), &z);
+    let fronts = Fronts {
+        bubble: p.bubble,
+        spike: p.spike,
+        mixing_width: p.mixing_width,
+    };
+    Ok((
+        mixing_descriptors(frame.view(), g.z0, g.dz, seq.interface_height, eps)?,
+        fronts,
+    ))
 }
 
+/// Volume metrics over the frames `frames` (the others are NaN).
 fn volume_metrics(
     truth: ArrayView4<f32>,
     recon: &Array4<f32>,
+    frames: &[usize],
     seq: &Sequence,
     cfg: &EvaluateConfig,
     peak: f64,
@@ -217,25 +287,37 @@ fn volume_metrics(
         .regions
         .iter()
         .map(|r| {
-            let c = [(r.centre[2] - g.z_centre(0)) / g.dz, (r.centre[1] - g.y_centre(0)) / g.dy, (r.centre[0] - g.x_centre(0)) / g.dx];
+            let c = [
+                (r.centre[2] - g.z_centre(0)) / g.dz,
+                (r.centre[1] - g.y_centre(0)) / g.dy,
+                (r.centre[0] - g.x_centre(0)) / g.dx,
+            ];
             let rad = r.radius * cfg.region_scale;
             ball_mask(g.shape(), c, [rad / g.dz, rad / g.dy, rad / g.dx])
         })
         .collect::<Result<_, _>>()?;
-    let (mut ps, mut ss) = (vec![], vec![]);
-    let mut region = vec![0.0; masks.len()];
     let nt = truth.dim().0;
-    for t in 0..nt {
+    let (mut ps, mut ss) = (vec![f64::NAN; nt], vec![f64::NAN; nt]);
+    let mut region = vec![0.0; masks.len()];
+    let n = frames.len() as f64;
+    for &t in frames {
         let (a, b) = (truth.index_axis(Axis(0), t), recon.index_axis(Axis(0), t));
-        ps.push(psnr(a.into_dyn(), b.into_dyn(), peak)?);
-        ss.push(if g.nx >= 11 && g.ny >= 11 && g.nz >= 11 { ssim_3d(a, b, peak)? } else { f64::NAN });
+        ps[t] = psnr(a.into_dyn(), b.into_dyn(), peak)?;
+        ss[t] = if g.nx >= 11 && g.ny >= 11 && g.nz >= 11 {
+            ssim_3d(a, b, peak)?
+        } else {
+            f64::NAN
+        };
         for (k, m) in masks.iter().enumerate() {
-            region[k] += masked_psnr(a.into_dyn(), b.into_dyn(), m.view().into_dyn(), peak)? / nt as f64;
+            region[k] += masked_psnr(a.into_dyn(), b.into_dyn(), m.view().into_dyn(), peak)? / n;
         }
     }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let mean = |v: &[f64]| frames.iter().map(|&t| v[t]).sum::<f64>() / n;
     Ok(VolumeMetrics {
-        mean: Scores { psnr: mean(&ps), ssim: mean(&ss) },
+        mean: Scores {
+            psnr: mean(&ps),
+            ssim: mean(&ss),
+        },
         psnr_per_frame: ps,
         ssim_per_frame: ss,
         region_psnr: region,
@@ -243,7 +325,13 @@ fn volume_metrics(
     })
 }
 
-fn baseline_volume(method: Baseline, seq: &Sequence, t: usize, views: &[usize], cfg: &EvaluateConfig) -> Result<Option<Array3<f32>>, FieldError> {
+fn baseline_volume(
+    method: Baseline,
+    seq: &Sequence,
+    t: usize,
+    views: &[usize],
+    cfg: &EvaluateConfig,
+) -> Result<Option<Array3<f32>>, FieldError> {
     let g = seq.grid;
     let geo = restrict(&seq.geometry, views).resolved(&g);
     let b: Vec<f32> = truth_views(seq, t, views).iter().copied().collect();
@@ -252,7 +340,16 @@ fn baseline_volume(method: Baseline, seq: &Sequence, t: usize, views: &[usize], 
         (Baseline::Fbp, Geometry::Cone(c)) => fdk(&g, c, &b, Filter::RamLak).map_err(xerr)?,
         (Baseline::Sirt, _) => {
             let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
-            sirt(&a, &b, None, IterOptions { iterations: cfg.baseline_iterations, ..IterOptions::default() }).0
+            sirt(
+                &a,
+                &b,
+                None,
+                IterOptions {
+                    iterations: cfg.baseline_iterations,
+                    ..IterOptions::default()
+                },
+            )
+            .0
         }
         (Baseline::Cgls, _) => {
             let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
@@ -265,29 +362,52 @@ fn baseline_volume(method: Baseline, seq: &Sequence, t: usize, views: &[usize], 
             let det = &p.detector;
             let mut mean = vec![0.0f32; det.nv * nr];
             for k in 0..views.len() {
-                let prof = inv.invert(&b[k * det.len()..(k + 1) * det.len()]).map_err(xerr)?;
+                let prof = inv
+                    .invert(&b[k * det.len()..(k + 1) * det.len()])
+                    .map_err(xerr)?;
                 for (m, v) in mean.iter_mut().zip(prof) {
                     *m += v / views.len() as f32;
                 }
             }
             let rows = rows_to_grid(&mean, det, &g, nr);
-            let prof = Array3::from_shape_vec((1, g.nz, nr), rows).map_err(|e| FieldError::Data(e.to_string()))?;
-            let lifted = LiftedSequence::from_profiles(g, prof, seq.radius, 3).map_err(|e| FieldError::Data(e.to_string()))?;
+            let prof = Array3::from_shape_vec((1, g.nz, nr), rows)
+                .map_err(|e| FieldError::Data(e.to_string()))?;
+            let lifted = LiftedSequence::from_profiles(g, prof, seq.radius, 3)
+                .map_err(|e| FieldError::Data(e.to_string()))?;
             return Ok(Some(lifted.materialize(0)));
         }
         (Baseline::Abel, Geometry::Cone(_)) => return Ok(None),
     };
-    Ok(Some(Array3::from_shape_vec(g.shape(), flat).map_err(|e| FieldError::Data(e.to_string()))?))
+    Ok(Some(
+        Array3::from_shape_vec(g.shape(), flat).map_err(|e| FieldError::Data(e.to_string()))?,
+    ))
 }
 
-fn heldout_for(seq: &Sequence, fitted: &[usize], table: &[usize], max: usize) -> Vec<usize> {
-    let rest: Vec<usize> = (0..seq.geometry.num_views()).filter(|v| !fitted.contains(v)).collect();
+/// The held-out views rendered in one frame: at most `max` of `candidates` (default: the views
+/// not fitted), evenly subsampled, plus the angular table's views among the candidates.
+fn heldout_for(
+    seq: &Sequence,
+    fitted: &[usize],
+    candidates: Option<&[usize]>,
+    table: &[usize],
+    max: usize,
+) -> Vec<usize> {
+    let rest: Vec<usize> = match candidates {
+        Some(c) => c
+            .iter()
+            .copied()
+            .filter(|v| !fitted.contains(v) && *v < seq.geometry.num_views())
+            .collect(),
+        None => (0..seq.geometry.num_views())
+            .filter(|v| !fitted.contains(v))
+            .collect(),
+    };
     let mut pick: Vec<usize> = if rest.len() <= max {
         rest.clone()
     } else {
         (0..max).map(|k| rest[k * rest.len() / max]).collect()
     };
-    pick.extend(table.iter().filter(|v| !fitted.contains(v)));
+    pick.extend(table.iter().filter(|v| rest.contains(v)));
     pick.sort_unstable();
     pick.dedup();
     pick
@@ -308,7 +428,11 @@ fn nearest_view(geometry: &Geometry, deg: f64) -> usize {
 ///
 /// # Errors
 /// Invalid configuration, mismatched inputs, or a failing baseline.
-pub fn evaluate(cfg: &EvaluateConfig, model: &TrainedModel, cases: &[EvalCase]) -> Result<Evaluation, FieldError> {
+pub fn evaluate(
+    cfg: &EvaluateConfig,
+    model: &TrainedModel,
+    cases: &[EvalCase],
+) -> Result<Evaluation, FieldError> {
     cfg.validate()?;
     let device = device();
     let bound = Bound::new(&model.layout);
@@ -322,32 +446,77 @@ pub fn evaluate(cfg: &EvaluateConfig, model: &TrainedModel, cases: &[EvalCase]) 
         let nt = seq.num_frames();
         let g = seq.grid;
         if case.volumes.shape() != [nt, g.nz, g.ny, g.nx] {
-            return Err(FieldError::Data(format!("sequence `{}`: volumes have shape {:?}, expected {:?}", seq.id, case.volumes.shape(), [nt, g.nz, g.ny, g.nx])));
+            return Err(FieldError::Data(format!(
+                "sequence `{}`: volumes have shape {:?}, expected {:?}",
+                seq.id,
+                case.volumes.shape(),
+                [nt, g.nz, g.ny, g.nx]
+            )));
         }
         if case.fit.sequence_id != seq.id || case.fit.views.len() != nt {
-            return Err(FieldError::Data(format!("fine-tuning result `{}` does not belong to sequence `{}`", case.fit.sequence_id, seq.id)));
+            return Err(FieldError::Data(format!(
+                "fine-tuning result `{}` does not belong to sequence `{}`",
+                case.fit.sequence_id, seq.id
+            )));
+        }
+        if let Some(h) = case.heldout
+            && h.len() != nt
+        {
+            return Err(FieldError::Data(format!(
+                "sequence `{}`: held-out views for {} frames, expected {nt}",
+                seq.id,
+                h.len()
+            )));
         }
         let weights = fitted_weights(model, case.fit)?;
         let ppeak = range_of(seq.projections.iter());
         let vpeak = range_of(case.volumes.iter());
-        let table: Vec<usize> = cfg.angles_deg.iter().map(|&a| nearest_view(&seq.geometry, a)).collect();
+        let table: Vec<usize> = cfg
+            .angles_deg
+            .iter()
+            .map(|&a| nearest_view(&seq.geometry, a))
+            .collect();
         let fitted_any: Vec<usize> = case.fit.views.iter().flatten().copied().collect();
         // Field volumes and held-out projections.
         let mut vols = Array4::<f32>::zeros((nt, g.nz, g.ny, g.nx));
         let mut held_views = vec![];
         let mut held_imgs = vec![];
-        let (mut hp, mut hs, mut fp, mut fs, mut nh) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let (mut hp, mut hs, mut fp, mut fs, mut nh, mut nf) =
+            (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let mut held_per_frame = vec![
+            Scores {
+                psnr: f64::NAN,
+                ssim: f64::NAN
+            };
+            nt
+        ];
         let mut angle_scores = vec![(0.0, 0.0); table.len()];
         for t in 0..nt {
-            vols.slice_mut(s![t, .., .., ..]).assign(&render_volume(&bound, &weights, 0, seq.times[t], &device)?);
+            vols.slice_mut(s![t, .., .., ..]).assign(&render_volume(
+                &bound,
+                &weights,
+                0,
+                seq.times[t],
+                &device,
+            )?);
             let fitted = &case.fit.views[t];
-            let held = heldout_for(seq, fitted, &table, cfg.max_views);
+            let held = heldout_for(
+                seq,
+                fitted,
+                case.heldout.map(|h| h[t].as_slice()),
+                &table,
+                cfg.max_views,
+            );
             let mut all: Vec<usize> = held.iter().chain(fitted).chain(&table).copied().collect();
             all.sort_unstable();
             all.dedup();
             let pred = render_views(&bound, &weights, seq, 0, t, &all, &device)?;
             let truth = truth_views(seq, t, &all);
-            let sel = |vs: &[usize]| -> Vec<usize> { vs.iter().map(|v| all.iter().position(|a| a == v).expect("rendered")).collect() };
+            let sel = |vs: &[usize]| -> Vec<usize> {
+                vs.iter()
+                    .map(|v| all.iter().position(|a| a == v).expect("rendered"))
+                    .collect()
+            };
             let sub = |a: &Array3<f32>, idx: &[usize]| a.select(Axis(0), idx);
             if !held.is_empty() {
                 let idx = sel(&held);
@@ -355,15 +524,21 @@ pub fn evaluate(cfg: &EvaluateConfig, model: &TrainedModel, cases: &[EvalCase]) 
                 hp += p;
                 hs += s;
                 nh += 1.0;
+                held_per_frame[t] = Scores { psnr: p, ssim: s };
                 held_imgs.push(sub(&pred, &idx));
             } else {
-                held_imgs.push(Array3::zeros((0, seq.geometry.detector().nv, seq.geometry.detector().nu)));
+                held_imgs.push(Array3::zeros((
+                    0,
+                    seq.geometry.detector().nv,
+                    seq.geometry.detector().nu,
+                )));
             }
             if !fitted.is_empty() {
                 let idx = sel(fitted);
                 let (p, s) = view_scores(&sub(&truth, &idx), &sub(&pred, &idx), ppeak)?;
-                fp += p / nt as f64;
-                fs += s / nt as f64;
+                fp += p;
+                fs += s;
+                nf += 1.0;
             }
             for (k, &v) in table.iter().enumerate() {
                 let idx = sel(&[v]);
@@ -379,24 +554,44 @@ pub fn evaluate(cfg: &EvaluateConfig, model: &TrainedModel, cases: &[EvalCase]) 
         for (t, a) in held_imgs.iter().enumerate() {
             projections.slice_mut(s![t, ..a.dim().0, .., ..]).assign(a);
         }
-        let volume = volume_metrics(case.volumes, &vols, seq, cfg, vpeak)?;
+        let all_frames: Vec<usize> = (0..nt).collect();
+        let volume = volume_metrics(case.volumes, &vols, &all_frames, seq, cfg, vpeak)?;
         let mut desc = vec![];
         for t in 0..nt {
+            let (truth, truth_fronts) = descriptors(
+                case.volumes.index_axis(Axis(0), t),
+                seq,
+                cfg.descriptor_epsilon,
+            )?;
+            let (reconstruction, reconstruction_fronts) =
+                descriptors(vols.index_axis(Axis(0), t), seq, cfg.descriptor_epsilon)?;
             desc.push(DescriptorRow {
                 time: seq.times[t],
-                truth: descriptors(case.volumes.index_axis(Axis(0), t), seq, cfg.descriptor_epsilon)?,
-                reconstruction: descriptors(vols.index_axis(Axis(0), t), seq, cfg.descriptor_epsilon)?,
+                truth,
+                reconstruction,
+                truth_fronts,
+                reconstruction_fronts,
             });
         }
-        // Baselines on the same fitted views.
+        // Baselines on the same fitted views, in the frames that have some.
+        let fitted_frames: Vec<usize> =
+            (0..nt).filter(|&t| !case.fit.views[t].is_empty()).collect();
+        let nbh = fitted_frames
+            .iter()
+            .filter(|&&t| !held_views[t].is_empty())
+            .count()
+            .max(1) as f64;
         let mut baselines = vec![];
         let mut base_vols = vec![];
         for &method in &cfg.baselines {
+            if fitted_frames.is_empty() {
+                break;
+            }
             let bc = Instant::now();
             let mut bv = Array4::<f32>::zeros((nt, g.nz, g.ny, g.nx));
             let mut ok = true;
             let mut held_p = 0.0;
-            for t in 0..nt {
+            for &t in &fitted_frames {
                 match baseline_volume(method, seq, t, &case.fit.views[t], cfg)? {
                     Some(v) => bv.slice_mut(s![t, .., .., ..]).assign(&v),
                     None => ok = false,
@@ -405,17 +600,26 @@ pub fn evaluate(cfg: &EvaluateConfig, model: &TrainedModel, cases: &[EvalCase]) 
                     let geo = restrict(&seq.geometry, &held_views[t]);
                     let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
                     let mut y = vec![0.0f32; a.range_len()];
-                    a.forward(bv.slice(s![t, .., .., ..]).as_slice().expect("contiguous"), &mut y);
-                    let pred = Array3::from_shape_vec((held_views[t].len(), det.nv, det.nu), y).map_err(|e| FieldError::Data(e.to_string()))?;
-                    held_p += view_scores(&truth_views(seq, t, &held_views[t]), &pred, ppeak)?.0 / nh.max(1.0);
+                    a.forward(
+                        bv.slice(s![t, .., .., ..]).as_slice().expect("contiguous"),
+                        &mut y,
+                    );
+                    let pred = Array3::from_shape_vec((held_views[t].len(), det.nv, det.nu), y)
+                        .map_err(|e| FieldError::Data(e.to_string()))?;
+                    held_p +=
+                        view_scores(&truth_views(seq, t, &held_views[t]), &pred, ppeak)?.0 / nbh;
                 }
             }
             if !ok {
                 continue;
             }
-            let mut vm = volume_metrics(case.volumes, &bv, seq, cfg, vpeak)?;
+            let mut vm = volume_metrics(case.volumes, &bv, &fitted_frames, seq, cfg, vpeak)?;
             vm.heldout_psnr = held_p;
-            baselines.push(BaselineMetrics { method, volume: vm, seconds: bc.elapsed().as_secs_f64() });
+            baselines.push(BaselineMetrics {
+                method,
+                volume: vm,
+                seconds: bc.elapsed().as_secs_f64(),
+            });
             base_vols.push((method, bv));
         }
         let angular = table
@@ -431,17 +635,36 @@ pub fn evaluate(cfg: &EvaluateConfig, model: &TrainedModel, cases: &[EvalCase]) 
             })
             .collect::<Vec<_>>();
         if cfg.figures {
-            figs.extend(case_figures(seq, case, &vols, &projections, &held_views, &angular)?);
+            figs.extend(case_figures(
+                seq,
+                case,
+                &vols,
+                &projections,
+                &held_views,
+                &angular,
+            )?);
         }
         metrics.push(CaseMetrics {
             sequence_id: seq.id.clone(),
-            unique_fit_directions: case.fit.views.iter().map(|v| unique_directions(&seq.geometry, v)).collect(),
+            unique_fit_directions: case
+                .fit
+                .views
+                .iter()
+                .map(|v| unique_directions(&seq.geometry, v))
+                .collect(),
             fitted_views: case.fit.views.clone(),
             heldout_views: held_views,
             projection_peak: ppeak,
             volume_peak: vpeak,
-            heldout: Scores { psnr: hp / nh.max(1.0), ssim: hs / nh.max(1.0) },
-            fitted: Scores { psnr: fp, ssim: fs },
+            heldout: Scores {
+                psnr: hp / nh,
+                ssim: hs / nh,
+            },
+            heldout_per_frame: held_per_frame,
+            fitted: Scores {
+                psnr: fp / nf,
+                ssim: fs / nf,
+            },
             angular,
             finetune: case.fit.progression.clone(),
             volume,
@@ -449,9 +672,21 @@ pub fn evaluate(cfg: &EvaluateConfig, model: &TrainedModel, cases: &[EvalCase]) 
             baselines,
             seconds: clock.elapsed().as_secs_f64(),
         });
-        outputs.push(CaseOutput { sequence_id: seq.id.clone(), volumes: vols, projections, baselines: base_vols });
+        outputs.push(CaseOutput {
+            sequence_id: seq.id.clone(),
+            volumes: vols,
+            projections,
+            baselines: base_vols,
+        });
     }
-    Ok(Evaluation { metrics: EvaluationMetrics { model: model.config.model, cases: metrics }, figures: figs, outputs })
+    Ok(Evaluation {
+        metrics: EvaluationMetrics {
+            model: model.config.model,
+            cases: metrics,
+        },
+        figures: figs,
+        outputs,
+    })
 }
 
 fn case_figures(
@@ -463,7 +698,11 @@ fn case_figures(
     angular: &[AngleRow],
 ) -> Result<Vec<(String, Vec<u8>)>, FieldError> {
     let nt = seq.num_frames();
-    let frames: Vec<usize> = if nt <= 4 { (0..nt).collect() } else { (0..4).map(|k| k * (nt - 1) / 3).collect() };
+    let frames: Vec<usize> = if nt <= 4 {
+        (0..nt).collect()
+    } else {
+        (0..4).map(|k| k * (nt - 1) / 3).collect()
+    };
     let id = &seq.id;
     let mut out = vec![];
     // Radiographs: per frame, truth | field for the first fitted and the first held-out view.
@@ -480,8 +719,15 @@ fn case_figures(
         }
     }
     imgs.extend(owned.iter().map(|a| a.view()));
-    let cols = if held.iter().any(|h| !h.is_empty()) { 3 } else { 1 };
-    out.push((format!("{id}_radiographs.png"), figures::image_grid(&imgs, cols, 0.0, hi)));
+    let cols = if held.iter().any(|h| !h.is_empty()) {
+        3
+    } else {
+        1
+    };
+    out.push((
+        format!("{id}_radiographs.png"),
+        figures::image_grid(&imgs, cols, 0.0, hi),
+    ));
     // Central x–z slices: truth | field | 4 × |difference|.
     let j = seq.grid.ny / 2;
     let vmax = case.volumes.iter().fold(0.0f32, |m, &v| m.max(v));
@@ -493,12 +739,26 @@ fn case_figures(
         sl.extend([a, b, d]);
     }
     let views: Vec<_> = sl.iter().map(|a| a.view()).collect();
-    out.push((format!("{id}_slices.png"), figures::image_grid(&views, 3, 0.0, vmax)));
+    out.push((
+        format!("{id}_slices.png"),
+        figures::image_grid(&views, 3, 0.0, vmax),
+    ));
     let prog = &case.fit.progression;
     out.push((
         format!("{id}_finetune.png"),
-        figures::curves(&[prog.iter().map(|r| (r.iteration as f64, r.psnr)).collect()], 320, 200),
+        figures::curves(
+            &[prog.iter().map(|r| (r.iteration as f64, r.psnr)).collect()],
+            320,
+            200,
+        ),
     ));
-    out.push((format!("{id}_angular.png"), figures::bars(&angular.iter().map(|r| r.scores.psnr).collect::<Vec<_>>(), 250, 150)));
+    out.push((
+        format!("{id}_angular.png"),
+        figures::bars(
+            &angular.iter().map(|r| r.scores.psnr).collect::<Vec<_>>(),
+            250,
+            150,
+        ),
+    ));
     Ok(out)
 }

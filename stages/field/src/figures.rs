@@ -16,7 +16,11 @@ pub struct Raster {
 impl Raster {
     /// A raster filled with `v`.
     pub fn new(w: usize, h: usize, v: u8) -> Self {
-        Self { w, h, px: vec![v; w * h] }
+        Self {
+            w,
+            h,
+            px: vec![v; w * h],
+        }
     }
     fn set(&mut self, x: i64, y: i64, v: u8) {
         if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
@@ -45,7 +49,15 @@ impl Raster {
         }
     }
     /// Paste an image scaled to `[lo, hi]`, each pixel drawn `scale × scale`, top row = highest v.
-    pub fn paste(&mut self, img: ArrayView2<f32>, x0: usize, y0: usize, lo: f32, hi: f32, scale: usize) {
+    pub fn paste(
+        &mut self,
+        img: ArrayView2<f32>,
+        x0: usize,
+        y0: usize,
+        lo: f32,
+        hi: f32,
+        scale: usize,
+    ) {
         let (nv, nu) = img.dim();
         let span = (hi - lo).max(f32::MIN_POSITIVE);
         for v in 0..nv {
@@ -53,7 +65,11 @@ impl Raster {
                 let g = (((img[[v, u]] - lo) / span).clamp(0.0, 1.0) * 255.0).round() as u8;
                 for a in 0..scale {
                     for b in 0..scale {
-                        self.set((x0 + u * scale + b) as i64, (y0 + (nv - 1 - v) * scale + a) as i64, g);
+                        self.set(
+                            (x0 + u * scale + b) as i64,
+                            (y0 + (nv - 1 - v) * scale + a) as i64,
+                            g,
+                        );
                     }
                 }
             }
@@ -82,7 +98,14 @@ pub fn image_grid(images: &[ArrayView2<f32>], cols: usize, lo: f32, hi: f32) -> 
     let (cw, ch) = (nu * scale + pad, nv * scale + pad);
     let mut r = Raster::new(cols * cw + pad, rows * ch + pad, 255);
     for (k, img) in images.iter().enumerate() {
-        r.paste(*img, pad + (k % cols) * cw, pad + (k / cols) * ch, lo, hi, scale);
+        r.paste(
+            *img,
+            pad + (k % cols) * cw,
+            pad + (k / cols) * ch,
+            lo,
+            hi,
+            scale,
+        );
     }
     r.png()
 }
@@ -92,7 +115,12 @@ pub fn image_grid(images: &[ArrayView2<f32>], cols: usize, lo: f32, hi: f32) -> 
 pub fn curves(series: &[Vec<(f64, f64)>], w: usize, h: usize) -> Vec<u8> {
     let mut r = Raster::new(w, h, 255);
     let pts = series.iter().flatten();
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, y) in pts.filter(|p| p.1.is_finite()) {
         x0 = x0.min(x);
         x1 = x1.max(x);
@@ -103,12 +131,15 @@ pub fn curves(series: &[Vec<(f64, f64)>], w: usize, h: usize) -> Vec<u8> {
     let (wi, hi) = (w as i64, h as i64);
     r.line((m, hi - m), (wi - m, hi - m), 0);
     r.line((m, m), (m, hi - m), 0);
-    if !(x1 > x0) || !(y1 >= y0) {
+    if x1 <= x0 || y1 < y0 {
         return r.png();
     }
     let ys = if y1 > y0 { y1 - y0 } else { 1.0 };
     let map = |(x, y): (f64, f64)| {
-        (m + ((x - x0) / (x1 - x0) * (wi - 2 * m) as f64) as i64, hi - m - ((y - y0) / ys * (hi - 2 * m) as f64) as i64)
+        (
+            m + ((x - x0) / (x1 - x0) * (wi - 2 * m) as f64) as i64,
+            hi - m - ((y - y0) / ys * (hi - 2 * m) as f64) as i64,
+        )
     };
     for (k, s) in series.iter().enumerate() {
         let shade = (120 * k / series.len().max(1)) as u8;
@@ -123,11 +154,20 @@ pub fn curves(series: &[Vec<(f64, f64)>], w: usize, h: usize) -> Vec<u8> {
 /// Bars of `values` (heights relative to the largest), left to right.
 pub fn bars(values: &[f64], w: usize, h: usize) -> Vec<u8> {
     let mut r = Raster::new(w, h, 255);
-    let top = values.iter().copied().filter(|v| v.is_finite()).fold(0.0f64, f64::max).max(1e-12);
+    let top = values
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max)
+        .max(1e-12);
     let n = values.len().max(1);
     let bw = w / n;
     for (k, &v) in values.iter().enumerate() {
-        let bh = if v.is_finite() { ((v.max(0.0) / top) * (h - 10) as f64) as usize } else { 0 };
+        let bh = if v.is_finite() {
+            ((v.max(0.0) / top) * (h - 10) as f64) as usize
+        } else {
+            0
+        };
         for x in k * bw + 2..(k + 1) * bw - 2 {
             for y in h - bh..h {
                 r.px[y * w + x] = 60;

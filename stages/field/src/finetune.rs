@@ -6,7 +6,9 @@ use burn::module::{Module, Param};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::fit::{Bound, LossWeights, Problem, iteration_loss, optimisers, render_views, step, truth_views};
+use crate::fit::{
+    Bound, LossWeights, Problem, iteration_loss, optimisers, render_views, step, truth_views,
+};
 use crate::model::{Layout, Weights, device, load_module, record_bytes};
 use crate::paper::PaperLatents;
 use crate::physics::PhysicsLatents;
@@ -67,7 +69,10 @@ fn mean_latents(weights: &Weights) -> Weights {
     match weights {
         Weights::Paper(n, l) => Weights::Paper(
             n.clone().no_grad(),
-            PaperLatents { shape: mean_row(&l.shape), appearance: mean_row(&l.appearance) },
+            PaperLatents {
+                shape: mean_row(&l.shape),
+                appearance: mean_row(&l.appearance),
+            },
         ),
         Weights::Default(n, l) => Weights::Default(
             n.clone().no_grad(),
@@ -80,15 +85,69 @@ fn mean_latents(weights: &Weights) -> Weights {
     }
 }
 
+/// The latent codes that training learned for training sequence `index`, as a fine-tuning result
+/// (empty progression), so that [`crate::evaluate`] can score training sequences at held-out
+/// angles.
+///
+/// # Errors
+/// An index out of range.
+pub fn training_latents(
+    model: &TrainedModel,
+    sequence: &Sequence,
+) -> Result<FinetuneResult, FieldError> {
+    let index = model
+        .sequence_ids
+        .iter()
+        .position(|id| id == &sequence.id)
+        .ok_or_else(|| {
+            FieldError::Data(format!(
+                "`{}` is not a training sequence of this model",
+                sequence.id
+            ))
+        })?;
+    fn row<const D: usize>(p: &Param<Tensor<D>>, i: usize) -> Param<Tensor<D>> {
+        crate::model::param(p.val().narrow(0, i, 1).detach(), p.id.val())
+    }
+    let latents = match &model.weights {
+        Weights::Paper(_, l) => record_bytes(PaperLatents {
+            shape: row(&l.shape, index),
+            appearance: row(&l.appearance, index),
+        })?,
+        Weights::Default(_, l) => record_bytes(PhysicsLatents {
+            shape: row(&l.shape, index),
+            appearance: row(&l.appearance, index),
+            residual: row(&l.residual, index),
+        })?,
+    };
+    Ok(FinetuneResult {
+        sequence_id: sequence.id.clone(),
+        views: (0..sequence.num_frames())
+            .map(|t| sequence.usable_views(t))
+            .collect(),
+        progression: vec![],
+        peak: f64::NAN,
+        latents,
+        elapsed_s: 0.0,
+    })
+}
+
 /// The weights of `model` with the fitted latents of `fit` in place of the training latents.
 ///
 /// # Errors
 /// [`FieldError::Checkpoint`] if the latents do not belong to this model.
 pub fn fitted_weights(model: &TrainedModel, fit: &FinetuneResult) -> Result<Weights, FieldError> {
     Ok(match (mean_latents(&model.weights), &model.layout) {
-        (Weights::Paper(n, l), Layout::Paper(_)) => Weights::Paper(n, load_module(l, &fit.latents)?),
-        (Weights::Default(n, l), Layout::Default(_)) => Weights::Default(n, load_module(l, &fit.latents)?),
-        _ => return Err(FieldError::Checkpoint("latents of another model kind".into())),
+        (Weights::Paper(n, l), Layout::Paper(_)) => {
+            Weights::Paper(n, load_module(l, &fit.latents)?)
+        }
+        (Weights::Default(n, l), Layout::Default(_)) => {
+            Weights::Default(n, load_module(l, &fit.latents)?)
+        }
+        _ => {
+            return Err(FieldError::Checkpoint(
+                "latents of another model kind".into(),
+            ));
+        }
     })
 }
 
@@ -104,24 +163,57 @@ pub(crate) fn view_scores(
         let a = truth.index_axis(ndarray::Axis(0), k);
         let b = pred.index_axis(ndarray::Axis(0), k);
         p += sdt_metrics::psnr(a.into_dyn(), b.into_dyn(), peak)?;
-        s += if a.dim().0 >= 11 && a.dim().1 >= 11 { sdt_metrics::ssim_2d(a, b, peak)? } else { f64::NAN };
+        s += if a.dim().0 >= 11 && a.dim().1 >= 11 {
+            sdt_metrics::ssim_2d(a, b, peak)?
+        } else {
+            f64::NAN
+        };
     }
     Ok((p / n as f64, s / n as f64))
 }
 
 /// Fit the latent codes of `sequence` (network frozen) to the first `num_views` usable views of
-/// each of its frames.
+/// each of its frames (see [`finetune_with`]; this one cannot be cancelled).
 ///
 /// # Errors
 /// Invalid configuration or data, or a non-finite loss.
-pub fn finetune(cfg: &FinetuneConfig, model: &TrainedModel, sequence: &Sequence) -> Result<FinetuneResult, FieldError> {
+pub fn finetune(
+    cfg: &FinetuneConfig,
+    model: &TrainedModel,
+    sequence: &Sequence,
+) -> Result<FinetuneResult, FieldError> {
+    finetune_with(cfg, model, sequence, &mut |_| {}, &|| false)
+}
+
+/// [`finetune`], reporting every point of the progression to `progress` as it is recorded and
+/// asking `cancelled` before every iteration.
+///
+/// # Errors
+/// Invalid configuration or data, a non-finite loss, or [`FieldError::Cancelled`].
+pub fn finetune_with(
+    cfg: &FinetuneConfig,
+    model: &TrainedModel,
+    sequence: &Sequence,
+    progress: &mut dyn FnMut(&FinetuneRecord),
+    cancelled: &dyn Fn() -> bool,
+) -> Result<FinetuneResult, FieldError> {
     cfg.validate()?;
     sequence.validate()?;
     let device = device();
     let views: Vec<Vec<usize>> = (0..sequence.num_frames())
-        .map(|t| sequence.usable_views(t).into_iter().take(cfg.num_views).collect())
+        .map(|t| {
+            sequence
+                .usable_views(t)
+                .into_iter()
+                .take(cfg.num_views)
+                .collect()
+        })
         .collect();
-    let problem = Problem { sequences: vec![sequence], views: vec![views.clone()], peak: model.peak };
+    let problem = Problem {
+        sequences: vec![sequence],
+        views: vec![views.clone()],
+        peak: model.peak,
+    };
     let bound = Bound::new(&model.layout);
     let tc = &model.config;
     let (batch, lr) = match &model.layout {
@@ -129,12 +221,24 @@ pub fn finetune(cfg: &FinetuneConfig, model: &TrainedModel, sequence: &Sequence)
         Layout::Default(_) => (tc.physics.frames_per_batch, tc.physics.lr_latent),
     };
     let lr = if cfg.lr > 0.0 { cfg.lr } else { lr };
-    let lw = LossWeights { mse: tc.mse_weight, ssim: tc.ssim_weight, residual: tc.physics.residual_weight, latent: cfg.latent_penalty };
+    let lw = LossWeights {
+        mse: tc.mse_weight,
+        ssim: tc.ssim_weight,
+        residual: tc.physics.residual_weight,
+        latent: cfg.latent_penalty,
+    };
     let mut weights = mean_latents(&model.weights);
     let (mut on, mut ol) = optimisers();
     // The progression's peak: the data range of the fitted views' ground truth.
-    let truth: Vec<ndarray::Array3<f32>> = (0..sequence.num_frames()).map(|t| truth_views(sequence, t, &views[t])).collect();
-    let (lo, hi) = truth.iter().flat_map(|a| a.iter()).fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| (l.min(v), h.max(v)));
+    let truth: Vec<ndarray::Array3<f32>> = (0..sequence.num_frames())
+        .map(|t| truth_views(sequence, t, &views[t]))
+        .collect();
+    let (lo, hi) = truth
+        .iter()
+        .flat_map(|a| a.iter())
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
     let peak = (f64::from(hi) - f64::from(lo)).max(f64::MIN_POSITIVE);
     let clock = Instant::now();
     let score = |w: &Weights| -> Result<(f64, f64), FieldError> {
@@ -153,18 +257,39 @@ pub fn finetune(cfg: &FinetuneConfig, model: &TrainedModel, sequence: &Sequence)
     };
     let mut progression = vec![];
     let (p0, s0) = score(&weights)?;
-    progression.push(FinetuneRecord { iteration: 0, psnr: p0, ssim: s0, elapsed_s: 0.0 });
+    progression.push(FinetuneRecord {
+        iteration: 0,
+        psnr: p0,
+        ssim: s0,
+        elapsed_s: 0.0,
+    });
+    progress(&progression[0]);
     for it in 0..cfg.iterations {
-        let (loss, _) = iteration_loss(&bound, &weights, &problem, batch, lw, cfg.seed, it, &device)?;
+        if cancelled() {
+            return Err(FieldError::Cancelled { iteration: it });
+        }
+        let (loss, _) =
+            iteration_loss(&bound, &weights, &problem, batch, lw, cfg.seed, it, &device)?;
         let lv = f64::from(loss.clone().into_scalar::<f32>());
         if !lv.is_finite() {
-            return Err(FieldError::NonFiniteLoss { iteration: it, loss: lv, last_good: 0 });
+            return Err(FieldError::NonFiniteLoss {
+                iteration: it,
+                loss: lv,
+                last_good: 0,
+            });
         }
         weights = step(weights, loss, &mut on, &mut ol, 0.0, lr, true);
         let done = it + 1;
-        if done % cfg.record_every == 0 || done == cfg.iterations {
+        if done.is_multiple_of(cfg.record_every) || done == cfg.iterations {
             let (p, s) = score(&weights)?;
-            progression.push(FinetuneRecord { iteration: done, psnr: p, ssim: s, elapsed_s: clock.elapsed().as_secs_f64() });
+            let r = FinetuneRecord {
+                iteration: done,
+                psnr: p,
+                ssim: s,
+                elapsed_s: clock.elapsed().as_secs_f64(),
+            };
+            progress(&r);
+            progression.push(r);
         }
     }
     let latents = match weights {

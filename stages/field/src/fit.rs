@@ -8,12 +8,12 @@ use ndarray::{Array3, s};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::FieldError;
 use crate::data::Sequence;
 use crate::loss::{SsimFilter, image_loss};
 use crate::model::{Layout, Weights};
 use crate::paper::{PaperLatents, PaperLayout, PaperNet, PixelRay};
 use crate::physics::{self, FrameRequest, PhysicsLatents, PhysicsLayout, PhysicsNet, PhysicsOps};
-use crate::FieldError;
 
 /// The data a fit sees: latent row `i` belongs to `sequences[i]`, which contributes the views
 /// `views[i][frame]` of each frame.
@@ -55,7 +55,9 @@ pub(crate) struct LossWeights {
     pub latent: f64,
 }
 
-/// A model bound to its operators, ready to compute losses.
+/// A model bound to its operators, ready to compute losses (one per fit: the size difference of
+/// the variants does not matter).
+#[allow(clippy::large_enum_variant)]
 pub(crate) enum Bound {
     Paper(PaperLayout),
     Default(PhysicsLayout, PhysicsOps),
@@ -107,9 +109,17 @@ fn physics_loss(
         let mut vo = vec![];
         for &v in views {
             vo.push(ops.view(&seq.geometry, v)?);
-            target.extend(seq.image(t, v).iter().map(|&p| (f64::from(p) / problem.peak) as f32));
+            target.extend(
+                seq.image(t, v)
+                    .iter()
+                    .map(|&p| (f64::from(p) / problem.peak) as f32),
+            );
         }
-        requests.push(FrameRequest { latent: i, time: seq.times[t], views: vo });
+        requests.push(FrameRequest {
+            latent: i,
+            time: seq.times[t],
+            views: vo,
+        });
     }
     let det = problem.sequences[0].geometry.detector();
     let (nv, nu) = (det.nv, det.nu);
@@ -119,7 +129,13 @@ fn physics_loss(
     let target = tensor3(target, [rows, nv, nu], device);
     let mse = (pred.clone() - target.clone()).square().mean();
     let ssim_w = if nv >= 11 && nu >= 11 { w.ssim } else { 0.0 };
-    let mut loss = image_loss(pred, target, &SsimFilter::new(nv, nu, device), w.mse, ssim_w);
+    let mut loss = image_loss(
+        pred,
+        target,
+        &SsimFilter::new(nv, nu, device),
+        w.mse,
+        ssim_w,
+    );
     if w.residual > 0.0 && layout.residual_cells.is_some() {
         loss = loss + physics::residual_penalty(lat) * w.residual;
     }
@@ -143,7 +159,10 @@ fn paper_loss(
     device: &Device,
 ) -> (Tensor<1>, Tensor<1>) {
     let det = problem.sequences[0].geometry.detector();
-    let (pv, pu) = (layout.config.patch.min(det.nv), layout.config.patch.min(det.nu));
+    let (pv, pu) = (
+        layout.config.patch.min(det.nv),
+        layout.config.patch.min(det.nu),
+    );
     let mut pixels = vec![];
     let mut owners = vec![];
     let mut target = vec![];
@@ -153,21 +172,37 @@ fn paper_loss(
         let u0 = rng.random_range(0..=det.nu - pu);
         for iv in v0..v0 + pv {
             for iu in u0..u0 + pu {
-                pixels.push(PixelRay { latent: i, time: seq.times[t], view, iv, iu });
+                pixels.push(PixelRay {
+                    latent: i,
+                    time: seq.times[t],
+                    view,
+                    iv,
+                    iu,
+                });
                 owners.push(i);
                 target.push((f64::from(seq.projections[[t, view, iv, iu]]) / problem.peak) as f32);
             }
         }
     }
     let mut jitter = || rng.random::<f64>();
-    let batch = layout.sample_rays(&pixels, |k| &problem.sequences[owners[k]].geometry, Some(&mut jitter));
+    let batch = layout.sample_rays(
+        &pixels,
+        |k| &problem.sequences[owners[k]].geometry,
+        Some(&mut jitter),
+    );
     let pred = layout.render(net, lat, &batch, device) / (problem.peak as f32);
     let b = images.len();
     let pred = pred.reshape([b, pv, pu]);
     let target = tensor3(target, [b, pv, pu], device);
     let mse = (pred.clone() - target.clone()).square().mean();
     let ssim_w = if pv >= 11 && pu >= 11 { w.ssim } else { 0.0 };
-    let mut loss = image_loss(pred, target, &SsimFilter::new(pv, pu, device), w.mse, ssim_w);
+    let mut loss = image_loss(
+        pred,
+        target,
+        &SsimFilter::new(pv, pu, device),
+        w.mse,
+        ssim_w,
+    );
     if w.latent > 0.0 {
         let pen = lat.shape.val().square().sum() + lat.appearance.val().square().sum();
         loss = loss + pen * (0.5 * w.latent);
@@ -177,6 +212,7 @@ fn paper_loss(
 
 /// The loss of iteration `iteration` (its batch drawn from `seed` and `iteration` only, so a
 /// resumed run draws the same batches).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn iteration_loss(
     bound: &Bound,
     weights: &Weights,
@@ -196,7 +232,9 @@ pub(crate) fn iteration_loss(
         }
         (Bound::Paper(layout), Weights::Paper(net, lat)) => {
             let images = pick(&problem.images(), batch, &mut rng);
-            Ok(paper_loss(layout, net, lat, problem, &images, w, &mut rng, device))
+            Ok(paper_loss(
+                layout, net, lat, problem, &images, w, &mut rng, device,
+            ))
         }
         _ => Err(FieldError::Data("model layout and weights disagree".into())),
     }
@@ -217,8 +255,15 @@ pub(crate) fn render_views(
     let (nv, nu) = (det.nv, det.nu);
     let data: Vec<f32> = match (bound, weights) {
         (Bound::Default(layout, ops), Weights::Default(net, lat)) => {
-            let vo = views.iter().map(|&v| ops.view(&seq.geometry, v)).collect::<Result<Vec<_>, _>>()?;
-            let req = [FrameRequest { latent, time: seq.times[t], views: vo }];
+            let vo = views
+                .iter()
+                .map(|&v| ops.view(&seq.geometry, v))
+                .collect::<Result<Vec<_>, _>>()?;
+            let req = [FrameRequest {
+                latent,
+                time: seq.times[t],
+                views: vo,
+            }];
             to_vec(physics::render(layout, net, lat, &req, device))?
         }
         (Bound::Paper(layout), Weights::Paper(net, lat)) => {
@@ -226,7 +271,13 @@ pub(crate) fn render_views(
             let pixels: Vec<PixelRay> = views
                 .iter()
                 .flat_map(|&view| {
-                    (0..nv * nu).map(move |p| PixelRay { latent, time: seq.times[t], view, iv: p / nu, iu: p % nu })
+                    (0..nv * nu).map(move |p| PixelRay {
+                        latent,
+                        time: seq.times[t],
+                        view,
+                        iv: p / nu,
+                        iu: p % nu,
+                    })
                 })
                 .collect();
             for chunk in pixels.chunks(2048) {
@@ -249,7 +300,9 @@ pub(crate) fn render_volume(
     device: &Device,
 ) -> Result<Array3<f32>, FieldError> {
     match (bound, weights) {
-        (Bound::Default(_, ops), Weights::Default(net, lat)) => physics::volume(ops, net, lat, latent, time, device),
+        (Bound::Default(_, ops), Weights::Default(net, lat)) => {
+            physics::volume(ops, net, lat, latent, time, device)
+        }
         (Bound::Paper(layout), Weights::Paper(net, lat)) => {
             let g = layout.grid;
             let e = layout.encoding_len();
@@ -262,22 +315,33 @@ pub(crate) fn render_volume(
                 let mut enc = Vec::with_capacity((end - start) * e);
                 for v in start..end {
                     let (k, j, i) = (v / (g.ny * g.nx), (v / g.nx) % g.ny, v % g.nx);
-                    layout.encode_point([g.x_centre(i), g.y_centre(j), g.z_centre(k)], time, &mut enc);
+                    layout.encode_point(
+                        [g.x_centre(i), g.y_centre(j), g.z_centre(k)],
+                        time,
+                        &mut enc,
+                    );
                 }
                 let m = end - start;
                 let enc = Tensor::<2>::from_data(TensorData::new(enc, [m, e]), device);
-                let owners = Tensor::<1, Int>::from_data(TensorData::new(vec![latent as i64; m], [m]), device);
+                let owners = Tensor::<1, Int>::from_data(
+                    TensorData::new(vec![latent as i64; m], [m]),
+                    device,
+                );
                 out.extend(to_vec(layout.density(net, lat, enc, owners).reshape([m]))?);
                 start = end;
             }
-            Array3::from_shape_vec((g.nz, g.ny, g.nx), out).map_err(|e| FieldError::Data(e.to_string()))
+            Array3::from_shape_vec((g.nz, g.ny, g.nx), out)
+                .map_err(|e| FieldError::Data(e.to_string()))
         }
         _ => Err(FieldError::Data("model layout and weights disagree".into())),
     }
 }
 
 pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, FieldError> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| FieldError::Data(format!("{e:?}")))
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| FieldError::Data(format!("{e:?}")))
 }
 
 /// Fresh Adam optimisers for network and latents.
@@ -296,6 +360,7 @@ pub(crate) fn step(
     frozen: bool,
 ) -> Weights {
     let mut grads = loss.backward();
+    #[allow(clippy::too_many_arguments)]
     fn upd<N: Module, L: Module>(
         net: N,
         lat: L,

@@ -1,4 +1,85 @@
-//! sdt-field (in progress).
+//! sdt-field: 4D fields `μ(x, y, z, t)` of Rayleigh–Taylor sequences, trained from sparse X-ray
+//! projections only, fitted to a new sequence by optimising only its latent codes, and judged
+//! against ground-truth volumes (burn, CPU by default).
+//!
+//! Three steps, one function each, all deterministic given their seeds (whatever the thread
+//! count):
+//! - [`train`] fits a shared network and one latent code per training sequence (an
+//!   auto-decoder) to the usable views of a [`TrainingSet`], with checkpoints and resume;
+//! - [`finetune`] fits, network frozen, the latent code of a new [`Sequence`] to its first
+//!   `num_views` usable views per frame, recording PSNR/SSIM against iterations;
+//! - [`evaluate`] renders each case's held-out views and volumes and reports projection, volume,
+//!   region, angular and mixing-descriptor metrics beside classical `sdt-xray` baselines
+//!   (FBP/FDK, SIRT, CGLS, Abel) on the same views, plus PNG figures.
+//!
+//! Two models ([`ModelKind`]): `"default"`, sdt's physics-informed field (an axisymmetric
+//! two-material profile modulated by the latent codes plus a coarse 3D residual, projected through
+//! `sdt-xray`'s exact operators, see [`physics`]), and `"paper"`, a MedNeRF-style MLP rendered by
+//! sampling along the rays ([`paper`]). Units follow `docs/conventions.md`: projections are line
+//! integrals of attenuation `μ = κ·ρ`, volumes are `[t, z, y, x]` attenuations.
+//!
+//! ## Getting started
+//! ```
+//! use ndarray::{Array2, Array4, s};
+//! use sdt_field::*;
+//! use sdt_xray::{Detector, Geometry, LinearOperator, ParallelBeam, VolumeGrid, VolumeProjector, even_angles};
+//!
+//! // A 12³ cylinder whose heavy top half (μ = 1.5, light 0.5) rises with time, seen from 4 angles.
+//! let grid = VolumeGrid::covering(1.0, 2.0, 12, 12, 12);
+//! let geometry = Geometry::Parallel(ParallelBeam { angles: even_angles(4), detector: Detector::matching(&grid) });
+//! let times = [0.0, 1.0];
+//! let truth = Array4::from_shape_fn((2, 12, 12, 12), |(t, k, j, i)| {
+//!     let (x, y, z) = (grid.x_centre(i), grid.y_centre(j), grid.z_centre(k));
+//!     if x * x + y * y > 1.0 { 0.0 } else if z > 1.2 - 0.2 * times[t] { 1.5 } else { 0.5f32 }
+//! });
+//! let a = VolumeProjector::new(grid, &geometry).unwrap();
+//! let mut projections = Array4::<f32>::zeros((2, 4, 12, 12));
+//! for t in 0..2 {
+//!     let p = a.project(truth.slice(s![t, .., .., ..]).as_standard_layout().as_slice().unwrap());
+//!     projections.slice_mut(s![t, .., .., ..]).assign(&ndarray::Array3::from_shape_vec((4, 12, 12), p).unwrap());
+//! }
+//! let sequence = |id: &str, views: usize| Sequence {
+//!     id: id.into(),
+//!     params: PhysicalParams { gravity: 1.0, atwood: 0.5, amplitude: 0.05 },
+//!     times: times.to_vec(),
+//!     geometry: geometry.clone(),
+//!     grid,
+//!     radius: 1.0,
+//!     attenuation: 1.0,
+//!     interface_height: 1.0,
+//!     projections: projections.clone(),
+//!     usable: Array2::from_shape_fn((2, 4), |(_, v)| v < views),
+//!     regions: vec![],
+//! };
+//! // Train on two views per frame, then fit a "new" sequence from one view per frame.
+//! let cfg = TrainConfig { iterations: 20, ..TrainConfig::default() };
+//! let model = train(&cfg, &TrainingSet { sequences: vec![sequence("a", 2)] }, None, &mut |p| {
+//!     assert!(p.loss.is_finite());
+//! }).unwrap();
+//! let bytes = model.to_bytes().unwrap(); // what the engine stores; `from_bytes` reads it back
+//! let model = TrainedModel::from_bytes(&bytes).unwrap();
+//! let held = sequence("b", 1);
+//! let fit = finetune(&FinetuneConfig { iterations: 20, ..FinetuneConfig::default() }, &model, &held).unwrap();
+//! assert_eq!(fit.views, vec![vec![0], vec![0]]);
+//! let ev = evaluate(
+//!     &EvaluateConfig { baselines: vec![Baseline::Fbp], figures: false, ..EvaluateConfig::default() },
+//!     &model,
+//!     &[EvalCase { sequence: &held, volumes: truth.view(), fit: &fit, heldout: None }],
+//! ).unwrap();
+//! let case = &ev.metrics.cases[0];
+//! assert_eq!(case.heldout_views[0], vec![1, 2, 3]);
+//! assert!(case.volume.mean.psnr.is_finite() && case.baselines[0].volume.mean.psnr.is_finite());
+//! ```
+//!
+//! ## Design
+//! - Projection is a burn custom op ([`project_op`]) whose backward pass is the exact adjoint of
+//!   the `sdt-xray` operator, so gradients are those of the physics, not of a soft renderer.
+//! - Every parameter has a fixed id and every random choice comes from a seeded ChaCha stream
+//!   keyed by the iteration ([`TrainConfig::seed`]), so model bytes are reproducible and a resumed
+//!   training equals an uninterrupted one bit for bit.
+//! - Configurations are serde types with defaults that deny unknown keys; `validate` names the
+//!   offending TOML key ([`ParamError`]), which is how the engine's `train`, `finetune` and
+//!   `evaluate` stages report bad pipeline files.
 mod config;
 mod data;
 mod error;
@@ -18,6 +99,8 @@ pub use config::*;
 pub use data::*;
 pub use error::{FieldError, ParamError};
 pub use evaluate::*;
-pub use finetune::{FinetuneRecord, FinetuneResult, finetune, fitted_weights};
+pub use finetune::{
+    FinetuneRecord, FinetuneResult, finetune, finetune_with, fitted_weights, training_latents,
+};
 pub use model::{Layout, TrainedModel, Weights, device};
-pub use train::{TrainProgress, train};
+pub use train::{TrainProgress, train, train_with};

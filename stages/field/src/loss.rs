@@ -30,13 +30,26 @@ fn gaussian_matrix(n: usize, device: &Device) -> Tensor<2> {
 impl SsimFilter {
     /// A filter for images of `h × w` (both ≥ 11).
     pub(crate) fn new(h: usize, w: usize, device: &Device) -> Self {
-        Self { gh: gaussian_matrix(h, device), gw_t: gaussian_matrix(w, device).transpose(), h, w }
+        Self {
+            gh: gaussian_matrix(h, device),
+            gw_t: gaussian_matrix(w, device).transpose(),
+            h,
+            w,
+        }
     }
 
     fn filter(&self, x: Tensor<3>) -> Tensor<3> {
         let b = x.dims()[0];
-        let gh = self.gh.clone().unsqueeze_dim::<3>(0).expand([b, self.h - 10, self.h]);
-        let gw = self.gw_t.clone().unsqueeze_dim::<3>(0).expand([b, self.w, self.w - 10]);
+        let gh = self
+            .gh
+            .clone()
+            .unsqueeze_dim::<3>(0)
+            .expand([b, self.h - 10, self.h]);
+        let gw = self
+            .gw_t
+            .clone()
+            .unsqueeze_dim::<3>(0)
+            .expand([b, self.w, self.w - 10]);
         gh.matmul(x).matmul(gw)
     }
 

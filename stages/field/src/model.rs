@@ -42,6 +42,7 @@ pub enum Layout {
 
 /// Network and latents of either model.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // one per model, moved rarely
 pub enum Weights {
     /// Paper-parity MLP.
     Paper(PaperNet, PaperLatents),
@@ -97,14 +98,18 @@ fn take_block<'a>(bytes: &mut &'a [u8]) -> Result<&'a [u8], FieldError> {
 }
 
 pub(crate) fn record_bytes<M: Module>(m: M) -> Result<Vec<u8>, FieldError> {
-    let b = m.into_record().into_bytes().map_err(|e| FieldError::Checkpoint(e.to_string()))?;
+    let b = m
+        .into_record()
+        .into_bytes()
+        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
     Ok(b.to_vec())
 }
 
 pub(crate) fn load_module<M: Module>(m: M, bytes: &[u8]) -> Result<M, FieldError> {
     let rec = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
         .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
-    m.try_load_record(rec).map_err(|e| FieldError::Checkpoint(e.to_string()))
+    m.try_load_record(rec)
+        .map_err(|e| FieldError::Checkpoint(e.to_string()))
 }
 
 /// The optimizer states saved with a checkpoint.
@@ -123,10 +128,14 @@ impl Layout {
     pub(crate) fn fresh(&self, n: usize, rng: &mut ChaCha8Rng, device: &Device) -> Weights {
         let mut rng = rng;
         match self {
-            Layout::Paper(l) => Weights::Paper(l.init_net(&mut rng, device), l.init_latents(n, &mut rng, device)),
-            Layout::Default(l) => {
-                Weights::Default(l.init_net(&mut rng, device), l.init_latents(n, &mut rng, device))
-            }
+            Layout::Paper(l) => Weights::Paper(
+                l.init_net(&mut rng, device),
+                l.init_latents(n, &mut rng, device),
+            ),
+            Layout::Default(l) => Weights::Default(
+                l.init_net(&mut rng, device),
+                l.init_latents(n, &mut rng, device),
+            ),
         }
     }
 }
@@ -162,7 +171,8 @@ impl TrainedModel {
         let mut out = Vec::new();
         out.extend_from_slice(MAGIC);
         out.extend_from_slice(&VERSION.to_le_bytes());
-        let header = serde_json::to_vec(&self.header()).map_err(|e| FieldError::Checkpoint(e.to_string()))?;
+        let header = serde_json::to_vec(&self.header())
+            .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
         push_block(&mut out, &header);
         let (n, l) = self.weights.bytes()?;
         push_block(&mut out, &n);
@@ -175,28 +185,44 @@ impl TrainedModel {
         Ok(out)
     }
 
-    pub(crate) fn decode(bytes: &[u8], optim: Option<OptimState>) -> Result<(Self, Option<OptimState>), FieldError> {
+    pub(crate) fn decode(
+        bytes: &[u8],
+        optim: Option<OptimState>,
+    ) -> Result<(Self, Option<OptimState>), FieldError> {
         if bytes.len() < 12 || &bytes[..8] != MAGIC {
-            return Err(FieldError::Checkpoint("not an sdt-field model (bad magic)".into()));
+            return Err(FieldError::Checkpoint(
+                "not an sdt-field model (bad magic)".into(),
+            ));
         }
         let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
         if version != VERSION {
-            return Err(FieldError::Checkpoint(format!("model format version {version}, expected {VERSION}")));
+            return Err(FieldError::Checkpoint(format!(
+                "model format version {version}, expected {VERSION}"
+            )));
         }
         let mut rest = &bytes[12..];
         let header: Header = serde_json::from_slice(take_block(&mut rest)?)
             .map_err(|e| FieldError::Checkpoint(format!("header: {e}")))?;
         let net = take_block(&mut rest)?;
         let lat = take_block(&mut rest)?;
-        let weights = header.layout.skeleton(header.sequence_ids.len(), &device()).load(net, lat)?;
+        let weights = header
+            .layout
+            .skeleton(header.sequence_ids.len(), &device())
+            .load(net, lat)?;
         let optim = match optim {
             Some(o) if !rest.is_empty() => {
                 let ck = |e: burn::store::RecordError| FieldError::Checkpoint(e.to_string());
                 let n = take_block(&mut rest)?;
                 let l = take_block(&mut rest)?;
                 Some(OptimState {
-                    net: o.net.from_bytes(Bytes::from_bytes_vec(n.to_vec())).map_err(ck)?,
-                    lat: o.lat.from_bytes(Bytes::from_bytes_vec(l.to_vec())).map_err(ck)?,
+                    net: o
+                        .net
+                        .from_bytes(Bytes::from_bytes_vec(n.to_vec()))
+                        .map_err(ck)?,
+                    lat: o
+                        .lat
+                        .from_bytes(Bytes::from_bytes_vec(l.to_vec()))
+                        .map_err(ck)?,
                 })
             }
             _ => None,

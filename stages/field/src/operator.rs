@@ -99,7 +99,16 @@ impl SparseOperator {
                 fill[c] += 1;
             }
         }
-        Self { domain, range, row_ptr, col_idx, values, t_ptr, t_idx, t_values }
+        Self {
+            domain,
+            range,
+            row_ptr,
+            col_idx,
+            values,
+            t_ptr,
+            t_idx,
+            t_values,
+        }
     }
 
     /// Number of stored weights.
@@ -118,26 +127,32 @@ impl LinearOperator for SparseOperator {
     fn forward(&self, x: &[f32], y: &mut [f32]) {
         assert_eq!(x.len(), self.domain, "forward: input length");
         assert_eq!(y.len(), self.range, "forward: output length");
-        y.par_iter_mut().with_min_len(64).enumerate().for_each(|(i, yi)| {
-            let (a, b) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
-            let mut s = 0.0f32;
-            for e in a..b {
-                s += self.values[e] * x[self.col_idx[e] as usize];
-            }
-            *yi = s;
-        });
+        y.par_iter_mut()
+            .with_min_len(64)
+            .enumerate()
+            .for_each(|(i, yi)| {
+                let (a, b) = (self.row_ptr[i] as usize, self.row_ptr[i + 1] as usize);
+                let mut s = 0.0f32;
+                for e in a..b {
+                    s += self.values[e] * x[self.col_idx[e] as usize];
+                }
+                *yi = s;
+            });
     }
     fn adjoint(&self, y: &[f32], x: &mut [f32]) {
         assert_eq!(y.len(), self.range, "adjoint: input length");
         assert_eq!(x.len(), self.domain, "adjoint: output length");
-        x.par_iter_mut().with_min_len(64).enumerate().for_each(|(j, xj)| {
-            let (a, b) = (self.t_ptr[j] as usize, self.t_ptr[j + 1] as usize);
-            let mut s = 0.0f32;
-            for e in a..b {
-                s += self.t_values[e] * y[self.t_idx[e] as usize];
-            }
-            *xj = s;
-        });
+        x.par_iter_mut()
+            .with_min_len(64)
+            .enumerate()
+            .for_each(|(j, xj)| {
+                let (a, b) = (self.t_ptr[j] as usize, self.t_ptr[j + 1] as usize);
+                let mut s = 0.0f32;
+                for e in a..b {
+                    s += self.t_values[e] * y[self.t_idx[e] as usize];
+                }
+                *xj = s;
+            });
     }
 }
 
@@ -171,7 +186,14 @@ pub struct AxisymmetricSampler {
 impl AxisymmetricSampler {
     /// The profile on `grid`'s rows with `nr` radial nodes spanning `[0, radius]`.
     pub fn new(grid: &VolumeGrid, nr: usize, radius: f64) -> Self {
-        Self { nz: grid.nz, nr, dz: grid.dz, dr: radius / (nr - 1) as f64, z0: grid.z0, radius }
+        Self {
+            nz: grid.nz,
+            nr,
+            dz: grid.dz,
+            dr: radius / (nr - 1) as f64,
+            z0: grid.z0,
+            radius,
+        }
     }
 }
 
@@ -287,7 +309,11 @@ pub fn voxel_operator(grid: &VolumeGrid, sampler: &dyn Sampler) -> SparseOperato
             let (k, rest) = (v / (grid.ny * grid.nx), v % (grid.ny * grid.nx));
             let (j, i) = (rest / grid.nx, rest % grid.nx);
             let mut row = Vec::new();
-            sampler.weights([grid.x_centre(i), grid.y_centre(j), grid.z_centre(k)], 1.0, &mut row);
+            sampler.weights(
+                [grid.x_centre(i), grid.y_centre(j), grid.z_centre(k)],
+                1.0,
+                &mut row,
+            );
             row
         })
         .collect();

@@ -30,9 +30,14 @@ impl Dense {
     fn new(rng: &mut impl Rng, fan_in: usize, fan_out: usize, id: u64, device: &Device) -> Self {
         // He-uniform initialisation from the crate's own seeded generator (deterministic).
         let a = (6.0 / fan_in as f64).sqrt() as f32;
-        let w: Vec<f32> = (0..fan_in * fan_out).map(|_| (rng.random::<f32>() * 2.0 - 1.0) * a).collect();
+        let w: Vec<f32> = (0..fan_in * fan_out)
+            .map(|_| (rng.random::<f32>() * 2.0 - 1.0) * a)
+            .collect();
         Self {
-            weight: param(Tensor::from_data(TensorData::new(w, [fan_in, fan_out]), device), id),
+            weight: param(
+                Tensor::from_data(TensorData::new(w, [fan_in, fan_out]), device),
+                id,
+            ),
             bias: param(Tensor::zeros([fan_out], device), id + 1),
         }
     }
@@ -97,7 +102,9 @@ impl PaperLayout {
         PaperNet {
             input: Dense::new(rng, e, c.width, 3, device),
             shape_in: Dense::new(rng, c.shape_latent, c.width, 5, device),
-            hidden: (0..c.depth - 1).map(|k| Dense::new(rng, c.width, c.width, 100 + 2 * k as u64, device)).collect(),
+            hidden: (0..c.depth - 1)
+                .map(|k| Dense::new(rng, c.width, c.width, 100 + 2 * k as u64, device))
+                .collect(),
             skip: Dense::new(rng, e, c.width, 7, device),
             app_in: Dense::new(rng, c.appearance_latent, c.width, 9, device),
             output,
@@ -112,7 +119,10 @@ impl PaperLayout {
         };
         let mut g = || (rng.random::<f32>() * 2.0 - 1.0) * 0.1;
         let shape = mk(&mut g, self.config.shape_latent, 1001);
-        PaperLatents { shape, appearance: mk(&mut g, self.config.appearance_latent, 1002) }
+        PaperLatents {
+            shape,
+            appearance: mk(&mut g, self.config.appearance_latent, 1002),
+        }
     }
 
     pub(crate) fn encode_point(&self, p: [f64; 3], t: f64, out: &mut Vec<f32>) {
@@ -189,11 +199,22 @@ impl PaperLayout {
             steps.push(step as f32);
             ray_latent.push(px.latent as i64);
         }
-        RayBatch { encoded, steps, ray_latent, rays: pixels.len() }
+        RayBatch {
+            encoded,
+            steps,
+            ray_latent,
+            rays: pixels.len(),
+        }
     }
 
     /// Attenuation at encoded points `[n, e]` with latent rows `latent` `[n]`.
-    pub(crate) fn density(&self, net: &PaperNet, lat: &PaperLatents, encoded: Tensor<2>, latent: Tensor<1, Int>) -> Tensor<2> {
+    pub(crate) fn density(
+        &self,
+        net: &PaperNet,
+        lat: &PaperLatents,
+        encoded: Tensor<2>,
+        latent: Tensor<1, Int>,
+    ) -> Tensor<2> {
         let zs = lat.shape.val().select(0, latent.clone());
         let za = lat.appearance.val().select(0, latent);
         let mut h = relu(net.input.forward(encoded.clone()) + net.shape_in.forward(zs));
@@ -213,15 +234,28 @@ impl PaperLayout {
     }
 
     /// Projections of the rays of `batch`, `[rays]`.
-    pub(crate) fn render(&self, net: &PaperNet, lat: &PaperLatents, batch: &RayBatch, device: &Device) -> Tensor<1> {
+    pub(crate) fn render(
+        &self,
+        net: &PaperNet,
+        lat: &PaperLatents,
+        batch: &RayBatch,
+        device: &Device,
+    ) -> Tensor<1> {
         let k = self.config.samples_per_ray;
         let e = self.encoding_len();
         let n = batch.rays * k;
         let enc = Tensor::<2>::from_data(TensorData::new(batch.encoded.clone(), [n, e]), device);
-        let owners: Vec<i64> = batch.ray_latent.iter().flat_map(|&l| std::iter::repeat_n(l, k)).collect();
+        let owners: Vec<i64> = batch
+            .ray_latent
+            .iter()
+            .flat_map(|&l| std::iter::repeat_n(l, k))
+            .collect();
         let owners = Tensor::<1, Int>::from_data(TensorData::new(owners, [n]), device);
         let mu = self.density(net, lat, enc, owners).reshape([batch.rays, k]);
-        let steps = Tensor::<2>::from_data(TensorData::new(batch.steps.clone(), [batch.rays, 1]), device);
+        let steps = Tensor::<2>::from_data(
+            TensorData::new(batch.steps.clone(), [batch.rays, 1]),
+            device,
+        );
         (mu * steps).sum_dim(1).reshape([batch.rays])
     }
 }

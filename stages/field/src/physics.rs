@@ -24,10 +24,12 @@ use sdt_xray::{AbelOperator, Geometry, ParallelBeam, VolumeGrid, VolumeProjector
 use serde::{Deserialize, Serialize};
 
 use crate::data::Sequence;
-use crate::operator::{AxisymmetricSampler, Composed, GridSampler, SharedOperator, ray_operator, voxel_operator};
+use crate::model::param;
+use crate::operator::{
+    AxisymmetricSampler, Composed, GridSampler, SharedOperator, ray_operator, voxel_operator,
+};
 use crate::project_op::{OperatorBatch, project};
 use crate::time_axis::TimeAxis;
-use crate::model::param;
 use crate::{FieldError, PhysicsConfig};
 
 /// The shared (frozen at fine-tuning) parameters.
@@ -87,7 +89,9 @@ impl PhysicsLayout {
 }
 
 fn uniform(rng: &mut impl Rng, n: usize, scale: f32) -> Vec<f32> {
-    (0..n).map(|_| (rng.random::<f32>() * 2.0 - 1.0) * scale).collect()
+    (0..n)
+        .map(|_| (rng.random::<f32>() * 2.0 - 1.0) * scale)
+        .collect()
 }
 
 /// Inverse of softplus.
@@ -100,7 +104,11 @@ impl PhysicsLayout {
     pub fn new(cfg: &PhysicsConfig, sequences: &[Sequence], peak: f64, time: TimeAxis) -> Self {
         let s0 = &sequences[0];
         let grid = s0.grid;
-        let nr = if cfg.radial_nodes == 0 { grid.nx / 2 + 1 } else { cfg.radial_nodes };
+        let nr = if cfg.radial_nodes == 0 {
+            grid.nx / 2 + 1
+        } else {
+            cfg.radial_nodes
+        };
         let residual_cells = (cfg.residual_stride > 0).then(|| {
             let c = |n: usize| n.div_ceil(cfg.residual_stride).max(2);
             [c(grid.nz), c(grid.ny), c(grid.nx)]
@@ -130,7 +138,10 @@ impl PhysicsLayout {
             base: param(base, 1),
             app_w: param(app_w, 2),
             app_b: param(app_b, 3),
-            log_sharpness: param(Tensor::from_data(TensorData::new(vec![0.0f32], [1]), device), 4),
+            log_sharpness: param(
+                Tensor::from_data(TensorData::new(vec![0.0f32], [1]), device),
+                4,
+            ),
         }
     }
 
@@ -138,9 +149,18 @@ impl PhysicsLayout {
     pub fn init_latents(&self, n: usize, rng: &mut impl Rng, device: &Device) -> PhysicsLatents {
         let da = self.appearance_latent;
         PhysicsLatents {
-            shape: param(Tensor::zeros([n, self.time.nodes, self.profile_len()], device), 1001),
-            appearance: param(Tensor::from_data(TensorData::new(uniform(rng, n * da, 0.01), [n, da]), device), 1002),
-            residual: param(Tensor::zeros([n, self.time.nodes, self.residual_len()], device), 1003),
+            shape: param(
+                Tensor::zeros([n, self.time.nodes, self.profile_len()], device),
+                1001,
+            ),
+            appearance: param(
+                Tensor::from_data(TensorData::new(uniform(rng, n * da, 0.01), [n, da]), device),
+                1002,
+            ),
+            residual: param(
+                Tensor::zeros([n, self.time.nodes, self.residual_len()], device),
+                1003,
+            ),
         }
     }
 }
@@ -189,9 +209,19 @@ fn geometry_key(g: &Geometry) -> String {
 impl PhysicsOps {
     pub(crate) fn new(layout: PhysicsLayout) -> Self {
         let upsample = layout.residual_cells.map(|cells| {
-            Arc::new(voxel_operator(&layout.grid, &GridSampler { grid: layout.grid, cells })) as SharedOperator
+            Arc::new(voxel_operator(
+                &layout.grid,
+                &GridSampler {
+                    grid: layout.grid,
+                    cells,
+                },
+            )) as SharedOperator
         });
-        Self { layout, upsample, views: Mutex::new(HashMap::new()) }
+        Self {
+            layout,
+            upsample,
+            views: Mutex::new(HashMap::new()),
+        }
     }
 
     /// The operators of view `view` of `geometry`.
@@ -203,15 +233,20 @@ impl PhysicsOps {
         }
         let l = &self.layout;
         let single = match geometry {
-            Geometry::Parallel(p) => {
-                Geometry::Parallel(ParallelBeam { angles: vec![theta], detector: p.detector.clone() })
-            }
-            Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam { angles: vec![theta], ..c.clone() }),
+            Geometry::Parallel(p) => Geometry::Parallel(ParallelBeam {
+                angles: vec![theta],
+                detector: p.detector.clone(),
+            }),
+            Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam {
+                angles: vec![theta],
+                ..c.clone()
+            }),
         };
         let dr = l.radius / (l.nr - 1) as f64;
         let profile: SharedOperator = match &single {
             Geometry::Parallel(p) => Arc::new(
-                AbelOperator::new(&l.grid, l.nr, dr, &p.detector).map_err(|e| FieldError::Data(e.to_string()))?,
+                AbelOperator::new(&l.grid, l.nr, dr, &p.detector)
+                    .map_err(|e| FieldError::Data(e.to_string()))?,
             ),
             Geometry::Cone(_) => {
                 let sampler = AxisymmetricSampler::new(&l.grid, l.nr, l.radius);
@@ -221,13 +256,19 @@ impl PhysicsOps {
         let residual = match &self.upsample {
             None => None,
             Some(up) => {
-                let proj =
-                    VolumeProjector::new(l.grid, &single).map_err(|e| FieldError::Data(e.to_string()))?;
-                Some(Arc::new(Composed { outer: Arc::new(proj), inner: up.clone() }) as SharedOperator)
+                let proj = VolumeProjector::new(l.grid, &single)
+                    .map_err(|e| FieldError::Data(e.to_string()))?;
+                Some(Arc::new(Composed {
+                    outer: Arc::new(proj),
+                    inner: up.clone(),
+                }) as SharedOperator)
             }
         };
         let ops = ViewOps { profile, residual };
-        self.views.lock().expect("operator cache").insert(key, ops.clone());
+        self.views
+            .lock()
+            .expect("operator cache")
+            .insert(key, ops.clone());
         Ok(ops)
     }
 
@@ -272,20 +313,27 @@ pub(crate) fn fields(
     let base = net.base.val();
     let [n_lat, _, p] = lat.shape.val().dims();
     let shape = lat.shape.val().reshape([n_lat * nodes, p]);
-    let logit0 = base.clone().select(0, int_tensor(i0, device)) + shape.clone().select(0, int_tensor(s0.clone(), device));
-    let logit1 = base.select(0, int_tensor(i1, device)) + shape.select(0, int_tensor(s1.clone(), device));
+    let logit0 = base.clone().select(0, int_tensor(i0, device))
+        + shape.clone().select(0, int_tensor(s0.clone(), device));
+    let logit1 =
+        base.select(0, int_tensor(i1, device)) + shape.select(0, int_tensor(s1.clone(), device));
     let logit = logit0 * w0.clone() + logit1 * w1.clone();
     let beta = net.log_sharpness.val().exp().unsqueeze_dim::<2>(0);
     let h = sigmoid(logit * beta);
     let app = lat.appearance.val().select(0, int_tensor(s_idx, device));
-    let a = softplus(app.matmul(net.app_w.val()) + net.app_b.val().unsqueeze_dim::<2>(0), 1.0);
+    let a = softplus(
+        app.matmul(net.app_w.val()) + net.app_b.val().unsqueeze_dim::<2>(0),
+        1.0,
+    );
     let light = a.clone().slice([0..requests.len(), 0..1]);
     let jump = a.slice([0..requests.len(), 1..2]);
     let m = layout.mu_scale as f32;
     let profile = (light + jump * h) * m;
     let rl = layout.residual_len();
     let res = lat.residual.val().reshape([n_lat * nodes, rl]);
-    let residual = (res.clone().select(0, int_tensor(s0, device)) * w0 + res.select(0, int_tensor(s1, device)) * w1) * m;
+    let residual = (res.clone().select(0, int_tensor(s0, device)) * w0
+        + res.select(0, int_tensor(s1, device)) * w1)
+        * m;
     (profile, residual)
 }
 
@@ -329,14 +377,22 @@ pub(crate) fn volume(
 ) -> Result<Array3<f32>, FieldError> {
     let layout = &ops.layout;
     let (profile, residual) = fields(layout, net, lat, &[(latent, t)], device);
-    let prof: Vec<f32> = profile.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| FieldError::Data(format!("{e:?}")))?;
+    let prof: Vec<f32> = profile
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| FieldError::Data(format!("{e:?}")))?;
     let profiles = ndarray::Array3::from_shape_vec((1, layout.grid.nz, layout.nr), prof)
         .map_err(|e| FieldError::Data(e.to_string()))?;
     let lifted = sdt_volume::LiftedSequence::from_profiles(layout.grid, profiles, layout.radius, 3)
         .map_err(|e| FieldError::Data(e.to_string()))?;
     let mut vol = lifted.materialize(0);
     if let Some(up) = ops.upsample() {
-        let res: Vec<f32> = residual.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| FieldError::Data(format!("{e:?}")))?;
+        let res: Vec<f32> = residual
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .map_err(|e| FieldError::Data(format!("{e:?}")))?;
         let mut v = vec![0.0f32; layout.grid.len()];
         up.forward(&res, &mut v);
         for (a, b) in vol.iter_mut().zip(v) {

@@ -11,7 +11,9 @@ use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
-use burn::backend::{Autodiff, Backend, Flex, TensorMetadata, backend_extension, tensor::FloatTensor};
+use burn::backend::{
+    Autodiff, Backend, Flex, TensorMetadata, backend_extension, tensor::FloatTensor,
+};
 use burn::tensor::{Tensor, TensorData, try_read_sync};
 
 use crate::operator::SharedOperator;
@@ -32,9 +34,16 @@ impl OperatorBatch {
     /// # Panics
     /// If the list is empty or the operators disagree on their lengths.
     pub fn new(ops: Vec<SharedOperator>) -> Self {
-        assert!(!ops.is_empty(), "an operator batch needs at least one operator");
+        assert!(
+            !ops.is_empty(),
+            "an operator batch needs at least one operator"
+        );
         let (d, r) = (ops[0].domain_len(), ops[0].range_len());
-        assert!(ops.iter().all(|o| o.domain_len() == d && o.range_len() == r), "operator lengths differ");
+        assert!(
+            ops.iter()
+                .all(|o| o.domain_len() == d && o.range_len() == r),
+            "operator lengths differ"
+        );
         Self(ops.into())
     }
     fn apply(&self, input: &[f32], adjoint: bool) -> Vec<f32> {
@@ -46,19 +55,30 @@ impl OperatorBatch {
         for (i, op) in self.0.iter().enumerate() {
             let x = &input[i * n_in..(i + 1) * n_in];
             let y = &mut out[i * n_out..(i + 1) * n_out];
-            if adjoint { op.adjoint(x, y) } else { op.forward(x, y) }
+            if adjoint {
+                op.adjoint(x, y)
+            } else {
+                op.forward(x, y)
+            }
         }
         out
     }
 }
 
-fn host_apply<B: Backend>(x: FloatTensor<B>, batch: &OperatorBatch, adjoint: bool) -> FloatTensor<B> {
+fn host_apply<B: Backend>(
+    x: FloatTensor<B>,
+    batch: &OperatorBatch,
+    adjoint: bool,
+) -> FloatTensor<B> {
     let device = x.device();
     let shape = x.shape();
     let data = try_read_sync(B::float_into_data(x))
         .expect("a CPU tensor reads synchronously")
         .expect("tensor data is readable");
-    let input = data.convert::<f32>().try_into_vec::<f32>().expect("f32 data");
+    let input = data
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32 data");
     let out = batch.apply(&input, adjoint);
     let cols = out.len() / shape[0];
     B::float_from_data(TensorData::new(out, [shape[0], cols]), &device)
@@ -85,9 +105,16 @@ struct ProjectBackward;
 impl<B: Backend + ProjectOps> Backward<B, 1> for ProjectBackward {
     type State = OperatorBatch;
 
-    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
         let batch = ops.state;
-        unary::<B, _>(ops.parents, ops.node, grads, |grad| B::ray_backproject(grad, batch));
+        unary::<B, _>(ops.parents, ops.node, grads, |grad| {
+            B::ray_backproject(grad, batch)
+        });
     }
 }
 
@@ -97,9 +124,16 @@ struct BackprojectBackward;
 impl<B: Backend + ProjectOps> Backward<B, 1> for BackprojectBackward {
     type State = OperatorBatch;
 
-    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+    fn backward(
+        self,
+        ops: Ops<Self::State, 1>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
         let batch = ops.state;
-        unary::<B, _>(ops.parents, ops.node, grads, |grad| B::ray_project(grad, batch));
+        unary::<B, _>(ops.parents, ops.node, grads, |grad| {
+            B::ray_project(grad, batch)
+        });
     }
 }
 
@@ -107,7 +141,11 @@ impl<B: Backend + ProjectOps, C: CheckpointStrategy> ProjectOps for Autodiff<B, 
     fn ray_project(x: FloatTensor<Self>, batch: OperatorBatch) -> FloatTensor<Self> {
         let guard = x.node();
         let out = B::ray_project(x.into_primitive(), batch.clone());
-        match ProjectBackward.prepare::<C>([guard]).compute_bound().stateful() {
+        match ProjectBackward
+            .prepare::<C>([guard])
+            .compute_bound()
+            .stateful()
+        {
             OpsKind::Tracked(prep) => prep.finish(batch, out),
             OpsKind::UnTracked(prep) => prep.finish(out),
         }
@@ -115,7 +153,11 @@ impl<B: Backend + ProjectOps, C: CheckpointStrategy> ProjectOps for Autodiff<B, 
     fn ray_backproject(y: FloatTensor<Self>, batch: OperatorBatch) -> FloatTensor<Self> {
         let guard = y.node();
         let out = B::ray_backproject(y.into_primitive(), batch.clone());
-        match BackprojectBackward.prepare::<C>([guard]).compute_bound().stateful() {
+        match BackprojectBackward
+            .prepare::<C>([guard])
+            .compute_bound()
+            .stateful()
+        {
             OpsKind::Tracked(prep) => prep.finish(batch, out),
             OpsKind::UnTracked(prep) => prep.finish(out),
         }
@@ -124,7 +166,10 @@ impl<B: Backend + ProjectOps, C: CheckpointStrategy> ProjectOps for Autodiff<B, 
 
 /// Differentiable projection of each row of `x` (`[rows, domain]`) by its operator.
 pub fn project(x: Tensor<2>, batch: &OperatorBatch) -> Tensor<2> {
-    Tensor::from_dispatch(<burn::backend::Dispatch as ProjectOps>::ray_project(x.into_dispatch(), batch.clone()))
+    Tensor::from_dispatch(<burn::backend::Dispatch as ProjectOps>::ray_project(
+        x.into_dispatch(),
+        batch.clone(),
+    ))
 }
 
 /// Differentiable back-projection (the adjoint) of each row of `y` (`[rows, range]`).

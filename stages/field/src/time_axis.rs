@@ -29,6 +29,10 @@ impl TimeAxis {
 
     /// `t` mapped to `[−1, 1]` over the node range (0 for a static axis).
     pub fn normalised(&self, t: f64) -> f64 {
-        if self.t_max <= self.t_min { 0.0 } else { 2.0 * (t - self.t_min) / (self.t_max - self.t_min) - 1.0 }
+        if self.t_max <= self.t_min {
+            0.0
+        } else {
+            2.0 * (t - self.t_min) / (self.t_max - self.t_min) - 1.0
+        }
     }
 }

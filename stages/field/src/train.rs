@@ -44,7 +44,10 @@ fn fnv(h: &mut u64, bytes: &[u8]) {
 /// A digest of the configuration and the usable data: a checkpoint resumes only the same run.
 fn fingerprint(cfg: &TrainConfig, set: &TrainingSet) -> u64 {
     let mut h = 0xcbf2_9ce4_8422_2325u64;
-    fnv(&mut h, serde_json::to_string(cfg).unwrap_or_default().as_bytes());
+    fnv(
+        &mut h,
+        serde_json::to_string(cfg).unwrap_or_default().as_bytes(),
+    );
     for s in &set.sequences {
         fnv(&mut h, s.id.as_bytes());
         for ((t, v), &u) in s.usable.indexed_iter() {
@@ -61,11 +64,23 @@ fn fingerprint(cfg: &TrainConfig, set: &TrainingSet) -> u64 {
 }
 
 fn time_axis(set: &TrainingSet, nodes: usize) -> TimeAxis {
-    let mut times: Vec<f64> = set.sequences.iter().flat_map(|s| s.times.iter().copied()).collect();
+    let mut times: Vec<f64> = set
+        .sequences
+        .iter()
+        .flat_map(|s| s.times.iter().copied())
+        .collect();
     times.sort_by(f64::total_cmp);
     times.dedup();
-    let n = if nodes == 0 { times.len().min(256) } else { nodes };
-    TimeAxis { t_min: times[0], t_max: *times.last().expect("non-empty"), nodes: n.max(1) }
+    let n = if nodes == 0 {
+        times.len().min(256)
+    } else {
+        nodes
+    };
+    TimeAxis {
+        t_min: times[0],
+        t_max: *times.last().expect("non-empty"),
+        nodes: n.max(1),
+    }
 }
 
 fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), FieldError> {
@@ -80,12 +95,7 @@ fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), FieldError> 
     std::fs::rename(&tmp, &dst).map_err(io(&dst))
 }
 
-/// Train a field on `set`.
-///
-/// With a `scratch` directory, a checkpoint is written there every `checkpoint_every`
-/// iterations (atomically); a later call with the same configuration and data resumes from it
-/// and gives the same result as an uninterrupted run. A non-finite loss stops training with
-/// [`FieldError::NonFiniteLoss`] and leaves the last good checkpoint in place.
+/// Train a field on `set` (see [`train_with`]; this one cannot be cancelled).
 ///
 /// # Errors
 /// Invalid configuration or data, a non-finite loss, or an unreadable scratch directory.
@@ -95,11 +105,33 @@ pub fn train(
     scratch: Option<&Path>,
     progress: &mut dyn FnMut(&TrainProgress),
 ) -> Result<TrainedModel, FieldError> {
+    train_with(cfg, set, scratch, progress, &|| false)
+}
+
+/// Train a field on `set`, asking `cancelled` before every iteration.
+///
+/// With a `scratch` directory, a checkpoint is written there every `checkpoint_every`
+/// iterations (atomically); a later call with the same configuration and data resumes from it
+/// and gives the same result as an uninterrupted run. A non-finite loss stops training with
+/// [`FieldError::NonFiniteLoss`] and leaves the last good checkpoint in place. When `cancelled`
+/// returns true, a checkpoint of the iterations done is written (with a scratch directory) and
+/// training stops with [`FieldError::Cancelled`]; the next call resumes there.
+///
+/// # Errors
+/// Invalid configuration or data, a non-finite loss, cancellation, or an unreadable scratch
+/// directory.
+pub fn train_with(
+    cfg: &TrainConfig,
+    set: &TrainingSet,
+    scratch: Option<&Path>,
+    progress: &mut dyn FnMut(&TrainProgress),
+    cancelled: &dyn Fn() -> bool,
+) -> Result<TrainedModel, FieldError> {
     cfg.validate()?;
     set.validate()?;
     let device = device();
     let peak = set.projection_peak();
-    if !(peak > 0.0) {
+    if peak.is_nan() || peak <= 0.0 {
         return Err(FieldError::Data("all usable projections are zero".into()));
     }
     let fp = fingerprint(cfg, set);
@@ -110,13 +142,28 @@ pub fn train(
             let time = time_axis(set, 0);
             let g = set.sequences[0].grid;
             let r = set.sequences[0].radius;
-            let l = PaperLayout { config: cfg.paper.clone(), grid: g, time, mu_scale: peak / (2.0 * r) };
-            (Layout::Paper(l), cfg.paper.images_per_batch, cfg.paper.lr_network, cfg.paper.lr_latent)
+            let l = PaperLayout {
+                config: cfg.paper.clone(),
+                grid: g,
+                time,
+                mu_scale: peak / (2.0 * r),
+            };
+            (
+                Layout::Paper(l),
+                cfg.paper.images_per_batch,
+                cfg.paper.lr_network,
+                cfg.paper.lr_latent,
+            )
         }
         ModelKind::Default => {
             let time = time_axis(set, cfg.physics.time_nodes);
             let l = PhysicsLayout::new(&cfg.physics, &set.sequences, peak, time);
-            (Layout::Default(l), cfg.physics.frames_per_batch, cfg.physics.lr_network, cfg.physics.lr_latent)
+            (
+                Layout::Default(l),
+                cfg.physics.frames_per_batch,
+                cfg.physics.lr_network,
+                cfg.physics.lr_latent,
+            )
         }
     };
     let weights = layout.fresh(n, &mut rng, &device);
@@ -146,7 +193,11 @@ pub fn train(
     }
     let problem = Problem {
         sequences: set.sequences.iter().collect(),
-        views: set.sequences.iter().map(|s| (0..s.num_frames()).map(|t| s.usable_views(t)).collect()).collect(),
+        views: set
+            .sequences
+            .iter()
+            .map(|s| (0..s.num_frames()).map(|t| s.usable_views(t)).collect())
+            .collect(),
         peak,
     };
     let bound = Bound::new(&model.layout);
@@ -159,18 +210,54 @@ pub fn train(
     let start = model.iteration;
     let clock = Instant::now();
     let mut last_good = start;
-    let mut report = TrainProgress { iteration: start, iterations: cfg.iterations, loss: f64::NAN, psnr: f64::NAN, elapsed_s: 0.0, eta_s: 0.0 };
+    let mut report = TrainProgress {
+        iteration: start,
+        iterations: cfg.iterations,
+        loss: f64::NAN,
+        psnr: f64::NAN,
+        elapsed_s: 0.0,
+        eta_s: 0.0,
+    };
     for it in start..cfg.iterations {
-        let (loss, mse) = iteration_loss(&bound, &model.weights, &problem, batch, weights, cfg.seed, it, &device)?;
+        if cancelled() {
+            if let Some(dir) = scratch
+                && it > last_good
+            {
+                write_atomic(dir, CHECKPOINT, &model.encode(Some(&optim))?)?;
+            }
+            return Err(FieldError::Cancelled { iteration: it });
+        }
+        let (loss, mse) = iteration_loss(
+            &bound,
+            &model.weights,
+            &problem,
+            batch,
+            weights,
+            cfg.seed,
+            it,
+            &device,
+        )?;
         let lv = f64::from(loss.clone().into_scalar::<f32>());
         if !lv.is_finite() {
-            return Err(FieldError::NonFiniteLoss { iteration: it, loss: lv, last_good });
+            return Err(FieldError::NonFiniteLoss {
+                iteration: it,
+                loss: lv,
+                last_good,
+            });
         }
         let mv = f64::from(mse.into_scalar::<f32>());
-        model.weights = step(model.weights, loss, &mut optim.net, &mut optim.lat, lr_net, lr_lat, false);
+        model.weights = step(
+            model.weights,
+            loss,
+            &mut optim.net,
+            &mut optim.lat,
+            lr_net,
+            lr_lat,
+            false,
+        );
         model.iteration = it + 1;
         let done = model.iteration;
-        if done % cfg.report_every == 0 || done == cfg.iterations {
+        if done.is_multiple_of(cfg.report_every) || done == cfg.iterations {
             let el = clock.elapsed().as_secs_f64();
             report = TrainProgress {
                 iteration: done,
@@ -183,14 +270,17 @@ pub fn train(
             progress(&report);
         }
         if let Some(dir) = scratch
-            && (done % cfg.checkpoint_every == 0 || done == cfg.iterations)
+            && (done.is_multiple_of(cfg.checkpoint_every) || done == cfg.iterations)
         {
             write_atomic(dir, CHECKPOINT, &model.encode(Some(&optim))?)?;
             last_good = done;
         }
     }
     if report.iteration != model.iteration {
-        progress(&TrainProgress { iteration: model.iteration, ..report });
+        progress(&TrainProgress {
+            iteration: model.iteration,
+            ..report
+        });
     }
     Ok(model)
 }

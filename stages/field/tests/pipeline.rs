@@ -10,7 +10,12 @@ fn training_set(n: usize) -> TrainingSet {
     let seqs = [(0.3, 0.05), (0.5, 0.08)]
         .iter()
         .enumerate()
-        .map(|(i, &(a, amp))| common::restrict(common::sequence(&format!("s{i}"), n, a, amp, &times, 8, None).0, 4))
+        .map(|(i, &(a, amp))| {
+            common::restrict(
+                common::sequence(&format!("s{i}"), n, a, amp, &times, 8, None).0,
+                4,
+            )
+        })
         .collect();
     TrainingSet { sequences: seqs }
 }
@@ -20,29 +25,72 @@ fn quiet(_: &TrainProgress) {}
 #[test]
 fn physics_model_trains_finetunes_and_evaluates_consistently() {
     let set = training_set(16);
-    let cfg = TrainConfig { iterations: 60, report_every: 20, ..TrainConfig::quick(ModelKind::Default) };
+    let cfg = TrainConfig {
+        iterations: 60,
+        report_every: 20,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
     let mut reports = vec![];
     let model = train(&cfg, &set, None, &mut |p| reports.push(*p)).unwrap();
-    assert_eq!(reports.iter().map(|r| r.iteration).collect::<Vec<_>>(), vec![20, 40, 60]);
+    assert_eq!(
+        reports.iter().map(|r| r.iteration).collect::<Vec<_>>(),
+        vec![20, 40, 60]
+    );
     assert!(reports[2].psnr > reports[0].psnr, "{reports:?}");
     // A held-out sequence with a dense sphere, fitted from one view per frame.
-    let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, Some([0.3, 0.2, 1.2]));
-    let ft = FinetuneConfig { iterations: 60, record_every: 20, ..FinetuneConfig::default() };
+    let (held, truth) = common::sequence(
+        "held",
+        16,
+        0.4,
+        0.06,
+        &[0.0, 0.5, 1.0],
+        8,
+        Some([0.3, 0.2, 1.2]),
+    );
+    let ft = FinetuneConfig {
+        iterations: 60,
+        record_every: 20,
+        ..FinetuneConfig::default()
+    };
     let fit = finetune(&ft, &model, &held).unwrap();
     assert!(fit.views.iter().all(|v| v == &vec![0]));
-    let (first, last) = (fit.progression[0].psnr, fit.progression.last().unwrap().psnr);
-    assert!(last > first + 3.0, "PSNR must rise during fine-tuning: {:?}", fit.progression);
-    let ev = evaluate(&EvaluateConfig::default(), &model, &[EvalCase { sequence: &held, volumes: truth.view(), fit: &fit }]).unwrap();
+    let (first, last) = (
+        fit.progression[0].psnr,
+        fit.progression.last().unwrap().psnr,
+    );
+    assert!(
+        last > first + 3.0,
+        "PSNR must rise during fine-tuning: {:?}",
+        fit.progression
+    );
+    let ev = evaluate(
+        &EvaluateConfig::default(),
+        &model,
+        &[EvalCase {
+            sequence: &held,
+            volumes: truth.view(),
+            fit: &fit,
+            heldout: None,
+        }],
+    )
+    .unwrap();
     let m = &ev.metrics.cases[0];
     let out = &ev.outputs[0];
     // Independent recomputation from the returned arrays.
-    let vpeak = f64::from(truth.iter().copied().fold(f32::MIN, f32::max) - truth.iter().copied().fold(f32::MAX, f32::min));
+    let vpeak = f64::from(
+        truth.iter().copied().fold(f32::MIN, f32::max)
+            - truth.iter().copied().fold(f32::MAX, f32::min),
+    );
     assert!((m.volume_peak - vpeak).abs() < 1e-9);
     for t in 0..3 {
         let a = truth.index_axis(Axis(0), t);
         let b = out.volumes.index_axis(Axis(0), t);
         let p = sdt_metrics::psnr(a.into_dyn(), b.into_dyn(), vpeak).unwrap();
-        assert!((p - m.volume.psnr_per_frame[t]).abs() < 1e-9, "{p} vs {}", m.volume.psnr_per_frame[t]);
+        assert!(
+            (p - m.volume.psnr_per_frame[t]).abs() < 1e-9,
+            "{p} vs {}",
+            m.volume.psnr_per_frame[t]
+        );
         let s3 = sdt_metrics::ssim_3d(a, b, vpeak).unwrap();
         assert!((s3 - m.volume.ssim_per_frame[t]).abs() < 1e-9);
     }
@@ -53,11 +101,21 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
         assert!(!views.contains(&0) && views.len() == 7);
         let mut pt = 0.0;
         for (k, &v) in views.iter().enumerate() {
-            pt += sdt_metrics::psnr(held.image(t, v).into_dyn(), out.projections.slice(s![t, k, .., ..]).into_dyn(), ppeak).unwrap();
+            pt += sdt_metrics::psnr(
+                held.image(t, v).into_dyn(),
+                out.projections.slice(s![t, k, .., ..]).into_dyn(),
+                ppeak,
+            )
+            .unwrap();
         }
         sum += pt / views.len() as f64;
     }
-    assert!((sum / 3.0 - m.heldout.psnr).abs() < 1e-9, "{} vs {}", sum / 3.0, m.heldout.psnr);
+    assert!(
+        (sum / 3.0 - m.heldout.psnr).abs() < 1e-9,
+        "{} vs {}",
+        sum / 3.0,
+        m.heldout.psnr
+    );
     // Parallel beam over 360° with 8 views: one fitted view is one direction; 0° and 180° share one.
     assert_eq!(m.unique_fit_directions, vec![1, 1, 1]);
     assert_eq!(unique_directions(&held.geometry, &[0, 2, 4, 6]), 2);
@@ -68,17 +126,45 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
     assert_eq!(m.region_count(), 1);
     // Baselines ran on the same single view and are reported.
     let methods: Vec<_> = m.baselines.iter().map(|b| b.method).collect();
-    assert_eq!(methods, vec![Baseline::Fbp, Baseline::Sirt, Baseline::Cgls, Baseline::Abel]);
+    assert_eq!(
+        methods,
+        vec![
+            Baseline::Fbp,
+            Baseline::Sirt,
+            Baseline::Cgls,
+            Baseline::Abel
+        ]
+    );
     // The Abel inversion of an (almost) symmetric scene from one view beats 3D CGLS from one view.
-    let vol = |b: Baseline| m.baselines.iter().find(|x| x.method == b).unwrap().volume.mean.psnr;
-    assert!(vol(Baseline::Abel) > vol(Baseline::Cgls), "{:?}", m.baselines);
+    let vol = |b: Baseline| {
+        m.baselines
+            .iter()
+            .find(|x| x.method == b)
+            .unwrap()
+            .volume
+            .mean
+            .psnr
+    };
+    assert!(
+        vol(Baseline::Abel) > vol(Baseline::Cgls),
+        "{:?}",
+        m.baselines
+    );
     // Figures are PNGs.
     assert!(ev.figures.len() >= 4);
     for (name, bytes) in &ev.figures {
-        assert!(name.ends_with(".png") && bytes.starts_with(b"\x89PNG"), "{name}");
+        assert!(
+            name.ends_with(".png") && bytes.starts_with(b"\x89PNG"),
+            "{name}"
+        );
     }
     let json = ev.metrics_json();
-    assert!(json["cases"][0]["volume"]["mean"]["psnr"].as_f64().unwrap().is_finite());
+    assert!(
+        json["cases"][0]["volume"]["mean"]["psnr"]
+            .as_f64()
+            .unwrap()
+            .is_finite()
+    );
 }
 
 trait RegionCount {
@@ -96,18 +182,44 @@ fn paper_model_trains_and_finetunes() {
     let cfg = TrainConfig {
         iterations: 40,
         report_every: 20,
-        paper: PaperConfig { width: 32, samples_per_ray: 16, ..PaperConfig::default() },
+        paper: PaperConfig {
+            width: 32,
+            samples_per_ray: 16,
+            ..PaperConfig::default()
+        },
         ..TrainConfig::quick(ModelKind::Paper)
     };
     let mut reports = vec![];
     let model = train(&cfg, &set, None, &mut |p| reports.push(*p)).unwrap();
     assert!(reports[1].loss < reports[0].loss, "{reports:?}");
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
-    let ft = FinetuneConfig { iterations: 40, record_every: 20, ..FinetuneConfig::default() };
+    let ft = FinetuneConfig {
+        iterations: 40,
+        record_every: 20,
+        ..FinetuneConfig::default()
+    };
     let fit = finetune(&ft, &model, &held).unwrap();
-    assert!(fit.progression.last().unwrap().psnr > fit.progression[0].psnr, "{:?}", fit.progression);
-    let cfg = EvaluateConfig { baselines: vec![], max_views: 2, ..EvaluateConfig::default() };
-    let ev = evaluate(&cfg, &model, &[EvalCase { sequence: &held, volumes: truth.view(), fit: &fit }]).unwrap();
+    assert!(
+        fit.progression.last().unwrap().psnr > fit.progression[0].psnr,
+        "{:?}",
+        fit.progression
+    );
+    let cfg = EvaluateConfig {
+        baselines: vec![],
+        max_views: 2,
+        ..EvaluateConfig::default()
+    };
+    let ev = evaluate(
+        &cfg,
+        &model,
+        &[EvalCase {
+            sequence: &held,
+            volumes: truth.view(),
+            fit: &fit,
+            heldout: None,
+        }],
+    )
+    .unwrap();
     assert_eq!(ev.metrics.model, ModelKind::Paper);
     assert!(ev.metrics.cases[0].volume.mean.psnr.is_finite());
 }
@@ -115,18 +227,42 @@ fn paper_model_trains_and_finetunes() {
 #[test]
 fn training_is_deterministic_and_models_round_trip_through_bytes() {
     let set = training_set(12);
-    let cfg = TrainConfig { iterations: 20, ..TrainConfig::quick(ModelKind::Default) };
-    let a = train(&cfg, &set, None, &mut quiet).unwrap().to_bytes().unwrap();
-    let b = train(&cfg, &set, None, &mut quiet).unwrap().to_bytes().unwrap();
+    let cfg = TrainConfig {
+        iterations: 20,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
+    let a = train(&cfg, &set, None, &mut quiet)
+        .unwrap()
+        .to_bytes()
+        .unwrap();
+    let b = train(&cfg, &set, None, &mut quiet)
+        .unwrap()
+        .to_bytes()
+        .unwrap();
     assert_eq!(a, b, "same seed, same bytes");
-    let other = TrainConfig { seed: 1, ..cfg.clone() };
-    assert_ne!(train(&other, &set, None, &mut quiet).unwrap().to_bytes().unwrap(), a);
+    let other = TrainConfig {
+        seed: 1,
+        ..cfg.clone()
+    };
+    assert_ne!(
+        train(&other, &set, None, &mut quiet)
+            .unwrap()
+            .to_bytes()
+            .unwrap(),
+        a
+    );
     let m = TrainedModel::from_bytes(&a).unwrap();
     assert_eq!(m.iteration, 20);
     assert_eq!(m.sequence_ids, vec!["s0", "s1"]);
     assert_eq!(m.to_bytes().unwrap(), a);
-    assert!(matches!(TrainedModel::from_bytes(&a[..a.len() / 2]), Err(FieldError::Checkpoint(_))));
-    assert!(matches!(TrainedModel::from_bytes(b"nonsense"), Err(FieldError::Checkpoint(_))));
+    assert!(matches!(
+        TrainedModel::from_bytes(&a[..a.len() / 2]),
+        Err(FieldError::Checkpoint(_))
+    ));
+    assert!(matches!(
+        TrainedModel::from_bytes(b"nonsense"),
+        Err(FieldError::Checkpoint(_))
+    ));
 }
 
 #[test]
@@ -134,9 +270,19 @@ fn interrupted_training_resumes_to_the_same_result() {
     let set = training_set(12);
     let dir = std::env::temp_dir().join(format!("sdt-field-resume-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let full_cfg = TrainConfig { iterations: 30, checkpoint_every: 10, ..TrainConfig::quick(ModelKind::Default) };
-    let full_cfg = TrainConfig { report_every: 10, ..full_cfg };
-    let full = train(&full_cfg, &set, None, &mut quiet).unwrap().to_bytes().unwrap();
+    let full_cfg = TrainConfig {
+        iterations: 30,
+        checkpoint_every: 10,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
+    let full_cfg = TrainConfig {
+        report_every: 10,
+        ..full_cfg
+    };
+    let full = train(&full_cfg, &set, None, &mut quiet)
+        .unwrap()
+        .to_bytes()
+        .unwrap();
     // "Crash" after 20 iterations: a run that stops there leaves its checkpoint behind.
     let mut seen = vec![];
     let mut stop_at_20 = |p: &TrainProgress| {
@@ -157,7 +303,11 @@ fn interrupted_training_resumes_to_the_same_result() {
     .unwrap();
     // The checkpoint at 10 was the last written before the crash at 20 (reports come first).
     assert_eq!(first, Some(20));
-    assert_eq!(resumed.to_bytes().unwrap(), full, "resumed run = uninterrupted run, bit for bit");
+    assert_eq!(
+        resumed.to_bytes().unwrap(),
+        full,
+        "resumed run = uninterrupted run, bit for bit"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -166,23 +316,40 @@ fn a_non_finite_loss_stops_with_a_clear_error_and_keeps_the_checkpoint() {
     let mut set = training_set(12);
     let dir = std::env::temp_dir().join(format!("sdt-field-nan-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let cfg = TrainConfig { iterations: 10, checkpoint_every: 5, ..TrainConfig::quick(ModelKind::Default) };
+    let cfg = TrainConfig {
+        iterations: 10,
+        checkpoint_every: 5,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
     train(&cfg, &set, Some(&dir), &mut quiet).unwrap();
     let good = std::fs::read(dir.join("checkpoint.sdtf")).unwrap();
     // Finite data so large that the rendered projections overflow f32: the loss is not finite.
     set.sequences[0].projections.fill(3.0e38);
-    let cfg2 = TrainConfig { iterations: 20, ..cfg };
+    let cfg2 = TrainConfig {
+        iterations: 20,
+        ..cfg
+    };
     let err = train(&cfg2, &set, Some(&dir), &mut quiet).unwrap_err();
     assert!(matches!(err, FieldError::NonFiniteLoss { .. }), "{err}");
     assert!(err.to_string().contains("not finite"), "{err}");
-    assert_eq!(std::fs::read(dir.join("checkpoint.sdtf")).unwrap(), good, "the last good checkpoint is kept");
+    assert_eq!(
+        std::fs::read(dir.join("checkpoint.sdtf")).unwrap(),
+        good,
+        "the last good checkpoint is kept"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn bad_configuration_names_the_key() {
     let set = training_set(12);
-    let cfg = TrainConfig { physics: PhysicsConfig { residual_stride: 99, ..PhysicsConfig::default() }, ..TrainConfig::default() };
+    let cfg = TrainConfig {
+        physics: PhysicsConfig {
+            residual_stride: 99,
+            ..PhysicsConfig::default()
+        },
+        ..TrainConfig::default()
+    };
     match train(&cfg, &set, None, &mut quiet) {
         Err(FieldError::Param(e)) => {
             assert_eq!(e.parameter, "physics.residual_stride");
@@ -194,5 +361,8 @@ fn bad_configuration_names_the_key() {
     assert!(unknown.unwrap_err().to_string().contains("unknown field"));
     let mut bad = set.clone();
     bad.sequences[1].usable.fill(false);
-    assert!(matches!(train(&TrainConfig::default(), &bad, None, &mut quiet), Err(FieldError::Data(_))));
+    assert!(matches!(
+        train(&TrainConfig::default(), &bad, None, &mut quiet),
+        Err(FieldError::Data(_))
+    ));
 }

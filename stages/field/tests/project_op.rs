@@ -5,7 +5,8 @@ use std::sync::Arc;
 
 use burn::prelude::*;
 use sdt_field::operator::{
-    AxisymmetricSampler, GridSampler, LinearOperator, SharedOperator, SparseOperator, ray_operator, voxel_operator,
+    AxisymmetricSampler, GridSampler, LinearOperator, SharedOperator, SparseOperator, ray_operator,
+    voxel_operator,
 };
 use sdt_field::project_op::{OperatorBatch, backproject, project};
 use sdt_xray::{ConeBeam, Detector, Geometry, ParallelBeam, VolumeGrid};
@@ -17,18 +18,30 @@ fn grid() -> VolumeGrid {
 fn cone(grid: &VolumeGrid) -> Geometry {
     Geometry::Cone(ConeBeam {
         angles: vec![0.3, 1.9],
-        detector: Detector { du: 0.35, dv: 0.3, ..Detector::matching(grid) },
+        detector: Detector {
+            du: 0.35,
+            dv: 0.3,
+            ..Detector::matching(grid)
+        },
         source_distance: 4.0,
         detector_distance: 2.0,
     })
 }
 
 fn pseudo(n: usize, seed: u32) -> Vec<f32> {
-    (0..n).map(|i| (((i as u32).wrapping_mul(2654435761).wrapping_add(seed) >> 8) % 1000) as f32 / 1000.0 - 0.3).collect()
+    (0..n)
+        .map(|i| {
+            (((i as u32).wrapping_mul(2654435761).wrapping_add(seed) >> 8) % 1000) as f32 / 1000.0
+                - 0.3
+        })
+        .collect()
 }
 
 fn dot(a: &[f32], b: &[f32]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| f64::from(*x) * f64::from(*y)).sum()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| f64::from(*x) * f64::from(*y))
+        .sum()
 }
 
 fn adjoint_gap(op: &dyn LinearOperator) -> f64 {
@@ -50,7 +63,13 @@ fn sparse_samplers_have_exact_adjoints() {
     let a = ray_operator(&geo, &g, 1, &axi, 0.5);
     assert!(a.nnz() > 0);
     assert!(adjoint_gap(&a) < 1e-6, "{}", adjoint_gap(&a));
-    let up = voxel_operator(&g, &GridSampler { grid: g, cells: [5, 4, 4] });
+    let up = voxel_operator(
+        &g,
+        &GridSampler {
+            grid: g,
+            cells: [5, 4, 4],
+        },
+    );
     assert!(adjoint_gap(&up) < 1e-6);
 }
 
@@ -58,7 +77,13 @@ fn sparse_samplers_have_exact_adjoints() {
 fn ray_marched_profile_matches_a_chord_length() {
     // A uniform cylinder of attenuation 1 and radius 1: the central parallel ray crosses 2·1.
     let g = VolumeGrid::covering(1.0, 2.0, 32, 32, 8);
-    let geo = Geometry::Parallel(ParallelBeam { angles: vec![0.7], detector: Detector { du: 1.0 / 16.0, ..Detector::matching(&g) } });
+    let geo = Geometry::Parallel(ParallelBeam {
+        angles: vec![0.7],
+        detector: Detector {
+            du: 1.0 / 16.0,
+            ..Detector::matching(&g)
+        },
+    });
     let axi = AxisymmetricSampler::new(&g, 17, 1.0);
     let a = ray_operator(&geo, &g, 0, &axi, 0.25);
     let ones = vec![1.0f32; axi.nz * axi.nr];
@@ -77,8 +102,9 @@ fn small_batch() -> (OperatorBatch, Vec<SharedOperator>) {
     let g = grid();
     let geo = cone(&g);
     let axi = AxisymmetricSampler::new(&g, 5, 1.0);
-    let ops: Vec<SharedOperator> =
-        (0..2).map(|v| Arc::new(ray_operator(&geo, &g, v, &axi, 0.5)) as SharedOperator).collect();
+    let ops: Vec<SharedOperator> = (0..2)
+        .map(|v| Arc::new(ray_operator(&geo, &g, v, &axi, 0.5)) as SharedOperator)
+        .collect();
     (OperatorBatch::new(ops.clone()), ops)
 }
 
@@ -89,17 +115,20 @@ fn forward_op_equals_the_operator() {
     let n = ops[0].domain_len();
     let x = pseudo(2 * n, 3);
     let t = Tensor::<2>::from_data(TensorData::new(x.clone(), [2, n]), &device);
-    let y: Vec<f32> = project(t, &batch).into_data().to_vec().unwrap();
+    let y: Vec<f32> = project(t, &batch).into_data().try_to_vec::<f32>().unwrap();
     let m = ops[0].range_len();
     for (i, op) in ops.iter().enumerate() {
         let mut want = vec![0.0; m];
         op.forward(&x[i * n..(i + 1) * n], &mut want);
         assert_eq!(&y[i * m..(i + 1) * m], &want[..]);
     }
-    let back: Vec<f32> = backproject(Tensor::from_data(TensorData::new(y.clone(), [2, m]), &device), &batch)
-        .into_data()
-        .to_vec()
-        .unwrap();
+    let back: Vec<f32> = backproject(
+        Tensor::from_data(TensorData::new(y.clone(), [2, m]), &device),
+        &batch,
+    )
+    .into_data()
+    .try_to_vec::<f32>()
+    .unwrap();
     let mut want = vec![0.0; n];
     ops[1].adjoint(&y[m..], &mut want);
     assert_eq!(&back[n..], &want[..]);
@@ -121,7 +150,11 @@ fn backward_op_matches_finite_differences() {
         for (i, op) in ops.iter().enumerate() {
             let mut y = vec![0.0; m];
             op.forward(&x[i * n..(i + 1) * n], &mut y);
-            s += y.iter().zip(&w[i * m..(i + 1) * m]).map(|(a, b)| f64::from(*b) * f64::from(*a).powi(2)).sum::<f64>();
+            s += y
+                .iter()
+                .zip(&w[i * m..(i + 1) * m])
+                .map(|(a, b)| f64::from(*b) * f64::from(*a).powi(2))
+                .sum::<f64>();
         }
         s
     };
@@ -129,7 +162,12 @@ fn backward_op_matches_finite_differences() {
     let y = project(x.clone(), &batch);
     let loss = (y.clone() * y * wt).sum();
     let grads = loss.backward();
-    let g: Vec<f32> = x.grad(&grads).expect("gradient").into_data().to_vec().unwrap();
+    let g: Vec<f32> = x
+        .grad(&grads)
+        .expect("gradient")
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
     let h = 1e-2f32;
     let mut checked = 0;
     for idx in (0..2 * n).step_by(7) {
@@ -139,7 +177,11 @@ fn backward_op_matches_finite_differences() {
         xm[idx] -= h;
         let fd = (loss_of(&xp) - loss_of(&xm)) / (2.0 * f64::from(h));
         let scale = fd.abs().max(1e-3);
-        assert!((f64::from(g[idx]) - fd).abs() < 1e-3 * scale + 1e-4, "index {idx}: autodiff {} vs fd {fd}", g[idx]);
+        assert!(
+            (f64::from(g[idx]) - fd).abs() < 1e-3 * scale + 1e-4,
+            "index {idx}: autodiff {} vs fd {fd}",
+            g[idx]
+        );
         checked += 1;
     }
     assert!(checked > 5);
@@ -154,13 +196,18 @@ fn backward_op_matches_finite_differences() {
         op.adjoint(&vec![1.0; m], &mut at1);
         expect += dot(&at1, &x0[i * n..(i + 1) * n]);
     }
-    assert!((f64::from(gt) - expect).abs() < 1e-4 * expect.abs().max(1.0), "{gt} vs {expect}");
+    assert!(
+        (f64::from(gt) - expect).abs() < 1e-4 * expect.abs().max(1.0),
+        "{gt} vs {expect}"
+    );
 }
 
 #[test]
 fn operator_batch_rejects_mismatched_lengths() {
     let a: SharedOperator = Arc::new(SparseOperator::from_rows(3, vec![vec![(0, 1.0)]]));
     let b: SharedOperator = Arc::new(SparseOperator::from_rows(4, vec![vec![(0, 1.0)]]));
-    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| OperatorBatch::new(vec![a, b])));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        OperatorBatch::new(vec![a, b])
+    }));
     assert!(r.is_err());
 }

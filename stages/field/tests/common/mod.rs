@@ -4,7 +4,9 @@
 use ndarray::{Array2, Array3, Array4, s};
 use sdt_field::{PhysicalParams, Region, Sequence};
 use sdt_volume::LiftedSequence;
-use sdt_xray::{Detector, Geometry, LinearOperator, ParallelBeam, VolumeGrid, VolumeProjector, even_angles};
+use sdt_xray::{
+    Detector, Geometry, LinearOperator, ParallelBeam, VolumeGrid, VolumeProjector, even_angles,
+};
 
 /// Profiles `[t, z, r]` of a single-mode interface: heavy (1 + A) above `z_i + a(t)·cos(πr/R)`.
 pub fn profiles(grid: &VolumeGrid, nr: usize, atwood: f64, amp: f64, times: &[f64]) -> Array3<f32> {
@@ -21,12 +23,23 @@ pub fn profiles(grid: &VolumeGrid, nr: usize, atwood: f64, amp: f64, times: &[f6
 
 /// A sequence of `times.len()` frames on an `n × n × n` grid (R = 1, height 2), `views` parallel
 /// views over 360°, all marked usable; returns it with its ground-truth volumes `[t, z, y, x]`.
-pub fn sequence(id: &str, n: usize, atwood: f64, amp: f64, times: &[f64], views: usize, sphere: Option<[f64; 3]>) -> (Sequence, Array4<f32>) {
+pub fn sequence(
+    id: &str,
+    n: usize,
+    atwood: f64,
+    amp: f64,
+    times: &[f64],
+    views: usize,
+    sphere: Option<[f64; 3]>,
+) -> (Sequence, Array4<f32>) {
     let grid = VolumeGrid::covering(1.0, 2.0, n, n, n);
     let nr = n / 2 + 1;
     let prof = profiles(&grid, nr, atwood, amp, times);
     let lifted = LiftedSequence::from_profiles(grid, prof, 1.0, 2).unwrap();
-    let geometry = Geometry::Parallel(ParallelBeam { angles: even_angles(views), detector: Detector::matching(&grid) });
+    let geometry = Geometry::Parallel(ParallelBeam {
+        angles: even_angles(views),
+        detector: Detector::matching(&grid),
+    });
     let proj = VolumeProjector::new(grid, &geometry).unwrap();
     let [nvw, nv, nu] = geometry.shape();
     let mut vols = Array4::<f32>::zeros((times.len(), n, n, n));
@@ -44,12 +57,18 @@ pub fn sequence(id: &str, n: usize, atwood: f64, amp: f64, times: &[f64], views:
         }
         let mut y = vec![0.0f32; proj.range_len()];
         proj.forward(v.as_slice().unwrap(), &mut y);
-        projections.slice_mut(s![t, .., .., ..]).assign(&Array3::from_shape_vec((nvw, nv, nu), y).unwrap());
+        projections
+            .slice_mut(s![t, .., .., ..])
+            .assign(&Array3::from_shape_vec((nvw, nv, nu), y).unwrap());
         vols.slice_mut(s![t, .., .., ..]).assign(&v);
     }
     let seq = Sequence {
         id: id.into(),
-        params: PhysicalParams { gravity: 1.0, atwood, amplitude: amp },
+        params: PhysicalParams {
+            gravity: 1.0,
+            atwood,
+            amplitude: amp,
+        },
         times: times.to_vec(),
         geometry,
         grid,
@@ -58,7 +77,14 @@ pub fn sequence(id: &str, n: usize, atwood: f64, amp: f64, times: &[f64], views:
         interface_height: 1.0,
         projections,
         usable: Array2::from_elem((times.len(), nvw), true),
-        regions: sphere.map(|c| vec![Region { centre: c, radius: 0.2 }]).unwrap_or_default(),
+        regions: sphere
+            .map(|c| {
+                vec![Region {
+                    centre: c,
+                    radius: 0.2,
+                }]
+            })
+            .unwrap_or_default(),
     };
     (seq, vols)
 }

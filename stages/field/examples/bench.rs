@@ -1,0 +1,341 @@
+//! Benchmark harness (not a test): real Rayleigh–Taylor data from `sdt-hydro` → `sdt-volume` →
+//! `sdt-xray`, both field models and the classical baselines on the same cases, time against
+//! error. Prints one JSON object.
+//!
+//! `cargo run --release -p sdt-field --example bench -- [size] [experiments]`, e.g.
+//! `-- 64 sym-default,sym-paper,broken-default`.
+
+use std::time::Instant;
+
+use ndarray::{Array2, Array3, Array4, s};
+use sdt_field::*;
+use sdt_volume::{LiftParams, PerturbParams, lift, materialize_perturbed, perturb};
+use sdt_xray::{Detector, Geometry, LinearOperator, ParallelBeam, VolumeProjector, even_angles};
+use serde_json::json;
+
+struct Case {
+    seq: Sequence,
+    volumes: Array4<f32>,
+}
+
+fn rt_case(id: &str, atwood: f64, g: f64, ka0: f64, size: usize, sphere: Option<u64>) -> Case {
+    let mut p = sdt_hydro::SimParams::new(atwood, g, 5.0);
+    p.ka0 = Some(ka0);
+    p.height = 2.0;
+    p.nr = size / 2;
+    p.nz = size;
+    p.frames = 6;
+    let sim = sdt_hydro::simulate(&p, &mut |_| {}).expect("hydro run");
+    let lp = LiftParams {
+        size,
+        ..LiftParams::default()
+    };
+    let lifted = lift(sim.density.view(), &sim.r, &sim.z, p.radius, p.height, &lp).expect("lift");
+    let grid = lifted.grid;
+    let perts = match sphere {
+        Some(seed) => {
+            let pp: PerturbParams = serde_json::from_str(
+                r#"{"variant": ["sphere"], "sphere": {"radius": 0.12, "density": 2.5}}"#,
+            )
+            .unwrap();
+            perturb(&lifted, &pp, seed, 1).expect("perturb")
+        }
+        None => vec![],
+    };
+    let geometry = Geometry::Parallel(ParallelBeam {
+        angles: even_angles(72),
+        detector: Detector::matching(&grid),
+    });
+    let proj = VolumeProjector::new(grid, &geometry).unwrap();
+    let nt = sim.times.len();
+    let [nvw, nv, nu] = geometry.shape();
+    let mut volumes = Array4::<f32>::zeros((nt, grid.nz, grid.ny, grid.nx));
+    let mut projections = Array4::<f32>::zeros((nt, nvw, nv, nu));
+    for t in 0..nt {
+        let v = materialize_perturbed(&lifted, &perts, t).unwrap();
+        let mut y = vec![0.0f32; proj.range_len()];
+        proj.forward(v.as_slice().unwrap(), &mut y);
+        projections
+            .slice_mut(s![t, .., .., ..])
+            .assign(&Array3::from_shape_vec((nvw, nv, nu), y).unwrap());
+        volumes.slice_mut(s![t, .., .., ..]).assign(&v);
+    }
+    let regions = perts
+        .first()
+        .map(|f| {
+            f.spheres
+                .iter()
+                .map(|s| Region {
+                    centre: s.centre,
+                    radius: s.radius,
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let seq = Sequence {
+        id: id.into(),
+        params: PhysicalParams {
+            gravity: g,
+            atwood,
+            amplitude: sim.a0,
+        },
+        times: sim.times.clone(),
+        geometry,
+        grid,
+        radius: p.radius,
+        attenuation: 1.0,
+        interface_height: sim.interface_height,
+        projections,
+        usable: Array2::from_elem((nt, nvw), true),
+        regions,
+    };
+    Case { seq, volumes }
+}
+
+/// Keep views `views` usable (all frames).
+fn with_views(mut s: Sequence, views: &[usize]) -> Sequence {
+    for ((_, v), u) in s.usable.indexed_iter_mut() {
+        *u = views.contains(&v);
+    }
+    s
+}
+
+fn summary(ev: &Evaluation) -> serde_json::Value {
+    let cases: Vec<_> = ev
+        .metrics
+        .cases
+        .iter()
+        .map(|c| {
+            json!({
+                "sequence": c.sequence_id,
+                "unique_fit_directions": c.unique_fit_directions[0],
+                "projection_peak": c.projection_peak,
+                "volume_peak": c.volume_peak,
+                "heldout_view_psnr": c.heldout.psnr,
+                "heldout_view_ssim": c.heldout.ssim,
+                "fitted_view_psnr": c.fitted.psnr,
+                "volume_psnr": c.volume.mean.psnr,
+                "volume_ssim": c.volume.mean.ssim,
+                "region_psnr": c.volume.region_psnr,
+                "angular": c.angular.iter().map(|a| json!([a.angle_deg, a.scores.psnr, a.scores.ssim])).collect::<Vec<_>>(),
+                "finetune": c.finetune.iter().map(|r| json!([r.iteration, r.elapsed_s, r.psnr, r.ssim])).collect::<Vec<_>>(),
+                "fronts_last": c.descriptors.last().map(|d| json!({"truth": d.truth_fronts, "recon": d.reconstruction_fronts})),
+                "baselines": c.baselines.iter().map(|b| json!({
+                    "method": b.method, "volume_psnr": b.volume.mean.psnr, "volume_ssim": b.volume.mean.ssim,
+                    "region_psnr": b.volume.region_psnr, "heldout_view_psnr": b.volume.heldout_psnr, "seconds": b.seconds
+                })).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    json!(cases)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let size: usize = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(32);
+    let which = args
+        .get(2)
+        .cloned()
+        .unwrap_or_else(|| "sym-default,sym-paper,broken-default".into());
+    let paper_iters: usize = std::env::var("PAPER_ITERS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1500);
+    let default_iters: usize = std::env::var("DEFAULT_ITERS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300);
+    let ft_iters: usize = std::env::var("FT_ITERS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300);
+    let four = [0usize, 9, 18, 27]; // 0°, 45°, 90°, 135°: four unique directions
+    let params = [
+        (0.2, 1.0, 0.05),
+        (0.5, 1.0, 0.1),
+        (0.7, 0.5, 0.05),
+        (0.9, 2.0, 0.1),
+    ];
+    let clock = Instant::now();
+    let mut out = serde_json::Map::new();
+    out.insert("size".into(), json!(size));
+    out.insert("threads".into(), json!(rayon::current_num_threads()));
+    let cases = |broken: bool| -> (Vec<Case>, Case) {
+        let train: Vec<Case> = params
+            .iter()
+            .enumerate()
+            .map(|(i, &(a, g, k))| {
+                rt_case(
+                    &format!("{}{i}", if broken { "b" } else { "s" }),
+                    a,
+                    g,
+                    k,
+                    size,
+                    broken.then_some(i as u64 + 10),
+                )
+            })
+            .collect();
+        let held = rt_case(
+            if broken { "b-held" } else { "s-held" },
+            0.33,
+            1.0,
+            0.07,
+            size,
+            broken.then_some(99),
+        );
+        (train, held)
+    };
+    let t0 = Instant::now();
+    let (sym_train, sym_held) = cases(false);
+    eprintln!("data (symmetric) {:.1}s", t0.elapsed().as_secs_f64());
+    out.insert("data_seconds".into(), json!(t0.elapsed().as_secs_f64()));
+    let set = TrainingSet {
+        sequences: sym_train
+            .iter()
+            .map(|c| with_views(c.seq.clone(), &four))
+            .collect(),
+    };
+    let ecfg = EvaluateConfig {
+        max_views: 12,
+        ..EvaluateConfig::default()
+    };
+    for exp in which.split(',') {
+        let t = Instant::now();
+        let result = match exp {
+            "sym-default" | "sym-paper" => {
+                let model_kind = if exp == "sym-default" {
+                    ModelKind::Default
+                } else {
+                    ModelKind::Paper
+                };
+                let iterations = if model_kind == ModelKind::Default {
+                    default_iters
+                } else {
+                    paper_iters
+                };
+                let cfg = TrainConfig {
+                    iterations,
+                    report_every: 100,
+                    ..TrainConfig::quick(model_kind)
+                };
+                let tt = Instant::now();
+                let model = train(&cfg, &set, None, &mut |p| eprintln!("{exp} {p:?}")).unwrap();
+                let train_s = tt.elapsed().as_secs_f64();
+                // Held-out sequence from ONE view (0°), and the training sequences at held-out angles.
+                let ft = FinetuneConfig {
+                    iterations: ft_iters,
+                    record_every: 25,
+                    ..FinetuneConfig::default()
+                };
+                let fit1 = finetune(&ft, &model, &sym_held.seq).unwrap();
+                let ft4 = finetune(&ft, &model, &with_views(sym_held.seq.clone(), &four)).unwrap();
+                let ft4 = FinetuneResult { ..ft4 };
+                let train_fit = training_latents(&model, &set.sequences[1]).unwrap();
+                let held4 = with_views(sym_held.seq.clone(), &four);
+                let ev = evaluate(
+                    &ecfg,
+                    &model,
+                    &[
+                        EvalCase {
+                            sequence: &sym_held.seq,
+                            volumes: sym_held.volumes.view(),
+                            fit: &fit1,
+                            heldout: None,
+                        },
+                        EvalCase {
+                            sequence: &held4,
+                            volumes: sym_held.volumes.view(),
+                            fit: &ft4,
+                            heldout: None,
+                        },
+                        EvalCase {
+                            sequence: &set.sequences[1],
+                            volumes: sym_train[1].volumes.view(),
+                            fit: &train_fit,
+                            heldout: None,
+                        },
+                    ],
+                )
+                .unwrap();
+                save_figures(exp, &ev);
+                json!({"train_seconds": train_s, "iterations": iterations, "finetune_seconds_1view": fit1.elapsed_s,
+                       "finetune_seconds_4view": ft4.elapsed_s, "cases": summary(&ev)})
+            }
+            "broken-default" | "broken-paper" => {
+                let (b_train, b_held) = cases(true);
+                let bset = TrainingSet {
+                    sequences: b_train
+                        .iter()
+                        .map(|c| with_views(c.seq.clone(), &four))
+                        .collect(),
+                };
+                let model_kind = if exp == "broken-default" {
+                    ModelKind::Default
+                } else {
+                    ModelKind::Paper
+                };
+                let iterations = if model_kind == ModelKind::Default {
+                    default_iters
+                } else {
+                    paper_iters
+                };
+                let cfg = TrainConfig {
+                    iterations,
+                    report_every: 100,
+                    ..TrainConfig::quick(model_kind)
+                };
+                let tt = Instant::now();
+                let model = train(&cfg, &bset, None, &mut |p| eprintln!("{exp} {p:?}")).unwrap();
+                let train_s = tt.elapsed().as_secs_f64();
+                let held4 = with_views(b_held.seq.clone(), &four);
+                let ft = FinetuneConfig {
+                    iterations: ft_iters,
+                    record_every: 25,
+                    num_views: 4,
+                    ..FinetuneConfig::default()
+                };
+                let ft4 = finetune(&ft, &model, &held4).unwrap();
+                let train_fit = training_latents(&model, &bset.sequences[1]).unwrap();
+                let ev = evaluate(
+                    &ecfg,
+                    &model,
+                    &[
+                        EvalCase {
+                            sequence: &held4,
+                            volumes: b_held.volumes.view(),
+                            fit: &ft4,
+                            heldout: None,
+                        },
+                        EvalCase {
+                            sequence: &bset.sequences[1],
+                            volumes: b_train[1].volumes.view(),
+                            fit: &train_fit,
+                            heldout: None,
+                        },
+                    ],
+                )
+                .unwrap();
+                save_figures(exp, &ev);
+                json!({"train_seconds": train_s, "iterations": iterations, "finetune_seconds_4view": ft4.elapsed_s, "cases": summary(&ev)})
+            }
+            other => panic!("unknown experiment {other}"),
+        };
+        eprintln!("{exp} done in {:.1}s", t.elapsed().as_secs_f64());
+        out.insert(exp.into(), result);
+    }
+    out.insert("total_seconds".into(), json!(clock.elapsed().as_secs_f64()));
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&serde_json::Value::Object(out)).unwrap()
+    );
+}
+
+fn save_figures(exp: &str, ev: &Evaluation) {
+    if let Ok(dir) = std::env::var("FIGURES") {
+        let dir = std::path::Path::new(&dir).join(exp);
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, bytes) in &ev.figures {
+            std::fs::write(dir.join(name), bytes).unwrap();
+        }
+    }
+}
