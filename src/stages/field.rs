@@ -1,0 +1,390 @@
+//! `train`, `finetune`, `evaluate`: the 4D field of `sdt-field`, trained from the sparse views
+//! of a split, fitted to held-out sequences from their fine-tuning views, and judged against the
+//! ground-truth volumes.
+//!
+//! ```toml
+//! [stages.train]
+//! kind = "train"
+//! inputs = { projections = "project[*]", split = "split" }
+//! params = { model = "default", iterations = 300 }
+//!
+//! [stages.finetune]
+//! kind = "finetune"
+//! inputs = { model = "train", projections = "project[*]", split = "split" }
+//! params = { iterations = 300, num_views = 1 }
+//!
+//! [stages.evaluate]
+//! kind = "evaluate"
+//! inputs = { model = "train", finetune = "finetune", split = "split", projections = "project[*]", volumes = "perturb[*]" }
+//! params = { baselines = ["fbp", "sirt", "cgls", "abel"], angles_deg = [0, 90, 180, 270, 360] }
+//! ```
+//!
+//! The parameters are exactly those of [`sdt_field::TrainConfig`], [`sdt_field::FinetuneConfig`]
+//! and [`sdt_field::EvaluateConfig`] (every key has a default; an unknown key is an error naming
+//! it; out-of-range values are errors naming the parameter). They deserialise from the pipeline's
+//! `params` tables:
+//! ```
+//! let t: toml::Table = toml::from_str(r#"
+//! [stages.train]
+//! kind = "train"
+//! params = { model = "paper", iterations = 50, paper = { width = 32 } }
+//! [stages.finetune]
+//! kind = "finetune"
+//! params = { iterations = 100, num_views = 1, latent_penalty = 1e-4 }
+//! [stages.evaluate]
+//! kind = "evaluate"
+//! params = { baselines = ["fbp", "abel"], max_views = 16, training_sequences = false }
+//! "#).unwrap();
+//! let params = |s: &str| t["stages"][s]["params"].clone();
+//! let train: sdt_field::TrainConfig = params("train").try_into().unwrap();
+//! assert_eq!((train.iterations, train.paper.width, train.paper.depth), (50, 32, 4));
+//! let ft: sdt_field::FinetuneConfig = params("finetune").try_into().unwrap();
+//! assert_eq!(ft.record_every, 10);
+//! let ev: sdt_field::EvaluateConfig = params("evaluate").try_into().unwrap();
+//! assert!(!ev.training_sequences && ev.figures);
+//! ```
+//!
+//! ## What each kind reads
+//! All three match `project` artifacts to the split's `sequences` by the `sequence.id`
+//! attribute; a sequence of the split with no bound `project` artifact is an error naming it.
+//! Projections recorded as intensities (`output = "intensity"`) are turned back into line
+//! integrals, `−ln(max(I, 10⁻⁶))` (with Poisson noise `−ln(max(N, 1)/I0)` of the photon counts
+//! `N`), because the field models attenuation.
+//! - `train` fits the network and one latent code per training sequence (`held_out = false` in
+//!   the split) to its `train` samples (role 1).
+//! - `finetune` fits, network frozen, one latent code per held-out sequence (`held_out = true`)
+//!   to the first `num_views` of its `finetune` views (role 4) in every frame that has some.
+//! - `evaluate` scores each held-out sequence (its fine-tuned code) on its `test_sequence`
+//!   samples (role 5) and, with `training_sequences = true`, each training sequence (the code
+//!   training learned) on its `test_view` and `test_time` samples (roles 2 and 3). Volumes are
+//!   compared with the ground truth rebuilt from the `volumes` artifacts (`perturb`, `lift`, or
+//!   `import` voxels) times the attenuation κ of the projections, so both are attenuation `μ`.
+//!   Scores on views are against the recorded projections (noisy if `project` added noise).
+//!   Perturbation regions are the embedded spheres of the volume artifact's `perturbations`, of
+//!   radius `region_scale ×` the sphere's.
+//!
+//! ## Seeds
+//! `train` and `finetune` are seeded: their random choices (initialisation, batches, ray jitter)
+//! are drawn from `node seed ^ seed`, the node seed mixed with the `seed` parameter (default 0),
+//! as `project` and `split` do. The seed used is recorded in the `seed` attribute.
+//!
+//! ## Artifacts
+//! **model** (`train`)
+//!
+//! | entry | type | meaning |
+//! |---|---|---|
+//! | `files/model.bin` | bytes | [`sdt_field::TrainedModel::to_bytes`]: a JSON header (configuration, layout, sequence ids), the network's and the latent codes' burn records |
+//! | `iteration` | `uint32 [report]` | iterations done at each progress report (every `report_every`, and the last) |
+//! | `loss`, `psnr` | `float64 [report]` | loss and PSNR (dB, peak = the training projection peak) of that iteration's batch |
+//!
+//! Attributes: `model` (`"default"` or `"paper"`), `layout` ([`sdt_field::Layout`]),
+//! `sequence_ids` (latent-row order), `sequences` (`[{ id, node, digest }]`: the `project`
+//! artifacts trained on), `peak`, `iterations`, `seed`, `train_config` (with the seed used),
+//! `metrics` (`{ loss, train_psnr }` of the last batch).
+//!
+//! **latents** (`finetune`)
+//!
+//! | entry | type | meaning |
+//! |---|---|---|
+//! | `files/latents_K.bin` | bytes | the burn record of held-out sequence K's fitted latent code |
+//! | `iteration` | `uint32 [record]` | iterations done at each point of the progression (0 = the mean training code) |
+//! | `psnr`, `ssim` | `float64 [sequence, record]` | PSNR (dB) and SSIM of the fitted views; peak = their ground truth's max − min |
+//!
+//! Attributes: `sequences` (`[{ id, node, digest, latents, views, peak }]`: `views` per frame the
+//! views fitted), `model` (`{ node, digest }` of the `train` artifact), `seed`,
+//! `finetune_config`, `metrics` (`{ sequences: { ID: { initial_psnr, psnr, ssim, gain } }, mean:
+//! { psnr, ssim, gain } }`).
+//!
+//! **evaluation** (`evaluate`)
+//!
+//! | entry | type | meaning |
+//! |---|---|---|
+//! | `reconstruction` | `float32 [sequence, t, z, y, x]` | the field's attenuation volumes, cases in `cases` order |
+//! | `files/evaluation.json` | JSON | every number of [`sdt_field::EvaluationMetrics`] (wall times left out) |
+//! | `files/caseK_*.png` | PNG | case K: radiographs, central slices, fine-tuning curve, angular bars |
+//!
+//! Attributes: `cases` (`[{ id, role, node, digest, volume, figures }]`, `role` `"held_out"` or
+//! `"training"`, `volume` the ground truth's `{ node, digest }`), `model`, `evaluate_config`,
+//! `metrics`: per group (`held_out`, `training`) a `mean` and
+//! per sequence `projection_psnr`/`projection_ssim` (held-out samples), `fitted_psnr`,
+//! `volume_psnr`/`volume_ssim` (mean over frames; peak = max − min of the ground truth),
+//! `region_psnr`, the `angular` table and the `baselines` (`volume_psnr`, `volume_ssim`,
+//! `projection_psnr` of held-out views reprojected), and for training sequences `test_view_psnr`
+//! and `test_time_psnr`.
+//!
+//! ## Design
+//! Artifacts hold no wall times (they would break bit-identical reruns): the timings of the
+//! domain crate's reports are dropped; the provenance records the node's wall time. `train`
+//! checkpoints into the node's scratch directory, with its loss history, so an interrupted or
+//! cancelled training resumes where it stopped and publishes the same bytes as an uninterrupted
+//! one; `finetune` keeps each finished sequence there.
+
+mod evaluate;
+mod finetune;
+mod train;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use ndarray::{Array2, Array3, Array4, ArrayD, Ix3, Ix4};
+use sdt_field::{FieldError, PhysicalParams, Region, Sequence};
+use sdt_xray::{Geometry, NoiseModel, Output, ProjectParams, VolumeGrid};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use serde_json::Value as Json;
+
+pub use evaluate::Evaluate;
+pub use finetune::Finetune;
+pub use train::Train;
+
+use crate::artifact::ArtifactReader;
+use crate::registry::Registry;
+use crate::stage::{BoundInput, ParamError, StageError};
+
+/// Registers `train`, `finetune` and `evaluate`.
+pub fn register(r: &mut Registry) {
+    r.register(Train);
+    r.register(Finetune);
+    r.register(Evaluate);
+}
+
+/// Role codes of a split's `roles` array (`docs/artifacts.md`, "split").
+pub mod role {
+    /// Training sample.
+    pub const TRAIN: u8 = 1;
+    /// Training sequence and time, held-out angle.
+    pub const TEST_VIEW: u8 = 2;
+    /// Training sequence, held-out later time.
+    pub const TEST_TIME: u8 = 3;
+    /// Held-out sequence: a view fine-tuning may use.
+    pub const FINETUNE: u8 = 4;
+    /// Held-out sequence: every other sample.
+    pub const TEST_SEQUENCE: u8 = 5;
+}
+
+/// A domain crate's parameter error, named as the pipeline file names it.
+fn param_error(e: &sdt_field::ParamError) -> ParamError {
+    ParamError::new(e.parameter.clone(), e.to_string())
+}
+
+/// A domain error as a stage error (cancellation stays cancellation).
+fn field_error(context: &str, e: FieldError) -> StageError {
+    match e {
+        FieldError::Cancelled { .. } => StageError::Cancelled,
+        e => StageError::failed(format!("{context}: {e}")),
+    }
+}
+
+/// An attribute of an input, with the input's node in the error.
+fn attr<T: DeserializeOwned>(a: &ArtifactReader, key: &str) -> Result<T, StageError> {
+    a.attr(key).map_err(|e| {
+        StageError::failed(format!(
+            "input {}: no usable attribute `{key}`: {e}",
+            a.provenance().node
+        ))
+    })
+}
+
+/// An array of an input with a fixed number of axes.
+fn read<T: crate::artifact::Elem, D: ndarray::Dimension>(
+    a: &ArtifactReader,
+    name: &str,
+) -> Result<ndarray::Array<T, D>, StageError> {
+    let arr: ArrayD<T> = a.read(name)?;
+    let shape = arr.shape().to_vec();
+    arr.into_dimensionality::<D>().map_err(|_| {
+        StageError::failed(format!(
+            "input {}: array `{name}` has shape {shape:?}, expected {} axes",
+            a.provenance().node,
+            D::NDIM.unwrap_or(0)
+        ))
+    })
+}
+
+/// Writes `bytes` to `dir/name` through a temporary file, so a crash leaves the old or the new.
+fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), StageError> {
+    let tmp = dir.join(format!("{name}.tmp"));
+    let dst = dir.join(name);
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, &dst))
+        .map_err(|e| StageError::failed(format!("writing {}: {e}", dst.display())))
+}
+
+/// Removes the wall times (`seconds`, `elapsed_s`) the domain crate reports from a JSON value:
+/// an artifact's content must not depend on how fast it was computed.
+fn strip_timings(v: &mut Json) {
+    match v {
+        Json::Object(m) => {
+            m.remove("seconds");
+            m.remove("elapsed_s");
+            m.values_mut().for_each(strip_timings);
+        }
+        Json::Array(a) => a.iter_mut().for_each(strip_timings),
+        _ => {}
+    }
+}
+
+/// The sequence record of a `project` artifact (only the id is needed here).
+#[derive(Debug, Clone, Deserialize)]
+struct SequenceId {
+    id: String,
+}
+
+/// One entry of a split's `sequences` attribute.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct SplitEntry {
+    id: String,
+    node: String,
+    digest: String,
+    held_out: bool,
+}
+
+/// A split: the role of every (sequence, frame, view), sequences in `roles` order.
+struct Split {
+    node: String,
+    roles: Array3<u8>,
+    sequences: Vec<SplitEntry>,
+}
+
+impl Split {
+    fn read(a: &ArtifactReader) -> Result<Self, StageError> {
+        let roles = read::<u8, Ix3>(a, "roles")?;
+        let sequences: Vec<SplitEntry> = attr(a, "sequences")?;
+        if sequences.len() != roles.dim().0 {
+            return Err(StageError::failed(format!(
+                "input {}: `sequences` lists {} sequences but `roles` has {}",
+                a.provenance().node,
+                sequences.len(),
+                roles.dim().0
+            )));
+        }
+        Ok(Self {
+            node: a.provenance().node.clone(),
+            roles,
+            sequences,
+        })
+    }
+
+    /// `[t, view]`: which samples of sequence `s` have one of `roles`.
+    fn mask(&self, s: usize, roles: &[u8]) -> Array2<bool> {
+        self.roles
+            .index_axis(ndarray::Axis(0), s)
+            .mapv(|r| roles.contains(&r))
+    }
+
+    /// Per frame, the views of sequence `s` with one of `roles`.
+    fn views(&self, s: usize, roles: &[u8]) -> Vec<Vec<usize>> {
+        let m = self.mask(s, roles);
+        m.outer_iter()
+            .map(|row| (0..row.len()).filter(|&v| row[v]).collect())
+            .collect()
+    }
+
+    /// The indices of the held-out (`true`) or training (`false`) sequences.
+    fn indices(&self, held_out: bool) -> Vec<usize> {
+        (0..self.sequences.len())
+            .filter(|&s| self.sequences[s].held_out == held_out)
+            .collect()
+    }
+}
+
+/// The artifacts of a `Many` slot by their `sequence.id` attribute (two with one id: an error).
+fn by_sequence_id<'a>(
+    slot: &str,
+    inputs: &'a [BoundInput],
+) -> Result<BTreeMap<String, &'a BoundInput>, StageError> {
+    let mut out = BTreeMap::new();
+    for b in inputs {
+        let seq: SequenceId = attr(&b.artifact, "sequence")?;
+        if let Some(other) = out.insert(seq.id.clone(), b) {
+            return Err(StageError::failed(format!(
+                "inputs {} and {} of `{slot}` are both sequence `{}`; bind one artifact per sequence",
+                other.node, b.node, seq.id
+            )));
+        }
+    }
+    Ok(out)
+}
+
+/// The artifact of `slot` for split entry `e`.
+fn lookup<'a>(
+    slot: &str,
+    map: &BTreeMap<String, &'a BoundInput>,
+    e: &SplitEntry,
+    split: &Split,
+) -> Result<&'a BoundInput, StageError> {
+    map.get(&e.id).copied().ok_or_else(|| {
+        StageError::failed(format!(
+            "split {} lists sequence `{}` (from {}), but no `{slot}` input is that sequence; bound: [{}]",
+            split.node,
+            e.id,
+            e.node,
+            map.keys().cloned().collect::<Vec<_>>().join(", ")
+        ))
+    })
+}
+
+/// Line integrals from what `project` recorded (see the module docs).
+fn line_integrals(a: &ArtifactReader, mut p: Array4<f32>) -> Result<Array4<f32>, StageError> {
+    let Some(params) = a.attrs().get("project_params") else {
+        return Ok(p);
+    };
+    let params: ProjectParams = serde_json::from_value(params.clone()).map_err(|e| {
+        StageError::failed(format!(
+            "input {}: attribute `project_params`: {e}",
+            a.provenance().node
+        ))
+    })?;
+    if params.output == Output::Intensity {
+        let (i0, floor) = match params.noise {
+            NoiseModel::Poisson { i0 } => (i0, 1.0),
+            _ => (1.0, 1e-6),
+        };
+        p.mapv_inplace(|i| -(f64::from(i).max(floor) / i0).ln() as f32);
+    }
+    Ok(p)
+}
+
+/// A [`Sequence`] from a `project` artifact, with `usable` samples.
+fn read_sequence(b: &BoundInput, id: &str, usable: Array2<bool>) -> Result<Sequence, StageError> {
+    let a = &b.artifact;
+    let projections = line_integrals(a, read::<f32, Ix4>(a, "projections")?)?;
+    let times: Vec<f64> = read::<f64, ndarray::Ix1>(a, "time")?.to_vec();
+    let (nt, nviews) = (projections.dim().0, projections.dim().1);
+    if usable.dim() != (nt, nviews) {
+        return Err(StageError::failed(format!(
+            "input {} has {nt} frames × {nviews} views, but the split's roles for `{id}` are {} × {}",
+            b.node,
+            usable.dim().0,
+            usable.dim().1
+        )));
+    }
+    let geometry: Geometry = attr(a, "geometry")?;
+    let grid: VolumeGrid = attr(a, "grid")?;
+    let regions: Vec<Region> = if a.attrs().contains_key("regions") {
+        attr(a, "regions")?
+    } else {
+        Vec::new()
+    };
+    let seq = Sequence {
+        id: id.to_string(),
+        params: attr::<PhysicalParams>(a, "physical")?,
+        times,
+        geometry,
+        grid,
+        radius: attr(a, "radius")?,
+        attenuation: attr(a, "attenuation")?,
+        interface_height: attr(a, "interface_height")?,
+        projections,
+        usable,
+        regions,
+    };
+    seq.validate()
+        .map_err(|e| field_error(&format!("input {}", b.node), e))?;
+    Ok(seq)
+}
+
+/// The `{ id, node, digest }` record of an input.
+fn source(id: &str, b: &BoundInput) -> Json {
+    serde_json::json!({ "id": id, "node": b.node, "digest": b.artifact.digest().to_string() })
+}

@@ -1,0 +1,494 @@
+//! `evaluate`: held-out views, volumes against the ground truth, regions, the angular table and
+//! classical baselines, for every held-out (and optionally every training) sequence.
+
+use ndarray::{Array4, Array5, Ix3, Ix4, s};
+use sdt_field::{
+    CaseMetrics, EvalCase, EvaluateConfig, EvaluationMetrics, FinetuneRecord, FinetuneResult,
+    Region, Sequence, TrainedModel,
+};
+use sdt_volume::{FramePerturbation, LiftedSequence, VolumeGrid, materialize_perturbed};
+use serde::Deserialize;
+use serde_json::{Value as Json, json};
+
+use super::finetune::read_model;
+use super::{
+    Split, attr, by_sequence_id, field_error, lookup, param_error, read, read_sequence, role,
+    source, strip_timings,
+};
+use crate::artifact::ArtifactReader;
+use crate::stage::{Arity, BoundInput, InputSlot, ParamError, Stage, StageContext, StageError};
+
+/// The `evaluate` kind.
+pub struct Evaluate;
+
+/// One entry of a `finetune` artifact's `sequences`.
+#[derive(Debug, Clone, Deserialize)]
+struct Fitted {
+    id: String,
+    latents: String,
+    views: Vec<Vec<usize>>,
+    peak: Option<f64>,
+}
+
+/// What is scored for one sequence.
+struct Case {
+    split_index: usize,
+    role: &'static str,
+    usable: Vec<u8>,
+    heldout: Vec<u8>,
+    fit: Option<FinetuneResult>,
+}
+
+/// The fine-tuning results of a `finetune` artifact, checked to belong to `model`.
+fn read_fits(
+    ft: &ArtifactReader,
+    model: &ArtifactReader,
+) -> Result<Vec<FinetuneResult>, StageError> {
+    let node = &ft.provenance().node;
+    let of: Json = attr(ft, "model")?;
+    let digest = model.digest().to_string();
+    if of.get("digest").and_then(Json::as_str) != Some(digest.as_str()) {
+        return Err(StageError::failed(format!(
+            "input {node} fine-tuned model {}, but `model` is {} ({}): bind the model it was fitted with",
+            of,
+            model.provenance().node,
+            model.digest().short()
+        )));
+    }
+    let entries: Vec<Fitted> = attr(ft, "sequences")?;
+    let iteration = read::<u32, ndarray::Ix1>(ft, "iteration")?;
+    let psnr = read::<f64, ndarray::Ix2>(ft, "psnr")?;
+    let ssim = read::<f64, ndarray::Ix2>(ft, "ssim")?;
+    if psnr.dim() != (entries.len(), iteration.len()) || ssim.dim() != psnr.dim() {
+        return Err(StageError::failed(format!(
+            "input {node}: `psnr`/`ssim` do not match its {} sequences × {} records",
+            entries.len(),
+            iteration.len()
+        )));
+    }
+    entries
+        .into_iter()
+        .enumerate()
+        .map(|(k, e)| {
+            Ok(FinetuneResult {
+                sequence_id: e.id,
+                views: e.views,
+                progression: (0..iteration.len())
+                    .map(|j| FinetuneRecord {
+                        iteration: iteration[j] as usize,
+                        psnr: psnr[[k, j]],
+                        ssim: ssim[[k, j]],
+                        elapsed_s: 0.0,
+                    })
+                    .collect(),
+                peak: e.peak.unwrap_or(f64::NAN),
+                latents: ft.file(&e.latents)?,
+                elapsed_s: 0.0,
+            })
+        })
+        .collect()
+}
+
+/// The ground-truth attenuation volumes `[t, z, y, x]` of `seq` from a volume artifact, and the
+/// regions of its embedded spheres.
+fn ground_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Region>), StageError> {
+    let a = &b.artifact;
+    let grid: VolumeGrid = attr(a, "grid")?;
+    if grid != seq.grid {
+        return Err(StageError::failed(format!(
+            "volume {} has grid {grid:?}, but the projections of `{}` were made on {:?}",
+            b.node, seq.id, seq.grid
+        )));
+    }
+    let perts: Vec<FramePerturbation> = if a.attrs().contains_key("perturbations") {
+        attr(a, "perturbations")?
+    } else {
+        Vec::new()
+    };
+    let nt = seq.num_frames();
+    let kappa = seq.attenuation as f32;
+    let fail = |e: sdt_volume::VolumeError| StageError::failed(format!("volume {}: {e}", b.node));
+    let mut truth = Array4::<f32>::zeros((nt, grid.nz, grid.ny, grid.nx));
+    if a.has_array("profile") {
+        let profile = read::<f32, Ix3>(a, "profile")?;
+        if profile.dim().0 != nt {
+            return Err(StageError::failed(format!(
+                "volume {} has {} frames, the projections of `{}` {nt}",
+                b.node,
+                profile.dim().0,
+                seq.id
+            )));
+        }
+        let lifted = LiftedSequence::from_profiles(
+            grid,
+            profile,
+            attr(a, "radius")?,
+            attr(a, "supersample")?,
+        )
+        .map_err(fail)?;
+        for t in 0..nt {
+            let v = materialize_perturbed(&lifted, &perts, t).map_err(fail)?;
+            truth
+                .slice_mut(s![t, .., .., ..])
+                .assign(&v.mapv(|x| x * kappa));
+        }
+    } else if a.has_array("volume") {
+        let v = read::<f32, Ix4>(a, "volume")?;
+        if v.dim() != truth.dim() {
+            return Err(StageError::failed(format!(
+                "volume {} has shape {:?}, expected {:?}",
+                b.node,
+                v.shape(),
+                truth.shape()
+            )));
+        }
+        truth = v.mapv(|x| x * kappa);
+    } else {
+        return Err(StageError::failed(format!(
+            "input {} has neither `profile` nor `volume`",
+            b.node
+        )));
+    }
+    let mut regions: Vec<Region> = Vec::new();
+    for sp in perts.iter().flat_map(|p| &p.spheres) {
+        let r = Region {
+            centre: sp.centre,
+            radius: sp.radius,
+        };
+        if !regions.contains(&r) {
+            regions.push(r);
+        }
+    }
+    Ok((truth, regions))
+}
+
+/// `"case3_slices.png"` for the crate's `"<id>_slices.png"`.
+fn figure_name(k: usize, id: &str, name: &str) -> String {
+    format!("case{k}{}", name.strip_prefix(id).unwrap_or(name))
+}
+
+/// The mean over frames `frames` of `values` (NaN when there are none).
+fn mean_over(values: impl Fn(usize) -> f64, frames: &[usize]) -> f64 {
+    frames.iter().map(|&t| values(t)).sum::<f64>() / frames.len() as f64
+}
+
+/// The numbers `sdt diff` shows for one case.
+fn case_summary(m: &CaseMetrics, frames_of: &dyn Fn(u8) -> Vec<usize>, training: bool) -> Json {
+    let mut baselines = serde_json::Map::new();
+    for b in &m.baselines {
+        let name = serde_json::to_value(b.method)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from))
+            .unwrap_or_default();
+        baselines.insert(
+            name,
+            json!({
+                "volume_psnr": b.volume.mean.psnr,
+                "volume_ssim": b.volume.mean.ssim,
+                "projection_psnr": b.volume.heldout_psnr,
+            }),
+        );
+    }
+    let mut out = json!({
+        "projection_psnr": m.heldout.psnr,
+        "projection_ssim": m.heldout.ssim,
+        "fitted_psnr": m.fitted.psnr,
+        "volume_psnr": m.volume.mean.psnr,
+        "volume_ssim": m.volume.mean.ssim,
+        "region_psnr": m.volume.region_psnr,
+        "angular": m.angular.iter().map(|a| json!({
+            "angle_deg": a.angle_deg, "psnr": a.scores.psnr, "ssim": a.scores.ssim,
+        })).collect::<Vec<_>>(),
+        "baselines": baselines,
+    });
+    if training {
+        let (tv, tt) = (frames_of(role::TEST_VIEW), frames_of(role::TEST_TIME));
+        let held = |t: usize| m.heldout_per_frame[t].psnr;
+        out["test_view_psnr"] = json!(mean_over(held, &tv));
+        out["test_time_psnr"] = json!(mean_over(held, &tt));
+        out["test_time_volume_psnr"] = json!(mean_over(|t| m.volume.psnr_per_frame[t], &tt));
+    } else if let Some(last) = m.finetune.last() {
+        out["finetune_psnr"] = json!(last.psnr);
+    }
+    out
+}
+
+/// The mean of every numeric leaf over `items` (objects only; lists are left out).
+fn mean_json(items: &[&Json]) -> Json {
+    let objects: Vec<&serde_json::Map<String, Json>> =
+        items.iter().filter_map(|v| v.as_object()).collect();
+    if objects.is_empty() {
+        let nums: Vec<f64> = items.iter().filter_map(|v| v.as_f64()).collect();
+        return if nums.is_empty() {
+            Json::Null
+        } else {
+            json!(nums.iter().sum::<f64>() / nums.len() as f64)
+        };
+    }
+    let mut keys: Vec<&String> = objects.iter().flat_map(|o| o.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    let mut out = serde_json::Map::new();
+    for k in keys {
+        let vals: Vec<&Json> = objects.iter().filter_map(|o| o.get(k)).collect();
+        if vals.iter().any(|v| v.is_array()) {
+            continue;
+        }
+        let m = mean_json(&vals);
+        if !m.is_null() {
+            out.insert(k.clone(), m);
+        }
+    }
+    Json::Object(out)
+}
+
+impl Stage for Evaluate {
+    type Config = EvaluateConfig;
+    const KIND: &'static str = "evaluate";
+    const VERSION: u32 = 1;
+    const METRICS: bool = true;
+    const SUMMARY: &'static str =
+        "scores the field on held-out views and ground-truth volumes, beside classical baselines";
+
+    fn inputs(&self) -> &'static [InputSlot] {
+        &[
+            InputSlot {
+                name: "model",
+                arity: Arity::One,
+                required: true,
+                accepts: &["train"],
+                doc: "the trained field",
+            },
+            InputSlot {
+                name: "finetune",
+                arity: Arity::One,
+                required: true,
+                accepts: &["finetune"],
+                doc: "the held-out sequences' fitted latent codes (of this model)",
+            },
+            InputSlot {
+                name: "split",
+                arity: Arity::One,
+                required: true,
+                accepts: &["split"],
+                doc: "the split: which samples are scored (roles 5, and 2 and 3)",
+            },
+            InputSlot {
+                name: "projections",
+                arity: Arity::Many,
+                required: true,
+                accepts: &["project"],
+                doc: "every sequence's projections (`project[*]`), matched to the split by sequence id",
+            },
+            InputSlot {
+                name: "volumes",
+                arity: Arity::Many,
+                required: true,
+                accepts: &["perturb", "lift", "import"],
+                doc: "the ground-truth volumes the projections were made from (`perturb[*]`)",
+            },
+        ]
+    }
+
+    fn outputs(&self) -> &'static [&'static str] {
+        &["reconstruction"]
+    }
+
+    fn validate(&self, c: &EvaluateConfig) -> Result<(), ParamError> {
+        c.validate().map_err(|e| param_error(&e))
+    }
+
+    fn run(&self, c: &EvaluateConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
+        let model_artifact = ctx.input("model")?;
+        let model: TrainedModel = read_model(model_artifact)?;
+        let fits = read_fits(ctx.input("finetune")?, model_artifact)?;
+        let split = Split::read(ctx.input("split")?)?;
+        let projections = by_sequence_id("projections", ctx.inputs("projections"))?;
+        let volumes = by_sequence_id("volumes", ctx.inputs("volumes"))?;
+
+        let mut cases = Vec::new();
+        for s in split.indices(true) {
+            let id = &split.sequences[s].id;
+            let fit = fits.iter().find(|f| &f.sequence_id == id).ok_or_else(|| {
+                StageError::failed(format!(
+                    "held-out sequence `{id}` of split {} has no fitted latent code in `finetune`",
+                    split.node
+                ))
+            })?;
+            cases.push(Case {
+                split_index: s,
+                role: "held_out",
+                usable: vec![role::FINETUNE],
+                heldout: vec![role::TEST_SEQUENCE],
+                fit: Some(fit.clone()),
+            });
+        }
+        if c.training_sequences {
+            for s in split.indices(false) {
+                cases.push(Case {
+                    split_index: s,
+                    role: "training",
+                    usable: vec![role::TRAIN],
+                    heldout: vec![role::TEST_VIEW, role::TEST_TIME],
+                    fit: None,
+                });
+            }
+        }
+        if cases.is_empty() {
+            return Err(StageError::failed(
+                "nothing to evaluate: the split holds out no sequence and `training_sequences = false`",
+            ));
+        }
+
+        let n = cases.len();
+        let mut metrics: Vec<CaseMetrics> = Vec::with_capacity(n);
+        let mut recon: Option<Array5<f32>> = None;
+        let mut figures: Vec<(String, Vec<u8>)> = Vec::new();
+        let mut entries = Vec::with_capacity(n);
+        let (mut held_summary, mut train_summary) =
+            (serde_json::Map::new(), serde_json::Map::new());
+        for (k, case) in cases.iter().enumerate() {
+            if ctx.is_cancelled() {
+                return Err(StageError::Cancelled);
+            }
+            let e = &split.sequences[case.split_index];
+            ctx.progress(
+                k as f64 / n as f64,
+                &format!("evaluating {} ({}/{n})", e.id, k + 1),
+            );
+            let b = lookup("projections", &projections, e, &split)?;
+            let mut seq = read_sequence(b, &e.id, split.mask(case.split_index, &case.usable))?;
+            let vb = lookup("volumes", &volumes, e, &split)?;
+            let (truth, regions) = ground_truth(vb, &seq)?;
+            seq.regions = regions;
+            let fit = match &case.fit {
+                Some(f) => f.clone(),
+                None => sdt_field::training_latents(&model, &seq)
+                    .map_err(|err| field_error(&format!("training latents of `{}`", e.id), err))?,
+            };
+            let heldout = split.views(case.split_index, &case.heldout);
+            let ev = sdt_field::evaluate(
+                c,
+                &model,
+                &[EvalCase {
+                    sequence: &seq,
+                    volumes: truth.view(),
+                    fit: &fit,
+                    heldout: Some(&heldout),
+                }],
+            )
+            .map_err(|err| field_error(&format!("evaluating `{}`", e.id), err))?;
+            let m = ev
+                .metrics
+                .cases
+                .into_iter()
+                .next()
+                .expect("one case, one result");
+            let vols = &ev.outputs[0].volumes;
+            let r = recon.get_or_insert_with(|| {
+                let (nt, nz, ny, nx) = vols.dim();
+                Array5::zeros((n, nt, nz, ny, nx))
+            });
+            if r.shape()[1..] != *vols.shape() {
+                return Err(StageError::failed(format!(
+                    "sequence `{}` has volumes of shape {:?}, the first case {:?}: one evaluation needs one grid and frame count",
+                    e.id,
+                    vols.shape(),
+                    &r.shape()[1..]
+                )));
+            }
+            r.slice_mut(s![k, .., .., .., ..]).assign(vols);
+            let names: Vec<String> = ev
+                .figures
+                .iter()
+                .map(|(name, _)| figure_name(k, &e.id, name))
+                .collect();
+            figures.extend(
+                names
+                    .iter()
+                    .cloned()
+                    .zip(ev.figures.into_iter().map(|f| f.1)),
+            );
+            let mut entry = source(&e.id, b);
+            entry["role"] = json!(case.role);
+            entry["volume"] =
+                json!({ "node": vb.node, "digest": vb.artifact.digest().to_string() });
+            entry["figures"] = json!(names);
+            entries.push(entry);
+            let frames_of = |r: u8| -> Vec<usize> {
+                let mask = split.mask(case.split_index, &[r]);
+                (0..mask.nrows())
+                    .filter(|&t| mask.row(t).iter().any(|&x| x))
+                    .collect()
+            };
+            let summary = case_summary(&m, &frames_of, case.fit.is_none());
+            if case.fit.is_some() {
+                held_summary.insert(e.id.clone(), summary);
+            } else {
+                train_summary.insert(e.id.clone(), summary);
+            }
+            metrics.push(m);
+        }
+        ctx.progress(1.0, "writing the evaluation");
+        let mut full = serde_json::to_value(EvaluationMetrics {
+            model: model.config.model,
+            cases: metrics,
+        })
+        .map_err(|e| StageError::failed(format!("evaluation metrics: {e}")))?;
+        strip_timings(&mut full);
+        let full = serde_json::to_vec_pretty(&full)
+            .map_err(|e| StageError::failed(format!("evaluation metrics: {e}")))?;
+        let recon = recon.expect("at least one case");
+        ctx.output.array(
+            "reconstruction",
+            &["sequence", "t", "z", "y", "x"],
+            recon.view().into_dyn(),
+        )?;
+        ctx.output.file("evaluation.json", &full)?;
+        for (name, bytes) in &figures {
+            ctx.output.file(name, bytes)?;
+        }
+        let group = |m: serde_json::Map<String, Json>| -> Json {
+            let items: Vec<&Json> = m.values().collect();
+            let mean = mean_json(&items);
+            json!({ "mean": mean, "sequences": m })
+        };
+        let mut summary = serde_json::Map::new();
+        if !held_summary.is_empty() {
+            summary.insert("held_out".into(), group(held_summary));
+        }
+        if !train_summary.is_empty() {
+            summary.insert("training".into(), group(train_summary));
+        }
+        ctx.output
+            .attr("cases", &entries)?
+            .attr("model", model.config.model)?
+            .attr("evaluate_config", c)?
+            .attr("metrics", Json::Object(summary))?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn means_skip_lists_and_missing_numbers() {
+        let a = json!({ "p": 10.0, "b": { "fbp": { "v": 1.0 } }, "r": [1.0], "x": null });
+        let b = json!({ "p": 20.0, "b": { "fbp": { "v": 3.0 }, "abel": { "v": 5.0 } }, "x": 2.0 });
+        let m = mean_json(&[&a, &b]);
+        assert_eq!(
+            m,
+            json!({ "p": 15.0, "b": { "fbp": { "v": 2.0 }, "abel": { "v": 5.0 } }, "x": 2.0 })
+        );
+    }
+
+    #[test]
+    fn figure_names_are_valid_file_names() {
+        assert_eq!(
+            figure_name(3, "params=1,variant=0", "params=1,variant=0_slices.png"),
+            "case3_slices.png"
+        );
+    }
+}

@@ -1,0 +1,209 @@
+//! `finetune`: the latent code of every held-out sequence, fitted to its fine-tuning views with
+//! the network frozen.
+
+use ndarray::{Array1, Array2};
+use sdt_field::{FinetuneConfig, FinetuneRecord, FinetuneResult, TrainedModel};
+use serde_json::json;
+
+use super::{Split, by_sequence_id, field_error, lookup, param_error, read_sequence, role, source};
+use crate::artifact::ArtifactReader;
+use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+
+/// The `finetune` kind.
+pub struct Finetune;
+
+/// Reads the model of a `train` artifact.
+pub(super) fn read_model(a: &ArtifactReader) -> Result<TrainedModel, StageError> {
+    TrainedModel::from_bytes(&a.file("model.bin")?).map_err(|e| {
+        field_error(
+            &format!("input {}: files/model.bin", a.provenance().node),
+            e,
+        )
+    })
+}
+
+/// The file of the `k`-th held-out sequence's latent code.
+pub(super) fn latents_file(k: usize) -> String {
+    format!("latents_{k}.bin")
+}
+
+impl Stage for Finetune {
+    type Config = FinetuneConfig;
+    const KIND: &'static str = "finetune";
+    const VERSION: u32 = 1;
+    const SEEDED: bool = true;
+    const METRICS: bool = true;
+    const SUMMARY: &'static str =
+        "fits the latent codes of held-out sequences to their fine-tuning views, network frozen";
+
+    fn inputs(&self) -> &'static [InputSlot] {
+        &[
+            InputSlot {
+                name: "model",
+                arity: Arity::One,
+                required: true,
+                accepts: &["train"],
+                doc: "the trained field",
+            },
+            InputSlot {
+                name: "projections",
+                arity: Arity::Many,
+                required: true,
+                accepts: &["project"],
+                doc: "every sequence's projections (`project[*]`), matched to the split by sequence id",
+            },
+            InputSlot {
+                name: "split",
+                arity: Arity::One,
+                required: true,
+                accepts: &["split"],
+                doc: "the split: held-out sequences and their fine-tuning views (role 4)",
+            },
+        ]
+    }
+
+    fn outputs(&self) -> &'static [&'static str] {
+        &["iteration", "psnr", "ssim"]
+    }
+
+    fn validate(&self, c: &FinetuneConfig) -> Result<(), ParamError> {
+        c.validate().map_err(|e| param_error(&e))
+    }
+
+    fn run(&self, c: &FinetuneConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
+        let model_input = ctx.inputs("model").first();
+        let model_artifact = ctx.input("model")?;
+        let model = read_model(model_artifact)?;
+        let split = Split::read(ctx.input("split")?)?;
+        let projections = by_sequence_id("projections", ctx.inputs("projections"))?;
+        let held = split.indices(true);
+        if held.is_empty() {
+            return Err(StageError::failed(format!(
+                "split {} holds out no sequence: set `hold_out_sequences` or `hold_out` in the split",
+                split.node
+            )));
+        }
+        let cfg = FinetuneConfig {
+            seed: ctx.seed ^ c.seed,
+            ..c.clone()
+        };
+        let scratch = ctx.scratch_dir()?.to_path_buf();
+        let n = held.len();
+        let mut results: Vec<FinetuneResult> = Vec::with_capacity(n);
+        let mut sources = Vec::with_capacity(n);
+        for (k, &s) in held.iter().enumerate() {
+            let e = &split.sequences[s];
+            let b = lookup("projections", &projections, e, &split)?;
+            sources.push(source(&e.id, b));
+            // A sequence finished before an interruption is not fitted again.
+            let done = scratch.join(format!("done_{k}.json"));
+            if let Some(r) = std::fs::read(&done)
+                .ok()
+                .and_then(|b| FinetuneResult::from_bytes(&b).ok())
+                .filter(|r| r.sequence_id == e.id)
+            {
+                results.push(r);
+                continue;
+            }
+            let usable = split.mask(s, &[role::FINETUNE]);
+            if !usable.iter().any(|&u| u) {
+                return Err(StageError::failed(format!(
+                    "split {}: held-out sequence `{}` has no fine-tuning view (role 4)",
+                    split.node, e.id
+                )));
+            }
+            let seq = read_sequence(b, &e.id, usable)?;
+            let ctx_ref = &*ctx;
+            let mut report = |r: &FinetuneRecord| {
+                ctx_ref.progress(
+                    (k as f64 + r.iteration as f64 / cfg.iterations as f64) / n as f64,
+                    &format!(
+                        "{} ({}/{n}): iter {}/{} psnr {:.2} dB ssim {:.3}",
+                        e.id,
+                        k + 1,
+                        r.iteration,
+                        cfg.iterations,
+                        r.psnr,
+                        r.ssim
+                    ),
+                );
+            };
+            let r = sdt_field::finetune_with(&cfg, &model, &seq, &mut report, &|| {
+                ctx_ref.is_cancelled()
+            })
+            .map_err(|err| field_error(&format!("fine-tuning `{}`", e.id), err))?;
+            let bytes = r
+                .to_bytes()
+                .map_err(|err| field_error("fine-tuning result", err))?;
+            super::write_atomic(&scratch, &format!("done_{k}.json"), &bytes)?;
+            results.push(r);
+        }
+        let records = results[0].progression.len();
+        if results.iter().any(|r| r.progression.len() != records) {
+            return Err(StageError::failed(
+                "fine-tuning progressions of different lengths (a stale scratch directory?)",
+            ));
+        }
+        let iteration: Vec<u32> = results[0]
+            .progression
+            .iter()
+            .map(|r| r.iteration as u32)
+            .collect();
+        let psnr = Array2::from_shape_fn((n, records), |(k, j)| results[k].progression[j].psnr);
+        let ssim = Array2::from_shape_fn((n, records), |(k, j)| results[k].progression[j].ssim);
+        let mut entries = Vec::with_capacity(n);
+        let mut per_sequence = serde_json::Map::new();
+        let (mut mp, mut ms, mut mg) = (0.0, 0.0, 0.0);
+        for (k, r) in results.iter().enumerate() {
+            ctx.output.file(&latents_file(k), &r.latents)?;
+            let mut entry = sources[k].clone();
+            entry["latents"] = json!(latents_file(k));
+            entry["views"] = json!(r.views);
+            entry["peak"] = json!(r.peak);
+            entries.push(entry);
+            let first = r.progression[0];
+            let last = *r
+                .progression
+                .last()
+                .expect("iteration 0 is always recorded");
+            per_sequence.insert(
+                r.sequence_id.clone(),
+                json!({
+                    "initial_psnr": first.psnr,
+                    "psnr": last.psnr,
+                    "ssim": last.ssim,
+                    "gain": last.psnr - first.psnr,
+                }),
+            );
+            mp += last.psnr / n as f64;
+            ms += last.ssim / n as f64;
+            mg += (last.psnr - first.psnr) / n as f64;
+        }
+        ctx.output.array(
+            "iteration",
+            &["record"],
+            Array1::from(iteration).view().into_dyn(),
+        )?;
+        ctx.output
+            .array("psnr", &["sequence", "record"], psnr.view().into_dyn())?;
+        ctx.output
+            .array("ssim", &["sequence", "record"], ssim.view().into_dyn())?;
+        let model_node = model_input.map(|b| b.node.clone()).unwrap_or_default();
+        ctx.output
+            .attr("sequences", &entries)?
+            .attr(
+                "model",
+                json!({ "node": model_node, "digest": model_artifact.digest().to_string() }),
+            )?
+            .attr("seed", cfg.seed)?
+            .attr("finetune_config", &cfg)?
+            .attr(
+                "metrics",
+                json!({
+                    "sequences": per_sequence,
+                    "mean": { "psnr": mp, "ssim": ms, "gain": mg },
+                }),
+            )?;
+        Ok(())
+    }
+}

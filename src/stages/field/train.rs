@@ -1,0 +1,144 @@
+//! `train`: the field and one latent code per training sequence, from the split's training views.
+
+use std::collections::BTreeMap;
+
+use ndarray::Array1;
+use sdt_field::{TrainConfig, TrainProgress, TrainingSet};
+
+use super::{Split, by_sequence_id, field_error, lookup, param_error, read_sequence, role, source};
+use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+
+/// The `train` kind.
+pub struct Train;
+
+/// The loss history kept in the scratch directory beside the checkpoint, so that a resumed
+/// training publishes the history of the whole run.
+const HISTORY: &str = "history.json";
+
+/// Iteration → (loss, PSNR) of each progress report.
+type History = BTreeMap<usize, (f64, f64)>;
+
+impl Stage for Train {
+    type Config = TrainConfig;
+    const KIND: &'static str = "train";
+    const VERSION: u32 = 1;
+    const SEEDED: bool = true;
+    const METRICS: bool = true;
+    const SUMMARY: &'static str = "trains a 4D field (network + one latent code per sequence) from the split's training views";
+
+    fn inputs(&self) -> &'static [InputSlot] {
+        &[
+            InputSlot {
+                name: "projections",
+                arity: Arity::Many,
+                required: true,
+                accepts: &["project"],
+                doc: "every sequence's projections (`project[*]`), matched to the split by sequence id",
+            },
+            InputSlot {
+                name: "split",
+                arity: Arity::One,
+                required: true,
+                accepts: &["split"],
+                doc: "the split: training sequences and their training views (role 1)",
+            },
+        ]
+    }
+
+    fn outputs(&self) -> &'static [&'static str] {
+        &["iteration", "loss", "psnr"]
+    }
+
+    fn validate(&self, c: &TrainConfig) -> Result<(), ParamError> {
+        c.validate().map_err(|e| param_error(&e))
+    }
+
+    fn run(&self, c: &TrainConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
+        let split = Split::read(ctx.input("split")?)?;
+        let projections = by_sequence_id("projections", ctx.inputs("projections"))?;
+        let mut sequences = Vec::new();
+        let mut sources = Vec::new();
+        for s in split.indices(false) {
+            let e = &split.sequences[s];
+            let b = lookup("projections", &projections, e, &split)?;
+            sequences.push(read_sequence(b, &e.id, split.mask(s, &[role::TRAIN]))?);
+            sources.push(source(&e.id, b));
+        }
+        if sequences.is_empty() {
+            return Err(StageError::failed(format!(
+                "split {} holds out every sequence: nothing to train on",
+                split.node
+            )));
+        }
+        let set = TrainingSet { sequences };
+        let cfg = TrainConfig {
+            seed: ctx.seed ^ c.seed,
+            ..c.clone()
+        };
+        let scratch = ctx.scratch_dir()?.to_path_buf();
+        let mut history: History = std::fs::read(scratch.join(HISTORY))
+            .ok()
+            .and_then(|b| serde_json::from_slice(&b).ok())
+            .unwrap_or_default();
+        let mut write_error = None;
+        let model = {
+            let ctx = &*ctx;
+            let mut report = |p: &TrainProgress| {
+                history.insert(p.iteration, (p.loss, p.psnr));
+                let bytes = serde_json::to_vec(&history).unwrap_or_default();
+                if let Err(e) = super::write_atomic(&scratch, HISTORY, &bytes) {
+                    write_error.get_or_insert(e);
+                }
+                ctx.progress(
+                    p.iteration as f64 / p.iterations as f64,
+                    &format!(
+                        "iter {}/{} loss {:.4e} psnr {:.2} dB eta {:.0} s",
+                        p.iteration, p.iterations, p.loss, p.psnr, p.eta_s
+                    ),
+                );
+            };
+            sdt_field::train_with(&cfg, &set, Some(&scratch), &mut report, &|| {
+                ctx.is_cancelled()
+            })
+            .map_err(|e| field_error("training failed", e))?
+        };
+        if let Some(e) = write_error {
+            return Err(e);
+        }
+        let bytes = model
+            .to_bytes()
+            .map_err(|e| field_error("serialising the model", e))?;
+        let its: Vec<u32> = history.keys().map(|&i| i as u32).collect();
+        let loss: Vec<f64> = history.values().map(|v| v.0).collect();
+        let psnr: Vec<f64> = history.values().map(|v| v.1).collect();
+        let last = history
+            .values()
+            .next_back()
+            .copied()
+            .unwrap_or((f64::NAN, f64::NAN));
+        ctx.output.file("model.bin", &bytes)?;
+        ctx.output.array(
+            "iteration",
+            &["report"],
+            Array1::from(its).view().into_dyn(),
+        )?;
+        ctx.output
+            .array("loss", &["report"], Array1::from(loss).view().into_dyn())?;
+        ctx.output
+            .array("psnr", &["report"], Array1::from(psnr).view().into_dyn())?;
+        ctx.output
+            .attr("model", cfg.model)?
+            .attr("layout", &model.layout)?
+            .attr("sequence_ids", &model.sequence_ids)?
+            .attr("sequences", &sources)?
+            .attr("peak", model.peak)?
+            .attr("iterations", model.iteration)?
+            .attr("seed", cfg.seed)?
+            .attr("train_config", &cfg)?
+            .attr(
+                "metrics",
+                serde_json::json!({ "loss": last.0, "train_psnr": last.1 }),
+            )?;
+        Ok(())
+    }
+}
