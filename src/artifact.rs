@@ -221,7 +221,7 @@ fn check_name(name: &str) -> Result<(), ArtifactError> {
 }
 
 /// Chunk shape: whole trailing axes, leading axes cut until a chunk is about
-/// [`TARGET_CHUNK_BYTES`].
+/// `TARGET_CHUNK_BYTES` (4 MiB).
 pub fn chunk_shape(shape: &[u64], elem_bytes: usize) -> Vec<u64> {
     let mut chunk: Vec<u64> = shape.iter().map(|&s| s.max(1)).collect();
     let bytes = |c: &[u64]| c.iter().product::<u64>() as usize * elem_bytes;

@@ -7,6 +7,9 @@ use crate::cache::Cache;
 use crate::key::{Digest, Key};
 use crate::plan::{NodeIdx, Plan};
 
+/// One node resolved in parallel: index, key and digest (when known), its plan entry.
+type NodeResolution = (usize, Option<Key>, Option<Digest>, Option<PlannedNode>);
+
 /// One node of a dry run.
 #[derive(Debug, Clone, Serialize)]
 pub struct PlannedNode {
@@ -54,7 +57,7 @@ fn walk(plan: &Plan, cache: &Cache, scope: &[bool], reasons: bool) -> Walk {
     for stage in &plan.stages {
         let range = stage.first..stage.first + stage.count;
         let kind = stage.kind.kind().to_string();
-        let results: Vec<(usize, Option<Key>, Option<Digest>, Option<PlannedNode>)> = range
+        let results: Vec<NodeResolution> = range
             .into_par_iter()
             .filter(|&i| scope[i])
             .map(|i| {

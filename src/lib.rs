@@ -25,6 +25,10 @@
 //! unchanged output stops recomputation downstream. See `docs/pipeline-format.md` and
 //! `docs/engine.md` for what exactly goes into a key.
 
+// Pipeline errors (`SpecError`) carry the source text and labels that miette renders; they
+// are rare and cold, so their size is not worth an allocation on every `Result`.
+#![allow(clippy::result_large_err)]
+
 pub mod artifact;
 pub mod cache;
 pub mod cli;

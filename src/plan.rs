@@ -492,6 +492,8 @@ impl Plan {
             let ps = &stages[stage_pos[&i]];
             let mut slots: Vec<&crate::spec::InputRef> = st.inputs.iter().collect();
             slots.sort_by(|a, b| a.slot.value.cmp(&b.slot.value));
+            // `n` is also the node index pushed into `dependents`.
+            #[allow(clippy::needless_range_loop)]
             for n in ps.first..ps.first + ps.count {
                 let mut inputs = Vec::with_capacity(slots.len());
                 for inp in &slots {

@@ -178,8 +178,7 @@ pub fn run(
         }
         // Key ready nodes; serve cached ones at once; batch the rest.
         let mut jobs = Vec::new();
-        while !stopping {
-            let Some(Reverse(n)) = ready.pop() else { break };
+        while let Some(Reverse(n)) = (!stopping).then(|| ready.pop()).flatten() {
             let inputs = plan
                 .input_digests(n, &digests)
                 .expect("ready nodes have all input digests");

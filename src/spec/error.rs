@@ -138,7 +138,7 @@ pub fn did_you_mean<'a>(word: &str, allowed: impl IntoIterator<Item = &'a str>) 
 }
 
 /// A help text listing allowed words, with a suggestion first when one is close.
-pub fn allowed_help<'a>(word: &str, allowed: &[&'a str]) -> String {
+pub fn allowed_help(word: &str, allowed: &[&str]) -> String {
     let list = allowed
         .iter()
         .map(|a| format!("`{a}`"))

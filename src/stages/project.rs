@@ -69,12 +69,15 @@ fn noisy(p: &ProjectParams) -> bool {
     p.noise != NoiseModel::None || p.blur > 0.0 || p.output == Output::Intensity
 }
 
+/// Noise-free line integrals, their record, the grid, the material radius and the regions.
+type Projected = (Array4<f32>, ProjectionRecord, VolumeGrid, f64, Vec<Region>);
+
 /// Noise-free line integrals of a lazy (lifted or perturbed) volume.
 fn project_lazy(
     input: &ArtifactReader,
     p: &ProjectParams,
     seed: u64,
-) -> Result<(Array4<f32>, ProjectionRecord, VolumeGrid, f64, Vec<Region>), StageError> {
+) -> Result<Projected, StageError> {
     let seq = read_lifted(input)?;
     let perts: Vec<FramePerturbation> = attr(input, "perturbations")?;
     let clean = ProjectParams {

@@ -157,8 +157,8 @@ fn edit(m: &Model, which: usize, delta: i32) -> Model {
         StageModel::Source {
             fan, value, step, ..
         } => match fan {
-            Fan::Inline(steps) if which % 2 == 0 => steps[0] += delta,
-            _ if which % 3 == 0 => *step += delta,
+            Fan::Inline(steps) if which.is_multiple_of(2) => steps[0] += delta,
+            _ if which.is_multiple_of(3) => *step += delta,
             _ => *value += delta,
         },
         StageModel::Map {
