@@ -4,6 +4,7 @@
 //! artifact described in `docs/artifacts.md`.
 
 pub mod common;
+pub mod field;
 pub mod import;
 pub mod lift;
 pub mod perturb;
@@ -24,4 +25,5 @@ pub fn register_all(r: &mut Registry) {
     r.register(project::Project);
     r.register(split::Split);
     r.register(import::Import);
+    field::register(r);
 }

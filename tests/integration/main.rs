@@ -7,6 +7,7 @@ mod cli;
 mod concurrency;
 mod crash;
 mod data_stages;
+mod field_stages;
 mod determinism;
 mod fuzz_corpus;
 mod incremental;
