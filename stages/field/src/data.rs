@@ -69,8 +69,7 @@ impl Sequence {
         if nt == 0 {
             return bad("has no frames".into());
         }
-        if self.times.windows(2).any(|w| w[1] <= w[0])
-            || self.times.iter().any(|t| !t.is_finite())
+        if self.times.windows(2).any(|w| w[1] <= w[0]) || self.times.iter().any(|t| !t.is_finite())
         {
             return bad("frame times must be finite and strictly increasing".into());
         }
