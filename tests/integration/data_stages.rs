@@ -322,3 +322,13 @@ params = {{ num_views = 2 }}
         ["lift", "mine", "project"]
     );
 }
+
+#[test]
+fn the_pipeline_format_doc_shows_the_quick_pipeline_verbatim() {
+    let doc = include_str!("../../docs/pipeline-format.md");
+    let quick = include_str!("../../pipelines/quick.toml");
+    assert!(
+        doc.contains(&format!("```toml\n{quick}```")),
+        "docs/pipeline-format.md's complete example must be pipelines/quick.toml"
+    );
+}
