@@ -12,7 +12,8 @@
 #   fan    one sweep of N independent nodes, submitted as one job array: the slope between N1 and
 #          N2 tasks is the cost of one more array task on this cluster (its CPUs run tasks in
 #          parallel, so this is throughput, not latency).
-# Also timed alone: one `sbatch`, one `squeue` (as the executor calls them), one `sdt exec-node`
+# Also timed alone: Slurm running arrays of `true` tasks (what the cluster itself costs, beside
+# what sdt adds), one `sbatch`, one `squeue` (as the executor calls them), one `sdt exec-node`
 # start-up on a cached node. Prints a Markdown table; medians of REPEATS (default 3) runs.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -45,11 +46,13 @@ fan() {
 now() { date +%s.%N; }
 median() { sort -g | awk '{ a[NR] = $1 } END { print a[int((NR + 1) / 2)] }'; }
 
-# Seconds of one fresh run (new values every time so nothing is cached): $1 executor, $2 poll,
-# $3 generator, $4 size.
-seq_no=0
+# Seconds of one fresh run (new values every time, in a new cache, so nothing is cached): $1
+# executor, $2 poll, $3 generator, $4 size. `measure` runs it in a subshell, so the run counter
+# lives in a file.
 run_once() {
-  seq_no=$((seq_no + 1))
+  local seq_no
+  seq_no=$(( $(cat "$work/seq" 2>/dev/null || echo 0) + 1 ))
+  echo "$seq_no" > "$work/seq"
   local file="$work/p$seq_no.toml" cache="$work/c$seq_no"
   case $3 in
     chain) chain "$seq_no" > "$file" ;;
@@ -67,6 +70,7 @@ measure() { for _ in $(seq 1 "$repeats"); do run_once "$@"; done | median; }
 row() { printf '| %s | %s |\n' "$1" "$2"; }
 ms() { printf '%.0f ms' "$(echo "$1 * 1000" | bc -l)"; }
 
+load0=$(cut -d' ' -f1-3 /proc/loadavg)
 local_chain=$(measure local 1 chain)
 slurm_chain=$(measure slurm 1 chain)
 slurm_chain_fast=$(measure slurm 0.2 chain)
@@ -80,13 +84,27 @@ cat > "$work/true.sh" <<'EOF'
 #!/bin/bash
 true
 EOF
+id=$(sbatch --parsable --array=0-0 --output=/dev/null "$work/true.sh")
 t_sbatch=$(for _ in $(seq 1 5); do t0=$(now); id=$(sbatch --parsable --array=0-0 --output=/dev/null "$work/true.sh"); t1=$(now); echo "$t1 - $t0" | bc -l; done | median)
 t_squeue=$(for _ in $(seq 1 5); do t0=$(now); squeue --noheader --array --states=all --format='%i|%T' --jobs="$id" >/dev/null; t1=$(now); echo "$t1 - $t0" | bc -l; done | median)
+# Slurm alone, for comparison: an array of N `true` tasks, from sbatch until none is pending,
+# running or completing.
+slurm_alone() {
+  local t0 t1 job
+  t0=$(now)
+  job=$(sbatch --parsable --array=0-$(($1 - 1)) --output=/dev/null "$work/true.sh")
+  while [ -n "$(squeue --noheader --jobs="$job" --states=PD,R,CG 2>/dev/null)" ]; do sleep 0.02; done
+  t1=$(now)
+  echo "$t1 - $t0" | bc -l
+}
+alone_1=$(for _ in $(seq 1 "$repeats"); do slurm_alone 1; done | median)
+alone_n1=$(for _ in $(seq 1 "$repeats"); do slurm_alone "$N1"; done | median)
+alone_n2=$(for _ in $(seq 1 "$repeats"); do slurm_alone "$N2"; done | median)
 chain 0 > "$work/warm.toml"
 "$sdt" run -q --cache "$work/warm" "$work/warm.toml"
 t_exec=$(for _ in $(seq 1 5); do t0=$(now); "$sdt" exec-node --pipeline "$work/warm.toml" --cache "$work/warm" --node s1 >/dev/null; t1=$(now); echo "$t1 - $t0" | bc -l; done | median)
 
-echo "Slurm $(sbatch --version | awk '{ print $2 }'), $(sinfo --noheader --format='%c CPUs, %N' | head -1); $(nproc) cores here; $(date -u +%Y-%m-%d); medians of $repeats runs"
+echo "Slurm $(sbatch --version | awk '{ print $2 }'), $(sinfo --noheader --format='%c CPUs, %N' | head -1); $(nproc) cores here ($(lscpu | sed -n 's/^Model name: *//p')); $(date -u '+%Y-%m-%d %H:%M') UTC; load average before/after: $load0 / $(cut -d' ' -f1-3 /proc/loadavg); medians of $repeats runs"
 echo
 echo "| measurement | value |"
 echo "|---|---|"
@@ -98,6 +116,9 @@ row "**per node** through Slurm, poll 0.2 s" "**$(ms "$(echo "($slurm_chain_fast
 row "fan of $N1 / $N2: local executor" "$(ms "$local_n1") / $(ms "$local_n2")"
 row "fan of $N1 / $N2: slurm executor, one array each" "$(ms "$slurm_n1") / $(ms "$slurm_n2")"
 row "**per array task**: slurm slope - local slope" "**$(ms "$(echo "(($slurm_n2 - $slurm_n1) - ($local_n2 - $local_n1)) / ($N2 - $N1)" | bc -l)")**"
+row "Slurm alone: 1-task array of \`true\`, sbatch → out of the queue" "$(ms "$alone_1")"
+row "Slurm alone: $N1 / $N2-task array of \`true\`" "$(ms "$alone_n1") / $(ms "$alone_n2")"
+row "Slurm alone: per array task (slope)" "$(ms "$(echo "($alone_n2 - $alone_n1) / ($N2 - $N1)" | bc -l)")"
 row "one \`sbatch --parsable\` (1-task array)" "$(ms "$t_sbatch")"
 row "one batched \`squeue\`" "$(ms "$t_squeue")"
 row "one \`sdt exec-node\` start-up (cached node)" "$(ms "$t_exec")"
