@@ -8,7 +8,7 @@
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use sdt::executor::slurm::parse::{JobState, parse_squeue, state_of};
@@ -18,38 +18,45 @@ use crate::fixture::{array_bytes, sdt, write};
 
 static CLUSTER: Mutex<()> = Mutex::new(());
 
-/// The cluster's `slurm.conf`, or `None` (after saying so loudly) if there is no Slurm to test.
-fn slurm() -> Option<PathBuf> {
-    let conf = std::env::var_os("SDT_SLURM_CONF")
-        .or_else(|| std::env::var_os("SLURM_CONF"))
-        .map(PathBuf::from);
-    let required = std::env::var("SDT_REQUIRE_SLURM").is_ok_and(|v| v == "1");
-    let problem = match &conf {
-        None => Some("neither SDT_SLURM_CONF nor SLURM_CONF is set".to_string()),
-        Some(c) => {
-            let mut cmd = Command::new("sinfo");
-            cmd.env("SLURM_CONF", c).args(["--noheader", "--format=%T"]);
-            match cmd.output() {
-                Ok(o)
-                    if o.status.success()
-                        && !String::from_utf8_lossy(&o.stdout).trim().is_empty() =>
-                {
-                    None
-                }
-                Ok(o) => Some(format!(
-                    "`sinfo` with SLURM_CONF={} failed: {}{}",
-                    c.display(),
-                    String::from_utf8_lossy(&o.stderr),
-                    String::from_utf8_lossy(&o.stdout)
-                )),
-                Err(e) => Some(format!("cannot run `sinfo`: {e}")),
-            }
+/// The cluster's `slurm.conf`, or why there is no Slurm to test. Asked once per test binary:
+/// `sinfo` retries for a minute when the controller does not answer.
+fn probe() -> &'static Result<PathBuf, String> {
+    static PROBE: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    PROBE.get_or_init(|| {
+        let conf = std::env::var_os("SDT_SLURM_CONF")
+            .or_else(|| std::env::var_os("SLURM_CONF"))
+            .map(PathBuf::from)
+            .ok_or("neither SDT_SLURM_CONF nor SLURM_CONF is set")?;
+        let o = Command::new("sinfo")
+            .env("SLURM_CONF", &conf)
+            .args(["--noheader", "--format=%T"])
+            .output()
+            .map_err(|e| format!("cannot run `sinfo`: {e}"))?;
+        let states = String::from_utf8_lossy(&o.stdout);
+        // A node that is down, drained or not responding (`idle*`) would leave every job
+        // pending until the tests time out.
+        let usable = |s: &str| ["idle", "mixed", "allocated", "completing"].contains(&s.trim());
+        if o.status.success() && states.lines().any(usable) {
+            Ok(conf)
+        } else {
+            Err(format!(
+                "`sinfo` with SLURM_CONF={} says {:?} (no idle, mixed or allocated node): {}",
+                conf.display(),
+                states.trim(),
+                String::from_utf8_lossy(&o.stderr).trim()
+            ))
         }
-    };
-    match problem {
-        None => conf,
-        Some(p) if required => panic!("SDT_REQUIRE_SLURM=1 but there is no working Slurm: {p}"),
-        Some(p) => {
+    })
+}
+
+/// The cluster's `slurm.conf`, or `None` (after saying so loudly) if there is no Slurm to test;
+/// with `SDT_REQUIRE_SLURM=1`, a panic instead.
+fn slurm() -> Option<PathBuf> {
+    let required = std::env::var("SDT_REQUIRE_SLURM").is_ok_and(|v| v == "1");
+    match probe() {
+        Ok(conf) => Some(conf.clone()),
+        Err(p) if required => panic!("SDT_REQUIRE_SLURM=1 but there is no working Slurm: {p}"),
+        Err(p) => {
             // Straight to the process's stderr: libtest captures only the print macros.
             let _ = writeln!(
                 std::io::stderr(),
