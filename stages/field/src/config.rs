@@ -276,6 +276,23 @@ impl TrainConfig {
     }
 }
 
+/// What fine-tuning does with the default model's 3D residual latent (`residual`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ResidualMode {
+    /// `"freeze"` unless every fitted frame has at least 2 distinct view directions (θ mod π for
+    /// parallel beams, mod 2π for cone beams): one direction cannot place anything along its
+    /// rays, so a residual fitted to it only overfits that view and breaks the symmetry.
+    #[default]
+    Auto,
+    /// Fit the residual with the other latents (from the training mean, under the model's
+    /// `residual_weight`).
+    Fit,
+    /// Hold the residual at zero: the sequence is fitted as axisymmetric (shape and appearance
+    /// latents only), and the residual's projections are not computed.
+    Freeze,
+}
+
 /// The `finetune` stage: fit only the latent codes of a new sequence, network frozen.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -295,6 +312,9 @@ pub struct FinetuneConfig {
     pub record_every: usize,
     /// Seed (ray jitter, patches). Default 0.
     pub seed: u64,
+    /// The default model's residual latent: `"auto"` (default), `"fit"` or `"freeze"` (see
+    /// [`ResidualMode`]). The paper model has none and ignores it.
+    pub residual: ResidualMode,
 }
 
 impl Default for FinetuneConfig {
@@ -306,6 +326,7 @@ impl Default for FinetuneConfig {
             latent_penalty: 1e-4,
             record_every: 10,
             seed: 0,
+            residual: ResidualMode::Auto,
         }
     }
 }

@@ -12,7 +12,7 @@ use crate::fit::{
 use crate::model::{Layout, Weights, device, load_module, record_bytes};
 use crate::paper::PaperLatents;
 use crate::physics::PhysicsLatents;
-use crate::{FieldError, FinetuneConfig, Sequence, TrainedModel};
+use crate::{FieldError, FinetuneConfig, ResidualMode, Sequence, TrainedModel};
 
 /// One point of the fine-tuning progression.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -82,6 +82,40 @@ fn mean_latents(weights: &Weights) -> Weights {
                 residual: mean_row(&l.residual),
             },
         ),
+    }
+}
+
+/// Whether fine-tuning `sequence` on `views` (per frame) fits the residual latent under `mode`.
+pub fn fits_residual(mode: ResidualMode, sequence: &Sequence, views: &[Vec<usize>]) -> bool {
+    match mode {
+        ResidualMode::Fit => true,
+        ResidualMode::Freeze => false,
+        ResidualMode::Auto => views
+            .iter()
+            .filter(|v| !v.is_empty())
+            .all(|v| crate::unique_directions(&sequence.geometry, v) >= 2),
+    }
+}
+
+/// The layout and starting weights of a fit whose residual is held at zero: the residual
+/// disabled in the layout (so its projections are never computed) and one zero cell per time
+/// node in the latents.
+fn without_residual(layout: &Layout, weights: Weights) -> (Layout, Weights) {
+    match (layout, weights) {
+        (Layout::Default(l), Weights::Default(n, lat)) => {
+            let [rows, nodes, _] = lat.residual.val().dims();
+            let zero = Tensor::<3>::zeros([rows, nodes, 1], &lat.residual.val().device());
+            let lat = PhysicsLatents {
+                residual: crate::model::param(zero, lat.residual.id.val()),
+                ..lat
+            };
+            let l = crate::physics::PhysicsLayout {
+                residual_cells: None,
+                ..*l
+            };
+            (Layout::Default(l), Weights::Default(n, lat))
+        }
+        (layout, w) => (layout.clone(), w),
     }
 }
 
@@ -214,7 +248,16 @@ pub fn finetune_with(
         views: vec![views.clone()],
         peak: model.peak,
     };
-    let bound = Bound::new(&model.layout);
+    let mut weights = mean_latents(&model.weights);
+    let fit_residual =
+        matches!(model.layout, Layout::Paper(_)) || fits_residual(cfg.residual, sequence, &views);
+    let (layout, w) = if fit_residual {
+        (model.layout.clone(), weights)
+    } else {
+        without_residual(&model.layout, weights)
+    };
+    weights = w;
+    let bound = Bound::new(&layout);
     let tc = &model.config;
     let (batch, lr) = match &model.layout {
         Layout::Paper(_) => (tc.paper.images_per_batch, tc.paper.lr_latent),
@@ -227,7 +270,6 @@ pub fn finetune_with(
         residual: tc.physics.residual_weight,
         latent: cfg.latent_penalty,
     };
-    let mut weights = mean_latents(&model.weights);
     let (mut on, mut ol) = optimisers();
     // The progression's peak: the data range of the fitted views' ground truth.
     let truth: Vec<ndarray::Array3<f32>> = (0..sequence.num_frames())
@@ -294,6 +336,19 @@ pub fn finetune_with(
     }
     let latents = match weights {
         Weights::Paper(_, l) => record_bytes(l)?,
+        Weights::Default(_, l) if !fit_residual => {
+            // Back to the model's residual size, all zeros.
+            let full = match &model.weights {
+                Weights::Default(_, t) => t.residual.val().dims()[2],
+                Weights::Paper(..) => 1,
+            };
+            let [rows, nodes, _] = l.residual.val().dims();
+            let zero = Tensor::<3>::zeros([rows, nodes, full], &device);
+            record_bytes(PhysicsLatents {
+                residual: crate::model::param(zero, l.residual.id.val()),
+                ..l
+            })?
+        }
         Weights::Default(_, l) => record_bytes(l)?,
     };
     Ok(FinetuneResult {

@@ -100,7 +100,8 @@ pub use data::*;
 pub use error::{FieldError, ParamError};
 pub use evaluate::*;
 pub use finetune::{
-    FinetuneRecord, FinetuneResult, finetune, finetune_with, fitted_weights, training_latents,
+    FinetuneRecord, FinetuneResult, finetune, finetune_with, fits_residual, fitted_weights,
+    training_latents,
 };
 pub use model::{Layout, TrainedModel, Weights, device};
 pub use train::{TrainProgress, train, train_with};

@@ -329,6 +329,11 @@ pub(crate) fn fields(
     let jump = a.slice([0..requests.len(), 1..2]);
     let m = layout.mu_scale as f32;
     let profile = (light + jump * h) * m;
+    if layout.residual_cells.is_none() {
+        // No residual: nothing is built from its latent (an unused branch of the autodiff graph
+        // would never be freed by a backward pass and slows every later iteration).
+        return (profile, Tensor::zeros([requests.len(), 1], device));
+    }
     let rl = layout.residual_len();
     let res = lat.residual.val().reshape([n_lat * nodes, rl]);
     let residual = (res.clone().select(0, int_tensor(s0, device)) * w0

@@ -366,3 +366,59 @@ fn bad_configuration_names_the_key() {
         Err(FieldError::Data(_))
     ));
 }
+
+#[test]
+fn a_symmetric_sequence_fitted_from_one_view_stays_symmetric() {
+    // One direction cannot place anything along its rays: by default the residual is not fitted
+    // from a single view, so a held-out view at 90° is as good as the fitted 0° one.
+    let set = training_set(16);
+    let cfg = TrainConfig {
+        iterations: 60,
+        report_every: 60,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
+    let model = train(&cfg, &set, None, &mut quiet).unwrap();
+    let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
+    let ecfg = EvaluateConfig {
+        angles_deg: vec![0.0, 90.0],
+        baselines: vec![],
+        figures: false,
+        ..EvaluateConfig::default()
+    };
+    let angular = |residual: ResidualMode| {
+        let ft = FinetuneConfig {
+            iterations: 150,
+            residual,
+            ..FinetuneConfig::default()
+        };
+        assert_eq!(
+            fits_residual(residual, &held, &[vec![0], vec![0, 4]]),
+            residual == ResidualMode::Fit
+        );
+        let fit = finetune(&ft, &model, &held).unwrap();
+        let ev = evaluate(
+            &ecfg,
+            &model,
+            &[EvalCase {
+                sequence: &held,
+                volumes: truth.view(),
+                fit: &fit,
+                heldout: None,
+            }],
+        )
+        .unwrap();
+        let a = &ev.metrics.cases[0].angular;
+        assert!(a[0].fitted && !a[1].fitted);
+        (a[0].scores.psnr, a[1].scores.psnr)
+    };
+    let (p0, p90) = angular(ResidualMode::Auto);
+    assert!(p90 > p0 - 1.0, "0°: {p0:.1} dB, 90°: {p90:.1} dB");
+    assert_eq!(angular(ResidualMode::Freeze), (p0, p90));
+    // Fitting the residual to the one view overfits it: the 90° view falls behind.
+    let (f0, f90) = angular(ResidualMode::Fit);
+    eprintln!("auto: 0° {p0:.1} dB, 90° {p90:.1} dB; fit: 0° {f0:.1} dB, 90° {f90:.1} dB");
+    assert!(
+        f90 < f0 - 1.0 && p90 > f90,
+        "fit: 0° {f0:.1} dB, 90° {f90:.1} dB"
+    );
+}
