@@ -30,7 +30,7 @@
 //! params = { model = "paper", iterations = 50, paper = { width = 32 } }
 //! [stages.finetune]
 //! kind = "finetune"
-//! params = { iterations = 100, num_views = 1, latent_penalty = 1e-4 }
+//! params = { iterations = 100, num_views = 1, latent_penalty = 1e-4, residual = "freeze" }
 //! [stages.evaluate]
 //! kind = "evaluate"
 //! params = { baselines = ["fbp", "abel"], max_views = 16, training_sequences = false }
@@ -40,6 +40,7 @@
 //! assert_eq!((train.iterations, train.paper.width, train.paper.depth), (50, 32, 4));
 //! let ft: sdt_field::FinetuneConfig = params("finetune").try_into().unwrap();
 //! assert_eq!(ft.record_every, 10);
+//! assert_eq!(ft.residual, sdt_field::ResidualMode::Freeze);
 //! let ev: sdt_field::EvaluateConfig = params("evaluate").try_into().unwrap();
 //! assert!(!ev.training_sequences && ev.figures);
 //! ```

@@ -116,6 +116,7 @@ fn summary(ev: &Evaluation) -> serde_json::Value {
                 "fitted_view_psnr": c.fitted.psnr,
                 "volume_psnr": c.volume.mean.psnr,
                 "volume_ssim": c.volume.mean.ssim,
+                "volume_psnr_fitted_frames": c.volume.fitted_frames.psnr,
                 "region_psnr": c.volume.region_psnr,
                 "angular": c.angular.iter().map(|a| json!([a.angle_deg, a.scores.psnr, a.scores.ssim])).collect::<Vec<_>>(),
                 "finetune": c.finetune.iter().map(|r| json!([r.iteration, r.elapsed_s, r.psnr, r.ssim])).collect::<Vec<_>>(),
@@ -130,7 +131,23 @@ fn summary(ev: &Evaluation) -> serde_json::Value {
     json!(cases)
 }
 
+#[allow(deprecated)]
+fn ftz() {
+    #[cfg(target_arch = "x86_64")]
+    unsafe {
+        use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
+        _mm_setcsr(_mm_getcsr() | 0x8040);
+    }
+}
+
 fn main() {
+    if std::env::var("FTZ").is_ok() {
+        ftz();
+        rayon::ThreadPoolBuilder::new()
+            .start_handler(|_| ftz())
+            .build_global()
+            .unwrap();
+    }
     let args: Vec<String> = std::env::args().collect();
     let size: usize = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(32);
     let which = args
@@ -149,6 +166,18 @@ fn main() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(300);
+    let ft_lr: f64 = std::env::var("FT_LR")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
+    let ft_penalty: f64 = std::env::var("FT_PENALTY")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(FinetuneConfig::default().latent_penalty);
+    let residual_weight: f64 = std::env::var("RESIDUAL_WEIGHT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(PhysicsConfig::default().residual_weight);
     let four = [0usize, 9, 18, 27]; // 0°, 45°, 90°, 135°: four unique directions
     let params = [
         (0.2, 1.0, 0.05),
@@ -216,6 +245,10 @@ fn main() {
                 let cfg = TrainConfig {
                     iterations,
                     report_every: 100,
+                    physics: PhysicsConfig {
+                        residual_weight,
+                        ..PhysicsConfig::default()
+                    },
                     ..TrainConfig::quick(model_kind)
                 };
                 let tt = Instant::now();
@@ -225,11 +258,16 @@ fn main() {
                 let ft = FinetuneConfig {
                     iterations: ft_iters,
                     record_every: 25,
+                    lr: ft_lr,
+                    latent_penalty: ft_penalty,
                     ..FinetuneConfig::default()
                 };
                 let fit1 = finetune(&ft, &model, &sym_held.seq).unwrap();
-                let ft4 = finetune(&ft, &model, &with_views(sym_held.seq.clone(), &four)).unwrap();
-                let ft4 = FinetuneResult { ..ft4 };
+                let ft4 = FinetuneConfig {
+                    num_views: 4,
+                    ..ft.clone()
+                };
+                let ft4 = finetune(&ft4, &model, &with_views(sym_held.seq.clone(), &four)).unwrap();
                 let train_fit = training_latents(&model, &set.sequences[1]).unwrap();
                 let held4 = with_views(sym_held.seq.clone(), &four);
                 let ev = evaluate(
@@ -282,6 +320,10 @@ fn main() {
                 let cfg = TrainConfig {
                     iterations,
                     report_every: 100,
+                    physics: PhysicsConfig {
+                        residual_weight,
+                        ..PhysicsConfig::default()
+                    },
                     ..TrainConfig::quick(model_kind)
                 };
                 let tt = Instant::now();
@@ -292,6 +334,8 @@ fn main() {
                     iterations: ft_iters,
                     record_every: 25,
                     num_views: 4,
+                    lr: ft_lr,
+                    latent_penalty: ft_penalty,
                     ..FinetuneConfig::default()
                 };
                 let ft4 = finetune(&ft, &model, &held4).unwrap();

@@ -68,6 +68,10 @@ pub struct VolumeMetrics {
     pub ssim_per_frame: Vec<f64>,
     /// Means over the reconstructed frames.
     pub mean: Scores,
+    /// Means over the frames with fitted views, the frames every baseline reconstructs (for a
+    /// baseline the same as `mean`; for a field, `mean` also counts the frames it predicts
+    /// without a view of them, e.g. a split's held-out times).
+    pub fitted_frames: Scores,
     /// PSNR inside each perturbation region (mean over the reconstructed frames), same peak.
     pub region_psnr: Vec<f64>,
     /// Mean PSNR of held-out views reprojected from this volume (baselines only; NaN otherwise).
@@ -278,6 +282,7 @@ fn volume_metrics(
     truth: ArrayView4<f32>,
     recon: &Array4<f32>,
     frames: &[usize],
+    fitted: &[usize],
     seq: &Sequence,
     cfg: &EvaluateConfig,
     peak: f64,
@@ -313,10 +318,24 @@ fn volume_metrics(
         }
     }
     let mean = |v: &[f64]| frames.iter().map(|&t| v[t]).sum::<f64>() / n;
+    let fitted_mean =
+        |v: &[f64]| fitted.iter().map(|&t| v[t]).sum::<f64>() / fitted.len().max(1) as f64;
     Ok(VolumeMetrics {
         mean: Scores {
             psnr: mean(&ps),
             ssim: mean(&ss),
+        },
+        fitted_frames: Scores {
+            psnr: if fitted.is_empty() {
+                f64::NAN
+            } else {
+                fitted_mean(&ps)
+            },
+            ssim: if fitted.is_empty() {
+                f64::NAN
+            } else {
+                fitted_mean(&ss)
+            },
         },
         psnr_per_frame: ps,
         ssim_per_frame: ss,
@@ -555,7 +574,17 @@ pub fn evaluate(
             projections.slice_mut(s![t, ..a.dim().0, .., ..]).assign(a);
         }
         let all_frames: Vec<usize> = (0..nt).collect();
-        let volume = volume_metrics(case.volumes, &vols, &all_frames, seq, cfg, vpeak)?;
+        let fitted_frames: Vec<usize> =
+            (0..nt).filter(|&t| !case.fit.views[t].is_empty()).collect();
+        let volume = volume_metrics(
+            case.volumes,
+            &vols,
+            &all_frames,
+            &fitted_frames,
+            seq,
+            cfg,
+            vpeak,
+        )?;
         let mut desc = vec![];
         for t in 0..nt {
             let (truth, truth_fronts) = descriptors(
@@ -574,8 +603,6 @@ pub fn evaluate(
             });
         }
         // Baselines on the same fitted views, in the frames that have some.
-        let fitted_frames: Vec<usize> =
-            (0..nt).filter(|&t| !case.fit.views[t].is_empty()).collect();
         let nbh = fitted_frames
             .iter()
             .filter(|&&t| !held_views[t].is_empty())
@@ -613,7 +640,15 @@ pub fn evaluate(
             if !ok {
                 continue;
             }
-            let mut vm = volume_metrics(case.volumes, &bv, &fitted_frames, seq, cfg, vpeak)?;
+            let mut vm = volume_metrics(
+                case.volumes,
+                &bv,
+                &fitted_frames,
+                &fitted_frames,
+                seq,
+                cfg,
+                vpeak,
+            )?;
             vm.heldout_psnr = held_p;
             baselines.push(BaselineMetrics {
                 method,
