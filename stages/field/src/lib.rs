@@ -7,7 +7,9 @@
 //! - [`train`] fits a shared network and one latent code per training sequence (an
 //!   auto-decoder) to the usable views of a [`TrainingSet`], with checkpoints and resume;
 //! - [`finetune`] fits, network frozen, the latent code of a new [`Sequence`] to its first
-//!   `num_views` usable views per frame, recording PSNR/SSIM against iterations;
+//!   `num_views` usable views per frame, recording PSNR/SSIM against iterations (the default
+//!   model's 3D residual only where every fitted frame has ≥ 2 view directions: one direction
+//!   cannot place anything along its rays, see [`ResidualMode`]);
 //! - [`evaluate`] renders each case's held-out views and volumes and reports projection, volume,
 //!   region, angular and mixing-descriptor metrics beside classical `sdt-xray` baselines
 //!   (FBP/FDK, SIRT, CGLS, Abel) on the same views, plus PNG figures.
