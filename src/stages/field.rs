@@ -127,10 +127,9 @@ mod train;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use ndarray::{Array2, Array3, Array4, ArrayD, Ix3, Ix4};
+use ndarray::{Array2, Array3, Array4, Ix3, Ix4};
 use sdt_field::{FieldError, PhysicalParams, Region, Sequence};
 use sdt_xray::{Geometry, NoiseModel, Output, ProjectParams, VolumeGrid};
-use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use serde_json::Value as Json;
 
@@ -138,6 +137,7 @@ pub use evaluate::Evaluate;
 pub use finetune::Finetune;
 pub use train::Train;
 
+use super::common::{attr, read};
 use crate::artifact::ArtifactReader;
 use crate::registry::Registry;
 use crate::stage::{BoundInput, ParamError, StageError};
@@ -150,18 +150,7 @@ pub fn register(r: &mut Registry) {
 }
 
 /// Role codes of a split's `roles` array (`docs/artifacts.md`, "split").
-pub mod role {
-    /// Training sample.
-    pub const TRAIN: u8 = 1;
-    /// Training sequence and time, held-out angle.
-    pub const TEST_VIEW: u8 = 2;
-    /// Training sequence, held-out later time.
-    pub const TEST_TIME: u8 = 3;
-    /// Held-out sequence: a view fine-tuning may use.
-    pub const FINETUNE: u8 = 4;
-    /// Held-out sequence: every other sample.
-    pub const TEST_SEQUENCE: u8 = 5;
-}
+pub use super::split::role;
 
 /// A domain crate's parameter error, named as the pipeline file names it.
 fn param_error(e: &sdt_field::ParamError) -> ParamError {
@@ -174,32 +163,6 @@ fn field_error(context: &str, e: FieldError) -> StageError {
         FieldError::Cancelled { .. } => StageError::Cancelled,
         e => StageError::failed(format!("{context}: {e}")),
     }
-}
-
-/// An attribute of an input, with the input's node in the error.
-fn attr<T: DeserializeOwned>(a: &ArtifactReader, key: &str) -> Result<T, StageError> {
-    a.attr(key).map_err(|e| {
-        StageError::failed(format!(
-            "input {}: no usable attribute `{key}`: {e}",
-            a.provenance().node
-        ))
-    })
-}
-
-/// An array of an input with a fixed number of axes.
-fn read<T: crate::artifact::Elem, D: ndarray::Dimension>(
-    a: &ArtifactReader,
-    name: &str,
-) -> Result<ndarray::Array<T, D>, StageError> {
-    let arr: ArrayD<T> = a.read(name)?;
-    let shape = arr.shape().to_vec();
-    arr.into_dimensionality::<D>().map_err(|_| {
-        StageError::failed(format!(
-            "input {}: array `{name}` has shape {shape:?}, expected {} axes",
-            a.provenance().node,
-            D::NDIM.unwrap_or(0)
-        ))
-    })
 }
 
 /// Writes `bytes` to `dir/name` through a temporary file, so a crash leaves the old or the new.

@@ -1,12 +1,12 @@
 //! `evaluate`: held-out views, volumes against the ground truth, regions, the angular table and
 //! classical baselines, for every held-out (and optionally every training) sequence.
 
-use ndarray::{Array4, Array5, Ix3, Ix4, s};
+use ndarray::{Array4, Array5, Ix4, s};
 use sdt_field::{
     CaseMetrics, EvalCase, EvaluateConfig, EvaluationMetrics, FinetuneRecord, FinetuneResult,
     Region, Sequence, TrainedModel,
 };
-use sdt_volume::{FramePerturbation, LiftedSequence, VolumeGrid, materialize_perturbed};
+use sdt_volume::{FramePerturbation, VolumeGrid, materialize_perturbed};
 use serde::Deserialize;
 use serde_json::{Value as Json, json};
 
@@ -110,22 +110,15 @@ fn ground_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Regi
     let fail = |e: sdt_volume::VolumeError| StageError::failed(format!("volume {}: {e}", b.node));
     let mut truth = Array4::<f32>::zeros((nt, grid.nz, grid.ny, grid.nx));
     if a.has_array("profile") {
-        let profile = read::<f32, Ix3>(a, "profile")?;
-        if profile.dim().0 != nt {
+        let lifted = crate::stages::lift::read_lifted(a)?;
+        if lifted.num_frames() != nt {
             return Err(StageError::failed(format!(
                 "volume {} has {} frames, the projections of `{}` {nt}",
                 b.node,
-                profile.dim().0,
+                lifted.num_frames(),
                 seq.id
             )));
         }
-        let lifted = LiftedSequence::from_profiles(
-            grid,
-            profile,
-            attr(a, "radius")?,
-            attr(a, "supersample")?,
-        )
-        .map_err(fail)?;
         for t in 0..nt {
             let v = materialize_perturbed(&lifted, &perts, t).map_err(fail)?;
             truth
