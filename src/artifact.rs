@@ -220,6 +220,45 @@ fn check_name(name: &str) -> Result<(), ArtifactError> {
     }
 }
 
+/// Writes one array at `path` of `store` the way every sdt artifact and release stores arrays:
+/// [`chunk_shape`] chunks, zstd at `zstd_level`, dimension names, attributes, no zarrs-specific
+/// metadata. An error is `(what was being done, the cause)`.
+pub fn store_array<T: Elem>(
+    store: &Arc<FilesystemStore>,
+    path: &str,
+    shape: &[u64],
+    dims: &[&str],
+    data: &[T],
+    attrs: serde_json::Map<String, Json>,
+    zstd_level: i32,
+) -> Result<(), (String, String)> {
+    let fail = |what: &str| {
+        let context = format!("{what} {}", path.trim_start_matches('/'));
+        move |e: &dyn std::fmt::Display| (context, e.to_string())
+    };
+    let chunks = chunk_shape(shape, std::mem::size_of::<T>());
+    let mut builder = ArrayBuilder::new(shape.to_vec(), chunks, T::data_type(), T::fill());
+    builder
+        .bytes_to_bytes_codecs(vec![Arc::new(zarrs::array::codec::ZstdCodec::new(
+            zstd_level, false,
+        ))])
+        .dimension_names(Some(dims.to_vec()))
+        .attributes(attrs);
+    let array = builder
+        .build(store.clone(), path)
+        .map_err(|e| fail("creating array")(&e))?;
+    let opts = zarrs::array::ArrayMetadataOptions::default().with_include_zarrs_metadata(false);
+    array
+        .store_metadata_opt(&opts)
+        .map_err(|e| fail("writing metadata of")(&e))?;
+    if !data.is_empty() {
+        array
+            .store_array_subset(&array.subset_all(), data)
+            .map_err(|e| fail("writing array")(&e))?;
+    }
+    Ok(())
+}
+
 /// Chunk shape: whole trailing axes, leading axes cut until a chunk is about
 /// `TARGET_CHUNK_BYTES` (4 MiB).
 pub fn chunk_shape(shape: &[u64], elem_bytes: usize) -> Vec<u64> {
@@ -379,28 +418,16 @@ impl ArtifactWriter {
         let dim_names: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
         let digest = array_digest(name, &shape, &dim_names, &attrs, slice);
 
-        let chunks = chunk_shape(&shape, std::mem::size_of::<T>());
-        let mut builder = ArrayBuilder::new(shape.clone(), chunks, T::data_type(), T::fill());
-        builder
-            .bytes_to_bytes_codecs(vec![Arc::new(zarrs::array::codec::ZstdCodec::new(
-                self.zstd_level,
-                false,
-            ))])
-            .dimension_names(Some(dims.to_vec()))
-            .attributes(attrs);
-        let path = format!("/{name}");
-        let array = builder
-            .build(self.store.clone(), &path)
-            .map_err(|e| zerr(format!("creating array {name}"))(&e))?;
-        let opts = zarrs::array::ArrayMetadataOptions::default().with_include_zarrs_metadata(false);
-        array
-            .store_metadata_opt(&opts)
-            .map_err(|e| zerr(format!("writing metadata of {name}"))(&e))?;
-        if !slice.is_empty() {
-            array
-                .store_array_subset(&array.subset_all(), slice)
-                .map_err(|e| zerr(format!("writing array {name}"))(&e))?;
-        }
+        store_array(
+            &self.store,
+            &format!("/{name}"),
+            &shape,
+            dims,
+            slice,
+            attrs,
+            self.zstd_level,
+        )
+        .map_err(|(context, message)| ArtifactError::Zarr { context, message })?;
         self.arrays.insert(
             name.to_string(),
             ArrayRecord {

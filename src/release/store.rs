@@ -9,11 +9,10 @@ use std::sync::Arc;
 use ndarray::ArrayViewD;
 use serde::Serialize;
 use serde_json::{Map, Value as Json, json};
-use zarrs::array::ArrayBuilder;
 use zarrs::filesystem::FilesystemStore;
 
 use crate::Error;
-use crate::artifact::{Elem, array_digest, chunk_shape};
+use crate::artifact::{Elem, array_digest, store_array};
 use crate::key::Digest;
 
 /// What the manifest says of one released array.
@@ -125,26 +124,16 @@ impl StoreWriter {
         let dim_names: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
         let digest = array_digest(name, &shape, &dim_names, &attrs, slice);
 
-        let chunks = chunk_shape(&shape, std::mem::size_of::<T>());
-        let mut builder = ArrayBuilder::new(shape.clone(), chunks, T::data_type(), T::fill());
-        builder
-            .bytes_to_bytes_codecs(vec![Arc::new(zarrs::array::codec::ZstdCodec::new(
-                3, false,
-            ))])
-            .dimension_names(Some(dims.to_vec()))
-            .attributes(attrs);
-        let array = builder
-            .build(self.store.clone(), &format!("/{path}"))
-            .map_err(|e| zerr(&format!("creating array {path}"), &e))?;
-        let opts = zarrs::array::ArrayMetadataOptions::default().with_include_zarrs_metadata(false);
-        array
-            .store_metadata_opt(&opts)
-            .map_err(|e| zerr(&format!("writing metadata of {path}"), &e))?;
-        if !slice.is_empty() {
-            array
-                .store_array_subset(&array.subset_all(), slice)
-                .map_err(|e| zerr(&format!("writing array {path}"), &e))?;
-        }
+        store_array(
+            &self.store,
+            &format!("/{path}"),
+            &shape,
+            dims,
+            slice,
+            attrs,
+            3,
+        )
+        .map_err(|(context, message)| Error::Failed(format!("{context}: {message}")))?;
         self.arrays.insert(
             path.to_string(),
             ArrayEntry {
