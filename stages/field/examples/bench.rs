@@ -118,6 +118,7 @@ fn summary(ev: &Evaluation) -> serde_json::Value {
                 "volume_ssim": c.volume.mean.ssim,
                 "volume_psnr_fitted_frames": c.volume.fitted_frames.psnr,
                 "region_psnr": c.volume.region_psnr,
+                "inclusions": c.inclusions.iter().map(|i| json!({"centre": i.inclusion.centre, "radius": i.inclusion.radius, "density": i.inclusion.density, "centre_error": i.centre_error, "radius_error": i.radius_error})).collect::<Vec<_>>(),
                 "angular": c.angular.iter().map(|a| json!([a.angle_deg, a.scores.psnr, a.scores.ssim])).collect::<Vec<_>>(),
                 "finetune": c.finetune.iter().map(|r| json!([r.iteration, r.elapsed_s, r.psnr, r.ssim])).collect::<Vec<_>>(),
                 "fronts_last": c.descriptors.last().map(|d| json!({"truth": d.truth_fronts, "recon": d.reconstruction_fronts})),
@@ -242,15 +243,7 @@ fn main() {
                 } else {
                     paper_iters
                 };
-                let cfg = TrainConfig {
-                    iterations,
-                    report_every: 100,
-                    physics: PhysicsConfig {
-                        residual_weight,
-                        ..PhysicsConfig::default()
-                    },
-                    ..TrainConfig::quick(model_kind)
-                };
+                let cfg = train_config(model_kind, iterations, residual_weight);
                 let tt = Instant::now();
                 let model = train(&cfg, &set, None, &mut |p| eprintln!("{exp} {p:?}")).unwrap();
                 let train_s = tt.elapsed().as_secs_f64();
@@ -299,6 +292,66 @@ fn main() {
                 json!({"train_seconds": train_s, "iterations": iterations, "finetune_seconds_1view": fit1.elapsed_s,
                        "finetune_seconds_4view": ft4.elapsed_s, "cases": summary(&ev)})
             }
+            "probe" => {
+                // The paper model on PROBE_SEQS training sequences × PROBE_FRAMES frames × 4
+                // views: how well it fits its own training sequences at held-out angles (no
+                // fine-tuning, no baselines).
+                let env = |k: &str, d: usize| {
+                    std::env::var(k)
+                        .ok()
+                        .and_then(|v| v.parse().ok())
+                        .unwrap_or(d)
+                };
+                let (nseq, frames) = (env("PROBE_SEQS", 4), env("PROBE_FRAMES", 6));
+                let seqs: Vec<Sequence> = set.sequences[..nseq]
+                    .iter()
+                    .map(|s| {
+                        let mut s = s.clone();
+                        for ((t, _), u) in s.usable.indexed_iter_mut() {
+                            *u = *u && t < frames;
+                        }
+                        s
+                    })
+                    .collect();
+                let cfg = TrainConfig {
+                    report_every: 100,
+                    ..train_config(ModelKind::Paper, paper_iters, residual_weight)
+                };
+                let tt = Instant::now();
+                let one = TrainingSet {
+                    sequences: seqs.clone(),
+                };
+                let model = train(&cfg, &one, None, &mut |p| {
+                    eprintln!(
+                        "probe {} {:.1}s psnr {:.2}",
+                        p.iteration, p.elapsed_s, p.psnr
+                    )
+                })
+                .unwrap();
+                let train_s = tt.elapsed().as_secs_f64();
+                let fits: Vec<_> = seqs
+                    .iter()
+                    .map(|s| training_latents(&model, s).unwrap())
+                    .collect();
+                let cases: Vec<EvalCase> = seqs
+                    .iter()
+                    .zip(&fits)
+                    .enumerate()
+                    .map(|(i, (s, f))| EvalCase {
+                        sequence: s,
+                        volumes: sym_train[i].volumes.view(),
+                        fit: f,
+                        heldout: None,
+                    })
+                    .collect();
+                let pcfg = EvaluateConfig {
+                    baselines: vec![],
+                    figures: false,
+                    ..ecfg.clone()
+                };
+                let ev = evaluate(&pcfg, &model, &cases).unwrap();
+                json!({"train_seconds": train_s, "iterations": paper_iters, "cases": summary(&ev)})
+            }
             "broken-default" | "broken-paper" => {
                 let (b_train, b_held) = cases(true);
                 let bset = TrainingSet {
@@ -317,15 +370,7 @@ fn main() {
                 } else {
                     paper_iters
                 };
-                let cfg = TrainConfig {
-                    iterations,
-                    report_every: 100,
-                    physics: PhysicsConfig {
-                        residual_weight,
-                        ..PhysicsConfig::default()
-                    },
-                    ..TrainConfig::quick(model_kind)
-                };
+                let cfg = train_config(model_kind, iterations, residual_weight);
                 let tt = Instant::now();
                 let model = train(&cfg, &bset, None, &mut |p| eprintln!("{exp} {p:?}")).unwrap();
                 let train_s = tt.elapsed().as_secs_f64();
@@ -372,6 +417,29 @@ fn main() {
         "{}",
         serde_json::to_string_pretty(&serde_json::Value::Object(out)).unwrap()
     );
+}
+
+/// The training configuration of an experiment; `PAPER_JSON` (a `[paper]` table as JSON) and
+/// `LR_DECAY` override the paper model's settings.
+fn train_config(model: ModelKind, iterations: usize, residual_weight: f64) -> TrainConfig {
+    let paper: PaperConfig = std::env::var("PAPER_JSON")
+        .map(|j| serde_json::from_str(&j).expect("PAPER_JSON"))
+        .unwrap_or_default();
+    let lr_decay = std::env::var("LR_DECAY")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1.0);
+    TrainConfig {
+        iterations,
+        report_every: 100,
+        lr_decay,
+        paper,
+        physics: PhysicsConfig {
+            residual_weight,
+            ..PhysicsConfig::default()
+        },
+        ..TrainConfig::quick(model)
+    }
 }
 
 fn save_figures(exp: &str, ev: &Evaluation) {

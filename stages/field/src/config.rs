@@ -157,6 +157,10 @@ pub struct PhysicsConfig {
     /// Ray-marching step for cone beams, as a fraction of the smallest voxel size. Default 0.5,
     /// range (0, 2].
     pub step_fraction: f64,
+    /// Compact dense inclusions per sequence (balls whose density replaces the fluid's, fixed in
+    /// time: centre, radius and density are latent codes), found in the projections' residual
+    /// and then fitted with the other latents. Default 1, range 0..=8 (0 disables them).
+    pub inclusions: usize,
 }
 
 impl Default for PhysicsConfig {
@@ -171,6 +175,7 @@ impl Default for PhysicsConfig {
             lr_network: 0.05,
             lr_latent: 0.1,
             step_fraction: 0.5,
+            inclusions: 1,
         }
     }
 }
@@ -191,7 +196,8 @@ impl PhysicsConfig {
         check_range("physics.frames_per_batch", self.frames_per_batch, 1, 4096)?;
         check_pos("physics.lr_network", self.lr_network, 10.0)?;
         check_pos("physics.lr_latent", self.lr_latent, 10.0)?;
-        check_pos("physics.step_fraction", self.step_fraction, 2.0)
+        check_pos("physics.step_fraction", self.step_fraction, 2.0)?;
+        check_range("physics.inclusions", self.inclusions, 0, 8)
     }
 }
 
@@ -215,6 +221,9 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     /// Report progress every this many iterations. Default 10, range 1..=10_000_000.
     pub report_every: usize,
+    /// Learning-rate decay: both learning rates fall exponentially to this fraction of their
+    /// value by the last iteration (NeRF's schedule; 1 = constant). Default 1, range (0, 1].
+    pub lr_decay: f64,
     /// Paper-parity model settings.
     pub paper: PaperConfig,
     /// Physics-informed model settings.
@@ -231,6 +240,7 @@ impl Default for TrainConfig {
             ssim_weight: 0.01,
             checkpoint_every: 100,
             report_every: 10,
+            lr_decay: 1.0,
             paper: PaperConfig::default(),
             physics: PhysicsConfig::default(),
         }
@@ -271,12 +281,14 @@ impl TrainConfig {
         }
         check_range("checkpoint_every", self.checkpoint_every, 1, 10_000_000)?;
         check_range("report_every", self.report_every, 1, 10_000_000)?;
+        check_pos("lr_decay", self.lr_decay, 1.0)?;
         self.paper.validate()?;
         self.physics.validate()
     }
 }
 
-/// What fine-tuning does with the default model's 3D residual latent (`residual`).
+/// What fine-tuning does with the default model's symmetry-breaking latents, the 3D residual and
+/// the inclusions (`residual`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ResidualMode {
@@ -286,10 +298,10 @@ pub enum ResidualMode {
     #[default]
     Auto,
     /// Fit the residual with the other latents (from the training mean, under the model's
-    /// `residual_weight`).
+    /// `residual_weight`), and place and fit the inclusions a quarter of the way through.
     Fit,
-    /// Hold the residual at zero: the sequence is fitted as axisymmetric (shape and appearance
-    /// latents only), and the residual's projections are not computed.
+    /// Hold the residual at zero and the inclusions off: the sequence is fitted as axisymmetric
+    /// (shape and appearance latents only), and the residual's projections are not computed.
     Freeze,
 }
 

@@ -148,8 +148,24 @@ pub struct CaseMetrics {
     pub descriptors: Vec<DescriptorRow>,
     /// Classical baselines on the fitted views.
     pub baselines: Vec<BaselineMetrics>,
+    /// The default model's fitted inclusions, each with the distance from its centre to the
+    /// nearest perturbation region's centre (NaN without regions).
+    pub inclusions: Vec<InclusionMetrics>,
     /// Seconds spent on this case.
     pub seconds: f64,
+}
+
+/// A fitted inclusion against the ground truth's perturbation regions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct InclusionMetrics {
+    /// The fitted ball.
+    pub inclusion: crate::Inclusion,
+    /// Index of the nearest region (by centre), if any.
+    pub nearest_region: Option<usize>,
+    /// Distance between the two centres (domain units; NaN without regions).
+    pub centre_error: f64,
+    /// Fitted radius minus the region's perturbation radius (NaN without regions).
+    pub radius_error: f64,
 }
 
 /// The JSON-serialisable metrics of an evaluation.
@@ -679,7 +695,27 @@ pub fn evaluate(
                 &angular,
             )?);
         }
+        let inclusions = crate::fitted_inclusions(model, case.fit)?
+            .into_iter()
+            .map(|inc| {
+                let dist = |r: &crate::Region| {
+                    (0..3)
+                        .map(|a| (r.centre[a] - inc.centre[a]).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                };
+                let nearest = (0..seq.regions.len())
+                    .min_by(|&a, &b| dist(&seq.regions[a]).total_cmp(&dist(&seq.regions[b])));
+                InclusionMetrics {
+                    inclusion: inc,
+                    nearest_region: nearest,
+                    centre_error: nearest.map_or(f64::NAN, |k| dist(&seq.regions[k])),
+                    radius_error: nearest.map_or(f64::NAN, |k| inc.radius - seq.regions[k].radius),
+                }
+            })
+            .collect();
         metrics.push(CaseMetrics {
+            inclusions,
             sequence_id: seq.id.clone(),
             unique_fit_directions: case
                 .fit

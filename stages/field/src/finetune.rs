@@ -7,7 +7,8 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::fit::{
-    Bound, LossWeights, Problem, iteration_loss, optimisers, render_views, step, truth_views,
+    Bound, LossWeights, Problem, detect_inclusions, iteration_loss, optimisers, render_views, step,
+    truth_views,
 };
 use crate::model::{Layout, Weights, device, load_module, record_bytes};
 use crate::paper::PaperLatents;
@@ -80,6 +81,11 @@ fn mean_latents(weights: &Weights) -> Weights {
                 shape: mean_row(&l.shape),
                 appearance: mean_row(&l.appearance),
                 residual: mean_row(&l.residual),
+                // A new sequence's inclusions start off: detection places them.
+                inclusion: crate::model::param(
+                    l.inclusion.val().narrow(0, 0, 1).zeros_like().detach(),
+                    l.inclusion.id.val(),
+                ),
             },
         ),
     }
@@ -105,12 +111,15 @@ fn without_residual(layout: &Layout, weights: Weights) -> (Layout, Weights) {
         (Layout::Default(l), Weights::Default(n, lat)) => {
             let [rows, nodes, _] = lat.residual.val().dims();
             let zero = Tensor::<3>::zeros([rows, nodes, 1], &lat.residual.val().device());
+            let off = lat.inclusion.val().zeros_like();
             let lat = PhysicsLatents {
                 residual: crate::model::param(zero, lat.residual.id.val()),
+                inclusion: crate::model::param(off, lat.inclusion.id.val()),
                 ..lat
             };
             let l = crate::physics::PhysicsLayout {
                 residual_cells: None,
+                inclusions: 0,
                 ..*l
             };
             (Layout::Default(l), Weights::Default(n, lat))
@@ -151,6 +160,7 @@ pub fn training_latents(
             shape: row(&l.shape, index),
             appearance: row(&l.appearance, index),
             residual: row(&l.residual, index),
+            inclusion: row(&l.inclusion, index),
         })?,
     };
     Ok(FinetuneResult {
@@ -183,6 +193,45 @@ pub fn fitted_weights(model: &TrainedModel, fit: &FinetuneResult) -> Result<Weig
             ));
         }
     })
+}
+
+/// An inclusion of the default model: a ball whose density replaces the fluid's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Inclusion {
+    /// Centre `[x, y, z]` (domain units).
+    pub centre: [f64; 3],
+    /// Radius (domain units).
+    pub radius: f64,
+    /// Attenuation inside.
+    pub density: f64,
+}
+
+/// The inclusions switched on in a fit of the default model (none for the paper model).
+///
+/// # Errors
+/// [`FieldError::Checkpoint`] if the latents do not belong to this model.
+pub fn fitted_inclusions(
+    model: &TrainedModel,
+    fit: &FinetuneResult,
+) -> Result<Vec<Inclusion>, FieldError> {
+    let (Layout::Default(layout), Weights::Default(_, lat)) =
+        (&model.layout, fitted_weights(model, fit)?)
+    else {
+        return Ok(vec![]);
+    };
+    let (values, [_, k_max, cols]) = crate::physics::inclusion_values(&lat);
+    Ok((0..k_max)
+        .map(|k| &values[k * cols..(k + 1) * cols])
+        .filter(|p| layout.inclusions > 0 && p[5] != 0.0)
+        .map(|p| {
+            let (centre, radius, density) = layout.inclusion_ball(p);
+            Inclusion {
+                centre,
+                radius,
+                density,
+            }
+        })
+        .collect())
 }
 
 /// Mean PSNR and SSIM of rendered against true views.
@@ -306,9 +355,17 @@ pub fn finetune_with(
         elapsed_s: 0.0,
     });
     progress(&progression[0]);
+    // Inclusions are placed once the smooth latents have had a quarter of the iterations.
+    let detect_at = match &layout {
+        Layout::Default(l) if l.inclusions > 0 => Some(cfg.iterations / 4),
+        _ => None,
+    };
     for it in 0..cfg.iterations {
         if cancelled() {
             return Err(FieldError::Cancelled { iteration: it });
+        }
+        if detect_at == Some(it) {
+            weights = detect_inclusions(&bound, weights, &problem, &device)?;
         }
         let (loss, _) =
             iteration_loss(&bound, &weights, &problem, batch, lw, cfg.seed, it, &device)?;

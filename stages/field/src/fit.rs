@@ -124,7 +124,7 @@ fn physics_loss(
     let det = problem.sequences[0].geometry.detector();
     let (nv, nu) = (det.nv, det.nu);
     let rows = target.len() / (nv * nu);
-    let pred = physics::render(layout, net, lat, &requests, device) / (problem.peak as f32);
+    let pred = physics::render(ops, net, lat, &requests, device) / (problem.peak as f32);
     let pred = pred.reshape([rows, nv, nu]);
     let target = tensor3(target, [rows, nv, nu], device);
     let mse = (pred.clone() - target.clone()).square().mean();
@@ -254,7 +254,7 @@ pub(crate) fn render_views(
     let det = seq.geometry.detector();
     let (nv, nu) = (det.nv, det.nu);
     let data: Vec<f32> = match (bound, weights) {
-        (Bound::Default(layout, ops), Weights::Default(net, lat)) => {
+        (Bound::Default(_, ops), Weights::Default(net, lat)) => {
             let vo = views
                 .iter()
                 .map(|&v| ops.view(&seq.geometry, v))
@@ -264,7 +264,7 @@ pub(crate) fn render_views(
                 time: seq.times[t],
                 views: vo,
             }];
-            to_vec(physics::render(layout, net, lat, &req, device))?
+            to_vec(physics::render(ops, net, lat, &req, device))?
         }
         (Bound::Paper(layout), Weights::Paper(net, lat)) => {
             let mut out = Vec::with_capacity(views.len() * nv * nu);
@@ -342,6 +342,117 @@ pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, FieldErro
         .convert::<f32>()
         .try_into_vec::<f32>()
         .map_err(|e| FieldError::Data(format!("{e:?}")))
+}
+
+/// Threshold of inclusion detection: the mean residual along the rays through a candidate
+/// centre, as a fraction of the projection peak.
+const DETECTION_THRESHOLD: f64 = 0.02;
+
+/// Place the inclusions of every latent row of `problem` (default model with inclusions; other
+/// weights are returned unchanged).
+///
+/// The residual `data − model` of every fitted view is back-projected through the voxel
+/// projector and summed over the row's views and frames (inclusions are fixed in time, so every
+/// view adds evidence at the same place). The maximum inside the material, divided by the
+/// number of images and the voxel size, is the mean residual along the rays through that voxel;
+/// if it exceeds [`DETECTION_THRESHOLD`] of the peak an inclusion is switched on there with a
+/// radius of 2 voxels and the density that explains that residual, and the neighbourhood is
+/// cleared before the next one is sought. Rows with no evidence keep their inclusions off.
+pub(crate) fn detect_inclusions(
+    bound: &Bound,
+    weights: Weights,
+    problem: &Problem,
+    device: &Device,
+) -> Result<Weights, FieldError> {
+    let (Bound::Default(layout, ops), Weights::Default(_, lat)) = (bound, &weights) else {
+        return Ok(weights);
+    };
+    if layout.inclusions == 0 {
+        return Ok(weights);
+    }
+    let g = layout.grid;
+    let (mut values, dims) = physics::inclusion_values(lat);
+    let [rows, k_max, cols] = dims;
+    for (row, seq) in problem.sequences.iter().enumerate().take(rows) {
+        let mut bp = vec![0.0f32; g.len()];
+        let mut images = 0usize;
+        let mut first = None;
+        for (t, views) in problem.views[row].iter().enumerate() {
+            if views.is_empty() {
+                continue;
+            }
+            first.get_or_insert(t);
+            let pred = render_views(bound, &weights, seq, row, t, views, device)?;
+            let truth = truth_views(seq, t, views);
+            for (k, &v) in views.iter().enumerate() {
+                let vo = ops.view(&seq.geometry, v)?;
+                let Some(proj) = vo.volume else { continue };
+                let res: Vec<f32> = truth
+                    .index_axis(ndarray::Axis(0), k)
+                    .iter()
+                    .zip(pred.index_axis(ndarray::Axis(0), k).iter())
+                    .map(|(a, b)| a - b)
+                    .collect();
+                let mut back = vec![0.0f32; g.len()];
+                proj.adjoint(&res, &mut back);
+                for (a, b) in bp.iter_mut().zip(back) {
+                    *a += b;
+                }
+                images += 1;
+            }
+        }
+        let Some(t0) = first else { continue };
+        if images == 0 {
+            continue;
+        }
+        let vol = render_volume(bound, &weights, row, seq.times[t0], device)?;
+        let vol = vol.as_slice().unwrap_or(&[]);
+        let margin = 2.0 * g.dx;
+        let inside = |v: usize| {
+            let (k, j, i) = (v / (g.ny * g.nx), (v / g.nx) % g.ny, v % g.nx);
+            let r = g.x_centre(i).hypot(g.y_centre(j));
+            r < layout.radius - margin && k >= 2 && k + 2 < g.nz
+        };
+        for k in 0..k_max {
+            let best = (0..g.len())
+                .filter(|&v| inside(v))
+                .max_by(|&a, &b| bp[a].total_cmp(&bp[b]).then(b.cmp(&a)));
+            let Some(v) = best else { break };
+            let mean_residual = f64::from(bp[v]) / images as f64 / g.dx;
+            if !(mean_residual > DETECTION_THRESHOLD * problem.peak) {
+                break;
+            }
+            let (kz, j, i) = (v / (g.ny * g.nx), (v / g.nx) % g.ny, v % g.nx);
+            let c = [g.x_centre(i), g.y_centre(j), g.z_centre(kz)];
+            let radius = 2.0 * g.dx;
+            let density =
+                f64::from(vol.get(v).copied().unwrap_or(0.0)) + mean_residual / (2.0 * radius);
+            let p = layout.inclusion_params(c, radius, density);
+            let at = (row * k_max + k) * cols;
+            values[at..at + cols].copy_from_slice(&p);
+            // Clear the neighbourhood before looking for the next one.
+            let clear = 3.0 * radius;
+            for (u, b) in bp.iter_mut().enumerate() {
+                let (kz, j, i) = (u / (g.ny * g.nx), (u / g.nx) % g.ny, u % g.nx);
+                let d2 = (g.x_centre(i) - c[0]).powi(2)
+                    + (g.y_centre(j) - c[1]).powi(2)
+                    + (g.z_centre(kz) - c[2]).powi(2);
+                if d2 < clear * clear {
+                    *b = f32::NEG_INFINITY;
+                }
+            }
+        }
+    }
+    let Weights::Default(net, lat) = weights else {
+        unreachable!()
+    };
+    let id = lat.inclusion.id.val();
+    let t = Tensor::<3>::from_data(TensorData::new(values, dims), device);
+    let lat = PhysicsLatents {
+        inclusion: crate::model::param(t, id),
+        ..lat
+    };
+    Ok(Weights::Default(net, lat))
 }
 
 /// Fresh Adam optimisers for network and latents.

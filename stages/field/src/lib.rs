@@ -8,15 +8,16 @@
 //!   auto-decoder) to the usable views of a [`TrainingSet`], with checkpoints and resume;
 //! - [`finetune`] fits, network frozen, the latent code of a new [`Sequence`] to its first
 //!   `num_views` usable views per frame, recording PSNR/SSIM against iterations (the default
-//!   model's 3D residual only where every fitted frame has ≥ 2 view directions: one direction
-//!   cannot place anything along its rays, see [`ResidualMode`]);
+//!   model's 3D residual and inclusions only where every fitted frame has ≥ 2 view directions:
+//!   one direction cannot place anything along its rays, see [`ResidualMode`]);
 //! - [`evaluate`] renders each case's held-out views and volumes and reports projection, volume,
 //!   region, angular and mixing-descriptor metrics beside classical `sdt-xray` baselines
 //!   (FBP/FDK, SIRT, CGLS, Abel) on the same views, plus PNG figures.
 //!
 //! Two models ([`ModelKind`]): `"default"`, sdt's physics-informed field (an axisymmetric
-//! two-material profile modulated by the latent codes plus a coarse 3D residual, projected through
-//! `sdt-xray`'s exact operators, see [`physics`]), and `"paper"`, a MedNeRF-style MLP rendered by
+//! two-material profile modulated by the latent codes, plus a coarse 3D residual and compact dense
+//! inclusions for what symmetry cannot explain, projected through `sdt-xray`'s exact operators,
+//! see [`physics`]), and `"paper"`, a MedNeRF-style MLP rendered by
 //! sampling along the rays ([`paper`]). Units follow `docs/conventions.md`: projections are line
 //! integrals of attenuation `μ = κ·ρ`, volumes are `[t, z, y, x]` attenuations.
 //!
@@ -102,8 +103,8 @@ pub use data::*;
 pub use error::{FieldError, ParamError};
 pub use evaluate::*;
 pub use finetune::{
-    FinetuneRecord, FinetuneResult, finetune, finetune_with, fits_residual, fitted_weights,
-    training_latents,
+    FinetuneRecord, FinetuneResult, Inclusion, finetune, finetune_with, fits_residual,
+    fitted_inclusions, fitted_weights, training_latents,
 };
 pub use model::{Layout, TrainedModel, Weights, device};
 pub use train::{TrainProgress, train, train_with};

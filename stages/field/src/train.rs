@@ -8,7 +8,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::fit::{Bound, LossWeights, Problem, iteration_loss, optimisers, step};
+use crate::fit::{
+    Bound, LossWeights, Problem, detect_inclusions, iteration_loss, optimisers, step,
+};
 use crate::model::{Layout, OptimState, TrainedModel, device};
 use crate::paper::PaperLayout;
 use crate::physics::PhysicsLayout;
@@ -208,6 +210,12 @@ pub fn train_with(
         latent: 0.0,
     };
     let start = model.iteration;
+    // Inclusions are placed once the smooth fields have had a quarter of the iterations (a run
+    // resumed past that point has them in its checkpoint).
+    let detect_at = match &model.layout {
+        Layout::Default(l) if l.inclusions > 0 => Some(cfg.iterations / 4),
+        _ => None,
+    };
     let clock = Instant::now();
     let mut last_good = start;
     let mut report = TrainProgress {
@@ -226,6 +234,9 @@ pub fn train_with(
                 write_atomic(dir, CHECKPOINT, &model.encode(Some(&optim))?)?;
             }
             return Err(FieldError::Cancelled { iteration: it });
+        }
+        if detect_at == Some(it) {
+            model.weights = detect_inclusions(&bound, model.weights, &problem, &device)?;
         }
         let (loss, mse) = iteration_loss(
             &bound,
@@ -246,13 +257,14 @@ pub fn train_with(
             });
         }
         let mv = f64::from(mse.into_scalar::<f32>());
+        let decay = cfg.lr_decay.powf(it as f64 / cfg.iterations as f64);
         model.weights = step(
             model.weights,
             loss,
             &mut optim.net,
             &mut optim.lat,
-            lr_net,
-            lr_lat,
+            lr_net * decay,
+            lr_lat * decay,
             false,
         );
         model.iteration = it + 1;

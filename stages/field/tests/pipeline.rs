@@ -422,3 +422,76 @@ fn a_symmetric_sequence_fitted_from_one_view_stays_symmetric() {
         "fit: 0° {f0:.1} dB, 90° {f90:.1} dB"
     );
 }
+
+#[test]
+fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
+    // A held-out sequence with a dense sphere, fitted from 4 directions (0°, 45°, 90°, 135°) by
+    // a model trained on symmetric sequences: detection places an inclusion at the sphere, and
+    // the region around it is reconstructed better than by the same model without inclusions.
+    let set = training_set(16);
+    let centre = [0.3, 0.2, 1.2];
+    let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, Some(centre));
+    let ecfg = EvaluateConfig {
+        baselines: vec![],
+        figures: false,
+        ..EvaluateConfig::default()
+    };
+    let run = |inclusions: usize| {
+        let cfg = TrainConfig {
+            iterations: 60,
+            report_every: 60,
+            physics: PhysicsConfig {
+                inclusions,
+                ..PhysicsConfig::default()
+            },
+            ..TrainConfig::quick(ModelKind::Default)
+        };
+        let model = train(&cfg, &set, None, &mut quiet).unwrap();
+        let ft = FinetuneConfig {
+            iterations: 200,
+            num_views: 4,
+            ..FinetuneConfig::default()
+        };
+        let fit = finetune(&ft, &model, &held).unwrap();
+        let ev = evaluate(
+            &ecfg,
+            &model,
+            &[EvalCase {
+                sequence: &held,
+                volumes: truth.view(),
+                fit: &fit,
+                heldout: None,
+            }],
+        )
+        .unwrap();
+        let c = ev.metrics.cases[0].clone();
+        assert_eq!(
+            c.inclusions.len(),
+            fitted_inclusions(&model, &fit).unwrap().len()
+        );
+        c
+    };
+    let with = run(1);
+    let without = run(0);
+    assert!(without.inclusions.is_empty());
+    assert_eq!(with.inclusions.len(), 1, "{:?}", with.inclusions);
+    let inc = &with.inclusions[0];
+    let dx = held.grid.dx;
+    assert!(
+        inc.centre_error < dx,
+        "centre {:?} is {:.3} from the sphere's (voxel {dx})",
+        inc.inclusion.centre,
+        inc.centre_error
+    );
+    assert!(
+        inc.radius_error.abs() < dx,
+        "radius error {}",
+        inc.radius_error
+    );
+    let (rw, ro) = (with.volume.region_psnr[0], without.volume.region_psnr[0]);
+    eprintln!("region: {rw:.1} dB with the inclusion, {ro:.1} dB without");
+    assert!(
+        rw > ro + 3.0,
+        "region {rw:.1} dB vs {ro:.1} dB without inclusions"
+    );
+}
