@@ -384,28 +384,48 @@ fn main() {
                     ..FinetuneConfig::default()
                 };
                 let ft4 = finetune(&ft, &model, &held4).unwrap();
+                // More held-out sequences: the same (A, g, ka0), spheres from other seeds.
+                let extra: Vec<Case> = std::env::var("EXTRA_SPHERE_SEEDS")
+                    .unwrap_or_default()
+                    .split(',')
+                    .filter_map(|v| v.parse::<u64>().ok())
+                    .map(|seed| {
+                        let mut c =
+                            rt_case(&format!("b-held-{seed}"), 0.33, 1.0, 0.07, size, Some(seed));
+                        c.seq = with_views(c.seq, &four);
+                        c
+                    })
+                    .collect();
+                let extra_fits: Vec<FinetuneResult> = extra
+                    .iter()
+                    .map(|c| finetune(&ft, &model, &c.seq).unwrap())
+                    .collect();
                 let train_fit = training_latents(&model, &bset.sequences[1]).unwrap();
-                let ev = evaluate(
-                    &ecfg,
-                    &model,
-                    &[
-                        EvalCase {
-                            sequence: &held4,
-                            volumes: b_held.volumes.view(),
-                            fit: &ft4,
-                            heldout: None,
-                        },
-                        EvalCase {
-                            sequence: &bset.sequences[1],
-                            volumes: b_train[1].volumes.view(),
-                            fit: &train_fit,
-                            heldout: None,
-                        },
-                    ],
-                )
-                .unwrap();
+                let mut cases = vec![
+                    EvalCase {
+                        sequence: &held4,
+                        volumes: b_held.volumes.view(),
+                        fit: &ft4,
+                        heldout: None,
+                    },
+                    EvalCase {
+                        sequence: &bset.sequences[1],
+                        volumes: b_train[1].volumes.view(),
+                        fit: &train_fit,
+                        heldout: None,
+                    },
+                ];
+                cases.extend(extra.iter().zip(&extra_fits).map(|(c, f)| EvalCase {
+                    sequence: &c.seq,
+                    volumes: c.volumes.view(),
+                    fit: f,
+                    heldout: None,
+                }));
+                let ev = evaluate(&ecfg, &model, &cases).unwrap();
                 save_figures(exp, &ev);
-                json!({"train_seconds": train_s, "iterations": iterations, "finetune_seconds_4view": ft4.elapsed_s, "cases": summary(&ev)})
+                let extra_s: Vec<f64> = extra_fits.iter().map(|f| f.elapsed_s).collect();
+                json!({"train_seconds": train_s, "iterations": iterations, "finetune_seconds_4view": ft4.elapsed_s,
+                       "finetune_seconds_extra": extra_s, "cases": summary(&ev)})
             }
             other => panic!("unknown experiment {other}"),
         };
@@ -419,8 +439,8 @@ fn main() {
     );
 }
 
-/// The training configuration of an experiment; `PAPER_JSON` (a `[paper]` table as JSON) and
-/// `LR_DECAY` override the paper model's settings.
+/// The training configuration of an experiment; `PAPER_JSON` (a `[paper]` table as JSON),
+/// `LR_DECAY` and `INCLUSIONS` override the defaults.
 fn train_config(model: ModelKind, iterations: usize, residual_weight: f64) -> TrainConfig {
     let paper: PaperConfig = std::env::var("PAPER_JSON")
         .map(|j| serde_json::from_str(&j).expect("PAPER_JSON"))
@@ -436,6 +456,10 @@ fn train_config(model: ModelKind, iterations: usize, residual_weight: f64) -> Tr
         paper,
         physics: PhysicsConfig {
             residual_weight,
+            inclusions: std::env::var("INCLUSIONS")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(PhysicsConfig::default().inclusions),
             ..PhysicsConfig::default()
         },
         ..TrainConfig::quick(model)

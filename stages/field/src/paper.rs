@@ -215,9 +215,13 @@ impl PaperLayout {
         encoded: Tensor<2>,
         latent: Tensor<1, Int>,
     ) -> Tensor<2> {
-        let zs = lat.shape.val().select(0, latent.clone());
-        let za = lat.appearance.val().select(0, latent);
-        let mut h = relu(net.input.forward(encoded.clone()) + net.shape_in.forward(zs));
+        // The codes' layers are linear: apply them once per latent row, then pick rows per point.
+        let zs = net
+            .shape_in
+            .forward(lat.shape.val())
+            .select(0, latent.clone());
+        let za = net.app_in.forward(lat.appearance.val()).select(0, latent);
+        let mut h = relu(net.input.forward(encoded.clone()) + zs);
         let mid = net.hidden.len() / 2;
         let last = net.hidden.len() - 1;
         for (i, layer) in net.hidden.iter().enumerate() {
@@ -226,7 +230,7 @@ impl PaperLayout {
                 z = z + net.skip.forward(encoded.clone());
             }
             if i == last {
-                z = z + net.app_in.forward(za.clone());
+                z = z + za.clone();
             }
             h = relu(z);
         }

@@ -10,8 +10,11 @@
 //!   scale from the data, and `R_s` the residual latent on a coarse 3D grid;
 //! - `K` inclusions per sequence (balls, fixed in time, whose density `ρ_k` replaces the fluid's):
 //!   `μ ← μ + Σ_k m_k(x)·(ρ_k − μ_axi(x))` with a soft indicator
-//!   `m_k = σ((r_k − |x − c_k|) / w)`, `w` a quarter voxel; centre, radius and density are latent
-//!   codes, placed by [`crate::fit`]'s detection in the back-projected residual and then fitted;
+//!   `m_k = σ((r_k − |x − c_k|) / w)`, `w` = 0.15 voxel (the logistic's spread, 0.27 voxel, is a
+//!   voxel's partial-volume ramp, 1/√12); centre, radius and density are latent
+//!   codes, placed by [`crate::fit`]'s detection in the back-projected residual and then fitted
+//!   (fixed in time, as the `perturb` stage draws spheres by default, `per_frame = false`; a
+//!   sphere redrawn in every frame is left to the residual grid);
 //! - the profile goes through `sdt-xray`'s exact Abel operator (parallel beam) or a ray-marched
 //!   sampler (cone beam), the residual through trilinear upsampling and `sdt-xray`'s projector,
 //!   both as the custom differentiable op of [`crate::project_op`].
@@ -67,10 +70,12 @@ pub struct PhysicsLatents {
 
 /// Columns of an inclusion latent.
 pub const INCLUSION_COLUMNS: usize = 6;
-/// Edge width of an inclusion's soft indicator, in voxels.
-pub const INCLUSION_EDGE: f64 = 0.25;
-/// How far past its surface an inclusion acts, in voxels: 20 edge widths, where the soft
-/// indicator is below 3e-9 (and a ball moves a fraction of a voxel per step).
+/// Edge width of an inclusion's soft indicator, in voxels: its spread (π/√3·0.15 = 0.27 voxel)
+/// matches the partial-volume ramp of a voxel (1/√12 = 0.29). With 0.25 the fitted balls came
+/// out 0.07 voxel small and the region PSNR 2–4 dB lower (BENCHMARKS.md, `## field`).
+pub const INCLUSION_EDGE: f64 = 0.15;
+/// How far past its surface an inclusion acts, in voxels (33 edge widths: the soft indicator is
+/// below 1e-14 there, and a ball moves a fraction of a voxel per step).
 pub const INCLUSION_REACH: f64 = 5.0;
 
 /// Sizes and constants of a physics field (serialised with the model).
@@ -463,7 +468,7 @@ fn inclusion_support(
 /// The inclusions' contribution `Σ_k m_k·(ρ_k − μ_axi)` on the voxels of each frame
 /// (`[frames, voxels]`) from the frames' profiles `[frames, z·r]`, or `None` when every
 /// inclusion of the frames' latent rows is off. Only the voxels near a ball are computed (the
-/// soft indicator is below 3e-9 elsewhere) and scattered into the full grid.
+/// soft indicator is below 1e-14 elsewhere) and scattered into the full grid.
 fn inclusion_volumes(
     ops: &PhysicsOps,
     lat: &PhysicsLatents,
