@@ -245,8 +245,21 @@ fn main() {
                 };
                 let cfg = train_config(model_kind, iterations, residual_weight);
                 let tt = Instant::now();
-                let model = train(&cfg, &set, None, &mut |p| eprintln!("{exp} {p:?}")).unwrap();
+                // MODEL_IN: evaluate a model saved by an earlier run (MODEL_OUT) instead of
+                // training; RENDER_SAMPLES: the paper model's evaluation samples per ray.
+                let mut model = match std::env::var("MODEL_IN") {
+                    Ok(path) => TrainedModel::from_bytes(&std::fs::read(path).unwrap()).unwrap(),
+                    Err(_) => train(&cfg, &set, None, &mut |p| eprintln!("{exp} {p:?}")).unwrap(),
+                };
                 let train_s = tt.elapsed().as_secs_f64();
+                if let Ok(path) = std::env::var("MODEL_OUT") {
+                    std::fs::write(path, model.to_bytes().unwrap()).unwrap();
+                }
+                if let (Ok(n), Layout::Paper(l)) =
+                    (std::env::var("RENDER_SAMPLES"), &mut model.layout)
+                {
+                    l.config.render_samples = n.parse().unwrap();
+                }
                 // Held-out sequence from ONE view (0°), and the training sequences at held-out angles.
                 let ft = FinetuneConfig {
                     iterations: ft_iters,

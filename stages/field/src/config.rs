@@ -68,6 +68,9 @@ pub struct PaperConfig {
     pub frequencies: usize,
     /// Samples per ray (MedNeRF: 64). Default 32, range 2..=1024.
     pub samples_per_ray: usize,
+    /// Samples per ray when rendering images for scores and outputs (midpoints, no jitter);
+    /// 0 = `samples_per_ray`. Default 0, range 0..=4096.
+    pub render_samples: usize,
     /// Side of the square pixel patch rendered per image (the SSIM term needs ≥ 11). Default 16,
     /// range 11..=512; clipped to the detector.
     pub patch: usize,
@@ -90,6 +93,7 @@ impl Default for PaperConfig {
             depth: 4,
             frequencies: 6,
             samples_per_ray: 32,
+            render_samples: 0,
             patch: 16,
             images_per_batch: 2,
             shape_latent: 32,
@@ -119,6 +123,7 @@ impl PaperConfig {
         check_range("paper.depth", self.depth, 2, 16)?;
         check_range("paper.frequencies", self.frequencies, 0, 16)?;
         check_range("paper.samples_per_ray", self.samples_per_ray, 2, 1024)?;
+        check_range("paper.render_samples", self.render_samples, 0, 4096)?;
         check_range("paper.patch", self.patch, 11, 512)?;
         check_range("paper.images_per_batch", self.images_per_batch, 1, 256)?;
         check_range("paper.shape_latent", self.shape_latent, 1, 1024)?;

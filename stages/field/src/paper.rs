@@ -4,7 +4,8 @@
 //! The shape code enters with the encoded input (GRAF's conditioning), the appearance code is added
 //! before the last hidden layer, a skip connection re-enters the encoding at the middle layer, and
 //! the output is a non-negative attenuation `m·softplus(·)`. A ray's value is `Σ μ(pᵢ)·Δ` over
-//! `samples_per_ray` stratified samples (jittered per iteration) of its chord through the box.
+//! `samples_per_ray` stratified samples (jittered per iteration) of its chord through the box;
+//! images and fine-tuning scores are rendered at the midpoints of `render_samples` segments.
 
 use burn::module::Param;
 use burn::prelude::*;
@@ -156,6 +157,8 @@ pub(crate) struct RayBatch {
     pub ray_latent: Vec<i64>,
     /// Number of rays.
     pub rays: usize,
+    /// Samples per ray.
+    pub samples: usize,
 }
 
 /// One pixel ray to render.
@@ -177,7 +180,10 @@ impl PaperLayout {
         geometry_of: impl Fn(usize) -> &'g Geometry,
         rng: Option<&mut dyn FnMut() -> f64>,
     ) -> RayBatch {
-        let k = self.config.samples_per_ray;
+        let k = match (&rng, self.config.render_samples) {
+            (None, n) if n > 0 => n,
+            _ => self.config.samples_per_ray,
+        };
         let e = self.encoding_len();
         let mut encoded = Vec::with_capacity(pixels.len() * k * e);
         let mut steps = Vec::with_capacity(pixels.len());
@@ -204,6 +210,7 @@ impl PaperLayout {
             steps,
             ray_latent,
             rays: pixels.len(),
+            samples: k,
         }
     }
 
@@ -245,7 +252,7 @@ impl PaperLayout {
         batch: &RayBatch,
         device: &Device,
     ) -> Tensor<1> {
-        let k = self.config.samples_per_ray;
+        let k = batch.samples;
         let e = self.encoding_len();
         let n = batch.rays * k;
         let enc = Tensor::<2>::from_data(TensorData::new(batch.encoded.clone(), [n, e]), device);
