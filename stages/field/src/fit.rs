@@ -353,8 +353,10 @@ const DETECTION_THRESHOLD: f64 = 0.02;
 ///
 /// The residual `data − model` of every fitted view is back-projected through the voxel
 /// projector and summed over the row's views and frames (inclusions are fixed in time, so every
-/// view adds evidence at the same place). The maximum inside the material, divided by the
-/// number of images and the voxel size, is the mean residual along the rays through that voxel;
+/// view adds evidence at the same place), and its azimuthal mean is subtracted (what an
+/// axisymmetric misfit leaves is a ring, which the profile must fix, not an inclusion). The
+/// maximum inside the material, divided by the number of images and the voxel size, is the
+/// excess mean residual along the rays through that voxel;
 /// if it exceeds [`DETECTION_THRESHOLD`] of the peak an inclusion is switched on there with a
 /// radius of 2 voxels and the density that explains that residual, and the neighbourhood is
 /// cleared before the next one is sought. Rows with no evidence keep their inclusions off.
@@ -404,6 +406,26 @@ pub(crate) fn detect_inclusions(
         let Some(t0) = first else { continue };
         if images == 0 {
             continue;
+        }
+        // Only what symmetry cannot explain: subtract the back-projection's azimuthal mean
+        // (rings one voxel wide per z slice), so that an axisymmetric misfit of the profile
+        // (a ring) is never taken for an inclusion. A ball on the axis is axisymmetric itself
+        // and left to the profile.
+        let nb = (g.nx / 2 + 2).max(2);
+        let ring = |v: usize| {
+            let (j, i) = ((v / g.nx) % g.ny, v % g.nx);
+            let b = (g.x_centre(i).hypot(g.y_centre(j)) / g.dx) as usize;
+            (v / (g.ny * g.nx)) * nb + b.min(nb - 1)
+        };
+        let mut sum = vec![0.0f64; g.nz * nb];
+        let mut count = vec![0usize; g.nz * nb];
+        for (v, &b) in bp.iter().enumerate() {
+            sum[ring(v)] += f64::from(b);
+            count[ring(v)] += 1;
+        }
+        for (v, b) in bp.iter_mut().enumerate() {
+            let k = ring(v);
+            *b -= (sum[k] / count[k] as f64) as f32;
         }
         let vol = render_volume(bound, &weights, row, seq.times[t0], device)?;
         let vol = vol.as_slice().unwrap_or(&[]);

@@ -431,6 +431,7 @@ fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
     let set = training_set(16);
     let centre = [0.3, 0.2, 1.2];
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, Some(centre));
+    let (sym, _) = common::sequence("sym", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
     let ecfg = EvaluateConfig {
         baselines: vec![],
         figures: false,
@@ -453,6 +454,14 @@ fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
             ..FinetuneConfig::default()
         };
         let fit = finetune(&ft, &model, &held).unwrap();
+        // Symmetric sequences get none: not the training sequences, nor a symmetric held-out
+        // one fitted the same way.
+        for s in &set.sequences {
+            let own = training_latents(&model, s).unwrap();
+            assert!(fitted_inclusions(&model, &own).unwrap().is_empty());
+        }
+        let symmetric = finetune(&ft, &model, &sym).unwrap();
+        assert!(fitted_inclusions(&model, &symmetric).unwrap().is_empty());
         let ev = evaluate(
             &ecfg,
             &model,
