@@ -163,8 +163,12 @@ pub struct PhysicsConfig {
     /// range (0, 2].
     pub step_fraction: f64,
     /// Compact dense inclusions per sequence (balls whose density replaces the fluid's, fixed in
-    /// time: centre, radius and density are latent codes), found in the projections' residual
-    /// and then fitted with the other latents. Default 1, range 0..=8 (0 disables them).
+    /// time: centre, radius and density are latent codes). A quarter of the way through training
+    /// or fine-tuning, the residual of every fitted view is back-projected, its azimuthal mean
+    /// is subtracted (an axisymmetric misfit is the profile's to fix), and an inclusion is
+    /// switched on at each maximum whose excess mean residual along its rays exceeds 2% of the
+    /// projection peak; from then on it is fitted with the other latents. Needs ≥ 2 view
+    /// directions (see [`ResidualMode`]). Default 1, range 0..=8 (0 disables them).
     pub inclusions: usize,
 }
 

@@ -10,11 +10,12 @@
 //!   scale from the data, and `R_s` the residual latent on a coarse 3D grid;
 //! - `K` inclusions per sequence (balls, fixed in time, whose density `ρ_k` replaces the fluid's):
 //!   `μ ← μ + Σ_k m_k(x)·(ρ_k − μ_axi(x))` with a soft indicator
-//!   `m_k = σ((r_k − |x − c_k|) / w)`, `w` = 0.15 voxel (the logistic's spread, 0.27 voxel, is a
-//!   voxel's partial-volume ramp, 1/√12); centre, radius and density are latent
-//!   codes, placed by [`crate::fit`]'s detection in the back-projected residual and then fitted
-//!   (fixed in time, as the `perturb` stage draws spheres by default, `per_frame = false`; a
-//!   sphere redrawn in every frame is left to the residual grid);
+//!   `m_k = σ((r_k − |x − c_k|) / w)`, `w` = 0.15 voxel (the logistic's spread, 0.27 voxel, is
+//!   a voxel's partial-volume ramp, 1/√12); centre, radius and density are latent codes, placed
+//!   where the back-projected residual of the views has its largest non-axisymmetric excess
+//!   (see [`PhysicsConfig::inclusions`]) and then fitted; they are fixed in time, as the
+//!   `perturb` stage draws spheres by default (`per_frame = false`), and a sphere redrawn in every
+//!   frame is left to the residual grid;
 //! - the profile goes through `sdt-xray`'s exact Abel operator (parallel beam) or a ray-marched
 //!   sampler (cone beam), the residual through trilinear upsampling and `sdt-xray`'s projector,
 //!   both as the custom differentiable op of [`crate::project_op`].
