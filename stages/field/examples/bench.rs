@@ -334,13 +334,17 @@ fn main() {
                 let one = TrainingSet {
                     sequences: seqs.clone(),
                 };
-                let model = train(&cfg, &one, None, &mut |p| {
-                    eprintln!(
-                        "probe {} {:.1}s psnr {:.2}",
-                        p.iteration, p.elapsed_s, p.psnr
-                    )
-                })
-                .unwrap();
+                // MODEL_IN: score a saved model (MODEL_OUT of sym-paper) instead of training.
+                let model = match std::env::var("MODEL_IN") {
+                    Ok(path) => TrainedModel::from_bytes(&std::fs::read(path).unwrap()).unwrap(),
+                    Err(_) => train(&cfg, &one, None, &mut |p| {
+                        eprintln!(
+                            "probe {} {:.1}s psnr {:.2}",
+                            p.iteration, p.elapsed_s, p.psnr
+                        )
+                    })
+                    .unwrap(),
+                };
                 let train_s = tt.elapsed().as_secs_f64();
                 let fits: Vec<_> = seqs
                     .iter()
