@@ -698,12 +698,7 @@ pub fn evaluate(
         let inclusions = crate::fitted_inclusions(model, case.fit)?
             .into_iter()
             .map(|inc| {
-                let dist = |r: &crate::Region| {
-                    (0..3)
-                        .map(|a| (r.centre[a] - inc.centre[a]).powi(2))
-                        .sum::<f64>()
-                        .sqrt()
-                };
+                let dist = |r: &crate::Region| crate::physics::distance(r.centre, inc.centre);
                 let nearest = (0..seq.regions.len())
                     .min_by(|&a, &b| dist(&seq.regions[a]).total_cmp(&dist(&seq.regions[b])));
                 InclusionMetrics {

@@ -314,12 +314,7 @@ pub(crate) fn render_volume(
                 let end = (start + chunk).min(n);
                 let mut enc = Vec::with_capacity((end - start) * e);
                 for v in start..end {
-                    let (k, j, i) = (v / (g.ny * g.nx), (v / g.nx) % g.ny, v % g.nx);
-                    layout.encode_point(
-                        [g.x_centre(i), g.y_centre(j), g.z_centre(k)],
-                        time,
-                        &mut enc,
-                    );
+                    layout.encode_point(g.voxel_centre(v), time, &mut enc);
                 }
                 let m = end - start;
                 let enc = Tensor::<2>::from_data(TensorData::new(enc, [m, e]), device);
@@ -413,8 +408,8 @@ pub(crate) fn detect_inclusions(
         // and left to the profile.
         let nb = (g.nx / 2 + 2).max(2);
         let ring = |v: usize| {
-            let (j, i) = ((v / g.nx) % g.ny, v % g.nx);
-            let b = (g.x_centre(i).hypot(g.y_centre(j)) / g.dx) as usize;
+            let p = g.voxel_centre(v);
+            let b = (p[0].hypot(p[1]) / g.dx) as usize;
             (v / (g.ny * g.nx)) * nb + b.min(nb - 1)
         };
         let mut sum = vec![0.0f64; g.nz * nb];
@@ -431,9 +426,9 @@ pub(crate) fn detect_inclusions(
         let vol = vol.as_slice().unwrap_or(&[]);
         let margin = 2.0 * g.dx;
         let inside = |v: usize| {
-            let (k, j, i) = (v / (g.ny * g.nx), (v / g.nx) % g.ny, v % g.nx);
-            let r = g.x_centre(i).hypot(g.y_centre(j));
-            r < layout.radius - margin && k >= 2 && k + 2 < g.nz
+            let p = g.voxel_centre(v);
+            let k = v / (g.ny * g.nx);
+            p[0].hypot(p[1]) < layout.radius - margin && k >= 2 && k + 2 < g.nz
         };
         for k in 0..k_max {
             let best = (0..g.len())
@@ -444,8 +439,7 @@ pub(crate) fn detect_inclusions(
             if !(mean_residual > DETECTION_THRESHOLD * problem.peak) {
                 break;
             }
-            let (kz, j, i) = (v / (g.ny * g.nx), (v / g.nx) % g.ny, v % g.nx);
-            let c = [g.x_centre(i), g.y_centre(j), g.z_centre(kz)];
+            let c = g.voxel_centre(v);
             let radius = 2.0 * g.dx;
             let density =
                 f64::from(vol.get(v).copied().unwrap_or(0.0)) + mean_residual / (2.0 * radius);
@@ -455,11 +449,7 @@ pub(crate) fn detect_inclusions(
             // Clear the neighbourhood before looking for the next one.
             let clear = 3.0 * radius;
             for (u, b) in bp.iter_mut().enumerate() {
-                let (kz, j, i) = (u / (g.ny * g.nx), (u / g.nx) % g.ny, u % g.nx);
-                let d2 = (g.x_centre(i) - c[0]).powi(2)
-                    + (g.y_centre(j) - c[1]).powi(2)
-                    + (g.z_centre(kz) - c[2]).powi(2);
-                if d2 < clear * clear {
+                if physics::distance(g.voxel_centre(u), c) < clear {
                     *b = f32::NEG_INFINITY;
                 }
             }

@@ -200,12 +200,11 @@ impl PhysicsLayout {
     /// Physical centre, radius and density of inclusion latent values `p` (one row of 6).
     pub(crate) fn inclusion_ball(&self, p: &[f32]) -> ([f64; 3], f64, f64) {
         let g = &self.grid;
-        let zmid = g.z0 + 0.5 * g.nz as f64 * g.dz;
         (
             [
                 f64::from(p[0]) * g.dx,
                 f64::from(p[1]) * g.dy,
-                zmid + f64::from(p[2]) * g.dz,
+                g.z_mid() + f64::from(p[2]) * g.dz,
             ],
             f64::from(p[3]).abs() * g.dx,
             f64::from(p[4]) * self.mu_scale,
@@ -215,11 +214,10 @@ impl PhysicsLayout {
     /// Inclusion latent values of a ball (centre, radius, density), switched on.
     pub(crate) fn inclusion_params(&self, centre: [f64; 3], radius: f64, density: f64) -> [f32; 6] {
         let g = &self.grid;
-        let zmid = g.z0 + 0.5 * g.nz as f64 * g.dz;
         [
             (centre[0] / g.dx) as f32,
             (centre[1] / g.dy) as f32,
-            ((centre[2] - zmid) / g.dz) as f32,
+            ((centre[2] - g.z_mid()) / g.dz) as f32,
             (radius / g.dx) as f32,
             (density / self.mu_scale) as f32,
             1.0,
@@ -414,7 +412,7 @@ pub(crate) fn fields(
     (profile, residual)
 }
 
-/// The on/off flags `[rows, K]` of the inclusion latents.
+/// The inclusion latents on the host, row-major, with their dims `[rows, K, 6]`.
 pub(crate) fn inclusion_values(lat: &PhysicsLatents) -> (Vec<f32>, [usize; 3]) {
     let t = lat.inclusion.val();
     let dims = t.dims();
@@ -457,7 +455,7 @@ fn inclusion_support(
             for kz in k0..=k1 {
                 for j in j0..=j1 {
                     for i in i0..=i1 {
-                        keep[(kz * g.ny + j) * g.nx + i] = true;
+                        keep[g.index(kz, j, i)] = true;
                     }
                 }
             }
@@ -497,8 +495,7 @@ fn inclusion_volumes(
     let mut rows = Vec::with_capacity(n);
     let mut coords = vec![0.0f32; 3 * n];
     for (q, &v) in support.iter().enumerate() {
-        let (k, j, i) = (v / (g.ny * g.nx), (v / g.nx) % g.ny, v % g.nx);
-        let p = [g.x_centre(i), g.y_centre(j), g.z_centre(k)];
+        let p = g.voxel_centre(v);
         let mut row = Vec::new();
         sampler.weights(p, 1.0, &mut row);
         rows.push(row);
@@ -519,7 +516,7 @@ fn inclusion_volumes(
         0,
         int_tensor(latents.iter().map(|&r| r as i64).collect(), device),
     );
-    let zmid = g.z0 + 0.5 * g.nz as f64 * g.dz;
+    let zmid = g.z_mid();
     let w = (INCLUSION_EDGE * g.dx) as f32;
     let mut acc: Option<Tensor<2>> = None;
     for k in active {
@@ -635,11 +632,8 @@ pub(crate) fn volume(
             continue;
         }
         let (c, r, rho) = layout.inclusion_ball(p);
-        for ((kz, j, i), a) in vol.indexed_iter_mut() {
-            let d = ((g.x_centre(i) - c[0]).powi(2)
-                + (g.y_centre(j) - c[1]).powi(2)
-                + (g.z_centre(kz) - c[2]).powi(2))
-            .sqrt();
+        for (v, a) in vol.iter_mut().enumerate() {
+            let d = distance(g.voxel_centre(v), c);
             if d > r + INCLUSION_REACH * g.dx {
                 continue;
             }
@@ -649,6 +643,11 @@ pub(crate) fn volume(
         }
     }
     Ok(vol)
+}
+
+/// Euclidean distance between two points.
+pub(crate) fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
 }
 
 /// L2 penalty of the residual latents (mean square, in scale units).

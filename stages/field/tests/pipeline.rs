@@ -22,6 +22,27 @@ fn training_set(n: usize) -> TrainingSet {
 
 fn quiet(_: &TrainProgress) {}
 
+/// `evaluate` on one case, every view not fitted held out.
+fn evaluate_one(
+    cfg: &EvaluateConfig,
+    model: &TrainedModel,
+    sequence: &Sequence,
+    volumes: &ndarray::Array4<f32>,
+    fit: &FinetuneResult,
+) -> Evaluation {
+    evaluate(
+        cfg,
+        model,
+        &[EvalCase {
+            sequence,
+            volumes: volumes.view(),
+            fit,
+            heldout: None,
+        }],
+    )
+    .unwrap()
+}
+
 #[test]
 fn physics_model_trains_finetunes_and_evaluates_consistently() {
     let set = training_set(16);
@@ -63,17 +84,7 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
         "PSNR must rise during fine-tuning: {:?}",
         fit.progression
     );
-    let ev = evaluate(
-        &EvaluateConfig::default(),
-        &model,
-        &[EvalCase {
-            sequence: &held,
-            volumes: truth.view(),
-            fit: &fit,
-            heldout: None,
-        }],
-    )
-    .unwrap();
+    let ev = evaluate_one(&EvaluateConfig::default(), &model, &held, &truth, &fit);
     let m = &ev.metrics.cases[0];
     let out = &ev.outputs[0];
     // Independent recomputation from the returned arrays.
@@ -209,17 +220,7 @@ fn paper_model_trains_and_finetunes() {
         max_views: 2,
         ..EvaluateConfig::default()
     };
-    let ev = evaluate(
-        &cfg,
-        &model,
-        &[EvalCase {
-            sequence: &held,
-            volumes: truth.view(),
-            fit: &fit,
-            heldout: None,
-        }],
-    )
-    .unwrap();
+    let ev = evaluate_one(&cfg, &model, &held, &truth, &fit);
     assert_eq!(ev.metrics.model, ModelKind::Paper);
     assert!(ev.metrics.cases[0].volume.mean.psnr.is_finite());
 }
@@ -396,17 +397,7 @@ fn a_symmetric_sequence_fitted_from_one_view_stays_symmetric() {
             residual == ResidualMode::Fit
         );
         let fit = finetune(&ft, &model, &held).unwrap();
-        let ev = evaluate(
-            &ecfg,
-            &model,
-            &[EvalCase {
-                sequence: &held,
-                volumes: truth.view(),
-                fit: &fit,
-                heldout: None,
-            }],
-        )
-        .unwrap();
+        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit);
         let a = &ev.metrics.cases[0].angular;
         assert!(a[0].fitted && !a[1].fitted);
         (a[0].scores.psnr, a[1].scores.psnr)
@@ -462,17 +453,7 @@ fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
         }
         let symmetric = finetune(&ft, &model, &sym).unwrap();
         assert!(fitted_inclusions(&model, &symmetric).unwrap().is_empty());
-        let ev = evaluate(
-            &ecfg,
-            &model,
-            &[EvalCase {
-                sequence: &held,
-                volumes: truth.view(),
-                fit: &fit,
-                heldout: None,
-            }],
-        )
-        .unwrap();
+        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit);
         let c = ev.metrics.cases[0].clone();
         assert_eq!(
             c.inclusions.len(),

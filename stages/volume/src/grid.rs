@@ -152,6 +152,18 @@ impl VolumeGrid {
         (k * self.ny + j) * self.nx + i
     }
 
+    /// Centre `[x, y, z]` of the voxel with flat index `v` (the inverse of [`VolumeGrid::index`]).
+    #[inline]
+    #[must_use]
+    pub fn voxel_centre(&self, v: usize) -> [f64; 3] {
+        let (k, j, i) = (
+            v / (self.ny * self.nx),
+            (v / self.nx) % self.ny,
+            v % self.nx,
+        );
+        [self.x_centre(i), self.y_centre(j), self.z_centre(k)]
+    }
+
     /// Checks counts ≥ 1 and spacings finite and > 0.
     ///
     /// # Errors
