@@ -142,3 +142,19 @@ pub fn array_bytes(cache: &Path) -> BTreeMap<(String, String), Vec<u8>> {
 fn bytemuck_f64(x: &[f64]) -> Vec<u8> {
     x.iter().flat_map(|v| v.to_le_bytes()).collect()
 }
+
+/// Every array's dtype and shape in every artifact of a cache, by (node id, array).
+pub fn array_shapes(cache: &Path) -> BTreeMap<(String, String), (String, Vec<u64>)> {
+    let cache = Cache::open(cache).unwrap();
+    let mut out = BTreeMap::new();
+    for (_, dir) in cache.artifacts().unwrap() {
+        let a = sdt::artifact::ArtifactReader::open(&dir).unwrap();
+        for (name, rec) in &a.provenance().arrays {
+            out.insert(
+                (a.provenance().node.clone(), name.clone()),
+                (rec.dtype.clone(), rec.shape.clone()),
+            );
+        }
+    }
+    out
+}

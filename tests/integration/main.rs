@@ -10,6 +10,7 @@ mod data_stages;
 mod determinism;
 mod field_stages;
 mod fuzz_corpus;
+mod golden;
 mod incremental;
 mod model;
 mod release;
