@@ -14,8 +14,8 @@ use sdt::spec::Source;
 use sdt::{PipelineSpec, Plan, Registry};
 
 fn registry() -> Registry {
-    let mut r = Registry::standard();
-    sdt::stages::testing::register(&mut r);
+    let mut r = sdt::registry::standard();
+    sdt::testing::register(&mut r);
     r
 }
 

@@ -10,11 +10,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
+use crate::Registry;
 use crate::cache::Cache;
 use crate::exec::{Engine, Status};
 use crate::explain::{explain, resolve};
 use crate::plan::Plan;
-use crate::registry::Registry;
 use crate::runs::{RunNode, RunRecord, Totals, diff, list_ids, new_run_id};
 use crate::schedule::{Executor, RunOptions};
 use crate::spec::PipelineSpec;
@@ -315,7 +315,7 @@ fn init_logging(verbose: u8, quiet: bool) {
 pub fn load_pipeline(path: Option<&Path>) -> Result<PipelineSpec, Error> {
     match path {
         Some(p) => PipelineSpec::from_file(p),
-        None => Ok(PipelineSpec::quick()),
+        None => Ok(crate::pipelines::quick()),
     }
 }
 
@@ -341,7 +341,7 @@ fn targets(plan: &Plan, names: &[String]) -> Result<Vec<usize>, Error> {
 }
 
 fn dispatch(cli: Cli) -> Result<i32, Error> {
-    let registry = Registry::standard();
+    let registry = crate::registry::standard();
     match cli.command {
         Command::Run(args) => cmd_run(args, &registry, cli.quiet),
         Command::Release(args) => cmd_release(args, &registry, cli.quiet),

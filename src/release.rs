@@ -45,7 +45,7 @@ use serde::Serialize;
 use serde_json::{Map, Value as Json, json};
 
 use crate::Error;
-use crate::artifact::{ArtifactReader, Elem};
+use crate::artifact::{AnyArray, ArtifactReader, Elem};
 use crate::cache::Cache;
 use crate::key::{Digest, Key};
 use crate::plan::Plan;
@@ -482,34 +482,11 @@ fn copy_array(
     name: &str,
     path: &str,
 ) -> Result<(), Error> {
-    fn go<T: Elem>(
-        w: &mut StoreWriter,
-        a: &ArtifactReader,
-        name: &str,
-        path: &str,
-    ) -> Result<Digest, Error> {
-        let rec = a.array_record(name)?;
-        let dims: Vec<&str> = rec.dims.iter().map(String::as_str).collect();
-        let data = a.read::<T>(name)?;
-        Ok(
-            w.array(path, &dims, data.view(), a.array_attrs(name)?, "copied")?
-                .digest,
-        )
-    }
     let rec = a.array_record(name)?;
-    let d = match rec.dtype.as_str() {
-        "float32" => go::<f32>(w, a, name, path)?,
-        "float64" => go::<f64>(w, a, name, path)?,
-        "int64" => go::<i64>(w, a, name, path)?,
-        "uint32" => go::<u32>(w, a, name, path)?,
-        "uint8" => go::<u8>(w, a, name, path)?,
-        other => {
-            return Err(Error::Failed(format!(
-                "array `{name}` of {} has type {other}, which a release cannot copy",
-                a.provenance().node
-            )));
-        }
-    };
+    let dims: Vec<&str> = rec.dims.iter().map(String::as_str).collect();
+    let data = AnyArray::read(a, name)?;
+    let attrs = a.array_attrs(name)?;
+    let d = sdt_engine::with_any_array!(&data, x => w.array(path, &dims, x.view(), attrs, "copied")?.digest);
     if d != rec.digest {
         return Err(Error::Failed(format!(
             "array `{name}` of {} reads back with digest {}, but its record says {}: the cache \

@@ -11,19 +11,3 @@ pub mod perturb;
 pub mod project;
 pub mod simulate;
 pub mod split;
-pub mod sweep;
-pub mod testing;
-
-use crate::registry::Registry;
-
-/// Registers every standard stage kind.
-pub fn register_all(r: &mut Registry) {
-    r.register(sweep::Sweep);
-    r.register(simulate::Simulate);
-    r.register(lift::Lift);
-    r.register(perturb::Perturb);
-    r.register(project::Project);
-    r.register(split::Split);
-    r.register(import::Import);
-    field::register(r);
-}

@@ -36,9 +36,9 @@ pub fn check(data: &[u8]) -> [Verdict; 2] {
     let Ok(text) = std::str::from_utf8(data) else {
         return [Verdict::NotUtf8, Verdict::NotUtf8];
     };
-    let standard = Registry::standard();
-    let mut with_tests = Registry::standard();
-    sdt::stages::testing::register(&mut with_tests);
+    let standard = sdt::registry::standard();
+    let mut with_tests = sdt::registry::standard();
+    sdt::testing::register(&mut with_tests);
     [check_with(text, &standard), check_with(text, &with_tests)]
 }
 

@@ -129,11 +129,7 @@ pub fn render(c: &CardInputs<'_>) -> String {
         .values()
         .map(|e| {
             e.shape.iter().product::<u64>()
-                * match e.dtype.as_str() {
-                    "float64" | "int64" => 8,
-                    "float32" | "uint32" => 4,
-                    _ => 1,
-                }
+                * sdt_engine::artifact::AnyArray::element_size(&e.dtype).unwrap_or(1) as u64
         })
         .sum();
     let _ = writeln!(

@@ -61,7 +61,7 @@ params = { baselines = ["fbp", "abel"], max_views = 8 }
 
 /// The standard kinds with the field kinds (registered again: harmless once they are standard).
 fn registry() -> Registry {
-    let mut r = Registry::standard();
+    let mut r = sdt::registry::standard();
     sdt::stages::field::register(&mut r);
     r
 }

@@ -8,11 +8,97 @@
 //!
 //! Each takes `delay_ms` (sleep before writing, for crash tests) and `fail` (fail on purpose);
 //! `test.source` also takes `fail_first` (fail that many attempts, then succeed: for retries).
+//!
+//! [`run_text`] and friends run pipeline text in-process, for tests of the engine and of the
+//! applications built on it.
 
 use serde::{Deserialize, Serialize};
 
 use crate::registry::Registry;
 use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+
+/// Parses and plans pipeline text (panics with the rendered diagnostic: for tests).
+pub fn plan_text(text: &str, registry: &Registry) -> crate::Plan {
+    let spec = crate::PipelineSpec::parse(crate::spec::Source::new("test.toml", text), "test")
+        .unwrap_or_else(|e| panic!("{}", e.render()));
+    crate::Plan::build(spec, registry).unwrap_or_else(|e| panic!("{}", e.render()))
+}
+
+/// Runs pipeline text in-process on the cache at `cache` with `jobs` local workers, only the
+/// closure of `targets` (stage names or node ids; all nodes if empty).
+pub fn run_text(
+    text: &str,
+    registry: &Registry,
+    cache: &std::path::Path,
+    jobs: usize,
+    keep_going: bool,
+    targets: &[&str],
+) -> crate::schedule::RunReport {
+    let plan = std::sync::Arc::new(plan_text(text, registry));
+    let targets = targets
+        .iter()
+        .flat_map(|t| {
+            plan.target_nodes(t)
+                .unwrap_or_else(|| panic!("no target {t}"))
+        })
+        .collect();
+    let engine = std::sync::Arc::new(crate::exec::Engine {
+        plan,
+        cache: crate::cache::Cache::open(cache).expect("cache opens"),
+        cancel: std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+    });
+    let mut exec =
+        crate::executor::LocalExecutor::new(jobs, std::sync::Arc::new(crate::exec::NoProgress))
+            .expect("local executor");
+    crate::schedule::run(
+        &engine,
+        &mut exec,
+        &crate::schedule::RunOptions {
+            keep_going,
+            targets,
+        },
+        &mut |_| {},
+    )
+}
+
+/// Node ids of a run with the given status, sorted.
+pub fn with_status(r: &crate::schedule::RunReport, s: crate::exec::Status) -> Vec<String> {
+    let mut v: Vec<String> = r
+        .nodes
+        .iter()
+        .filter(|n| n.status == s)
+        .map(|n| n.id.clone())
+        .collect();
+    v.sort();
+    v
+}
+
+/// Node id → artifact digest (hex) of a run.
+pub fn digests(r: &crate::schedule::RunReport) -> std::collections::BTreeMap<String, String> {
+    r.nodes
+        .iter()
+        .filter_map(|n| n.digest.map(|d| (n.id.clone(), d.to_hex())))
+        .collect()
+}
+
+/// Every array's little-endian bytes in every artifact of the cache at `cache`, by (node id,
+/// array): to compare two caches bit for bit.
+pub fn array_bytes(
+    cache: &std::path::Path,
+) -> std::collections::BTreeMap<(String, String), Vec<u8>> {
+    let cache = crate::cache::Cache::open(cache).expect("cache opens");
+    let mut out = std::collections::BTreeMap::new();
+    for (_, dir) in cache.artifacts().expect("cache lists") {
+        let a = crate::artifact::ArtifactReader::open(&dir).expect("artifact opens");
+        for name in a.provenance().arrays.keys() {
+            let bytes = crate::artifact::AnyArray::read(&a, name)
+                .expect("array reads")
+                .to_le_bytes();
+            out.insert((a.provenance().node.clone(), name.clone()), bytes);
+        }
+    }
+    out
+}
 
 /// Registers the test kinds.
 pub fn register(r: &mut Registry) {

@@ -15,6 +15,9 @@ use serde_json::Value as Json;
 
 use crate::stage::{ParamError, Stage, StageContext, StageError};
 
+/// The kind name of sweep stages.
+pub const SWEEP_KIND: &str = "sweep";
+
 /// The `sweep` kind.
 pub struct Sweep;
 
@@ -30,7 +33,7 @@ pub struct SweepTable {
 
 impl Stage for Sweep {
     type Config = SweepTable;
-    const KIND: &'static str = crate::plan::SWEEP_KIND;
+    const KIND: &'static str = SWEEP_KIND;
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "a table of parameter points; `foreach` fans stages out over it";
 

@@ -15,11 +15,6 @@ use value::{Span, Spanned, Table, Value};
 
 use crate::key::Digest;
 
-/// The quick pipeline, embedded so that `sdt run` works on a fresh machine with no arguments.
-pub const QUICK_PIPELINE: &str = include_str!("../pipelines/quick.toml");
-/// The name under which the embedded quick pipeline is reported.
-pub const QUICK_PIPELINE_NAME: &str = "pipelines/quick.toml (embedded)";
-
 /// A parsed pipeline file.
 #[derive(Debug, Clone)]
 pub struct PipelineSpec {
@@ -154,12 +149,6 @@ impl PipelineSpec {
             Source::new(path.display().to_string(), text),
             &stem,
         )?)
-    }
-
-    /// The embedded quick pipeline.
-    pub fn quick() -> Self {
-        Self::parse(Source::new(QUICK_PIPELINE_NAME, QUICK_PIPELINE), "quick")
-            .expect("the embedded quick pipeline parses (tested)")
     }
 
     /// Parses pipeline text; `default_name` is used when `[pipeline] name` is absent.
@@ -574,12 +563,5 @@ mod tests {
         );
         assert!(parse("[stages.a]\nkind = \"x\"\nresources = { memory = \"lots\" }\n").is_err());
         assert!(parse("[stages.a]\nkind = \"x\"\nresources = { time = \"1h\" }\n").is_err());
-    }
-
-    #[test]
-    fn the_embedded_quick_pipeline_parses() {
-        let q = PipelineSpec::quick();
-        assert_eq!(q.name, "quick");
-        assert!(!q.stages.is_empty());
     }
 }

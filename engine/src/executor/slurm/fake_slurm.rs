@@ -75,8 +75,8 @@ fn tasks_end_by_exit_file_by_queue_state_or_by_being_cancelled() {
     let tmp = tempfile::tempdir().unwrap();
     let bin = tmp.path().join("bin");
     std::fs::create_dir(&bin).unwrap();
-    let mut registry = Registry::standard();
-    crate::stages::testing::register(&mut registry);
+    let mut registry = Registry::new();
+    crate::testing::register(&mut registry);
     let text = "[pipeline]\nname = \"fake\"\n[stages.params]\nkind = \"sweep\"\nsweep.grid.value = [1, 2, 3, 4]\n[stages.src]\nkind = \"test.source\"\nforeach = \"params\"\nresources = { array_throttle = 1 }\n";
     let plan = Arc::new(
         Plan::build(
@@ -221,8 +221,8 @@ fn tasks_that_leave_the_queue_unseen_fail_after_the_grace_and_ctrl_c_cancels_all
     let tmp = tempfile::tempdir().unwrap();
     let bin = tmp.path().join("bin");
     std::fs::create_dir(&bin).unwrap();
-    let mut registry = Registry::standard();
-    crate::stages::testing::register(&mut registry);
+    let mut registry = Registry::new();
+    crate::testing::register(&mut registry);
     let text = "[stages.a]\nkind = \"test.source\"\n[stages.b]\nkind = \"test.source\"\nparams = { value = 1.0 }\n";
     let plan = Arc::new(
         Plan::build(

@@ -20,7 +20,7 @@
 //! kind = "test.source"
 //! resources = { cpus = 4, memory = "8G", partition = "cpu", array_throttle = 50, sbatch = ["--qos=normal"] }
 //! # "#;
-//! # let spec = sdt::PipelineSpec::parse(sdt::spec::Source::new("p.toml", text), "p").unwrap();
+//! # let spec = sdt_engine::PipelineSpec::parse(sdt_engine::spec::Source::new("p.toml", text), "p").unwrap();
 //! # let r = spec.stages[0].resources.over(&spec.resources);
 //! # assert_eq!((r.cpus, r.account.as_deref(), r.array_throttle), (Some(4), Some("tomo"), Some(50)));
 //! ```

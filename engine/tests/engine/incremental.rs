@@ -1,6 +1,6 @@
 //! Incremental behaviour, asserted from what each run reports it executed.
 
-use sdt::exec::Status;
+use sdt_engine::exec::Status;
 
 use crate::fixture::{digests, run, run_opts, with_status};
 

@@ -3,7 +3,7 @@
 //! A stage kind declares its name, its implementation version (bump it when its output for the
 //! same inputs changes), its typed configuration (deserialised with `deny_unknown_fields`, so a
 //! misspelt parameter is an error), its input slots and the arrays it writes, and `run`. Domain
-//! crates know nothing of this trait: the adapters in [`crate::stages`] turn a configuration into
+//! crates know nothing of this trait: the application's adapters (sdt's `stages` module) turn a configuration into
 //! a call of a domain crate and its result into an artifact.
 
 use std::path::{Path, PathBuf};

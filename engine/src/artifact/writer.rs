@@ -1,0 +1,198 @@
+//! Writing an artifact into a (temporary) directory.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use ndarray::ArrayViewD;
+use serde::Serialize;
+use serde_json::Value as Json;
+use zarrs::filesystem::FilesystemStore;
+use zarrs::group::GroupBuilder;
+
+use super::digest::file_digest;
+use super::error::{ioerr, zerr};
+use super::store::check_name;
+use super::{
+    AnyArray, ArrayRecord, ArtifactError, Elem, Provenance, array_digest, artifact_digest,
+    store_array,
+};
+use crate::key::Digest;
+
+/// Writes one artifact into a (temporary) directory.
+pub struct ArtifactWriter {
+    dir: PathBuf,
+    store: Arc<FilesystemStore>,
+    arrays: BTreeMap<String, ArrayRecord>,
+    files: BTreeMap<String, Digest>,
+    attrs: serde_json::Map<String, Json>,
+    zstd_level: i32,
+}
+
+impl ArtifactWriter {
+    /// Starts an artifact in `dir` (created if missing; it should be empty).
+    pub fn create(dir: &Path) -> Result<Self, ArtifactError> {
+        std::fs::create_dir_all(dir).map_err(ioerr(format!("creating {}", dir.display())))?;
+        let store = Arc::new(
+            FilesystemStore::new(dir)
+                .map_err(|e| zerr(format!("opening store {}", dir.display()))(&e))?,
+        );
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            store,
+            arrays: BTreeMap::new(),
+            files: BTreeMap::new(),
+            attrs: serde_json::Map::new(),
+            zstd_level: 3,
+        })
+    }
+
+    /// The directory being written.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Writes an array with dimension names (one per axis).
+    pub fn array<T: Elem>(
+        &mut self,
+        name: &str,
+        dims: &[&str],
+        data: ArrayViewD<'_, T>,
+    ) -> Result<&mut Self, ArtifactError> {
+        self.array_with_attrs(name, dims, data, serde_json::Map::new())
+    }
+
+    /// Writes an array with dimension names and array-level attributes (units, descriptions).
+    pub fn array_with_attrs<T: Elem>(
+        &mut self,
+        name: &str,
+        dims: &[&str],
+        data: ArrayViewD<'_, T>,
+        attrs: serde_json::Map<String, Json>,
+    ) -> Result<&mut Self, ArtifactError> {
+        check_name(name)?;
+        let bad = |message: String| ArtifactError::BadArray {
+            path: self.dir.display().to_string(),
+            name: name.to_string(),
+            message,
+        };
+        if self.arrays.contains_key(name) {
+            return Err(bad("written twice".into()));
+        }
+        if dims.len() != data.ndim() {
+            return Err(bad(format!(
+                "{} dimension names for {} axes",
+                dims.len(),
+                data.ndim()
+            )));
+        }
+        let shape: Vec<u64> = data.shape().iter().map(|&s| s as u64).collect();
+        let std = data.as_standard_layout();
+        let slice = std.as_slice().expect("standard layout is contiguous");
+        let dim_names: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
+        let digest = array_digest(name, &shape, &dim_names, &attrs, slice);
+
+        store_array(
+            &self.store,
+            &format!("/{name}"),
+            &shape,
+            dims,
+            slice,
+            attrs,
+            self.zstd_level,
+        )
+        .map_err(|(context, message)| ArtifactError::Zarr { context, message })?;
+        self.arrays.insert(
+            name.to_string(),
+            ArrayRecord {
+                dtype: T::NAME.into(),
+                shape,
+                dims: dim_names,
+                digest,
+            },
+        );
+        Ok(self)
+    }
+
+    /// Writes an array of any stored type (see [`AnyArray`]) with array-level attributes.
+    pub fn array_any(
+        &mut self,
+        name: &str,
+        dims: &[&str],
+        data: &AnyArray,
+        attrs: serde_json::Map<String, Json>,
+    ) -> Result<&mut Self, ArtifactError> {
+        crate::with_any_array!(data, a => self.array_with_attrs(name, dims, a.view(), attrs))
+    }
+
+    /// Sets a content attribute (part of the digest).
+    pub fn attr(&mut self, key: &str, value: impl Serialize) -> Result<&mut Self, ArtifactError> {
+        let v = serde_json::to_value(value).map_err(|e| ArtifactError::BadMetadata {
+            path: self.dir.display().to_string(),
+            message: e.to_string(),
+        })?;
+        if key == "sdt" {
+            return Err(ArtifactError::BadName(key.into()));
+        }
+        self.attrs.insert(key.to_string(), v);
+        Ok(self)
+    }
+
+    /// Attaches a file (a figure, a report) under `files/NAME`.
+    pub fn file(&mut self, name: &str, bytes: &[u8]) -> Result<&mut Self, ArtifactError> {
+        if name.is_empty()
+            || name.starts_with('.')
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'))
+        {
+            return Err(ArtifactError::BadName(name.to_string()));
+        }
+        let dir = self.dir.join("files");
+        std::fs::create_dir_all(&dir).map_err(ioerr("creating files/"))?;
+        std::fs::write(dir.join(name), bytes).map_err(ioerr(format!("writing files/{name}")))?;
+        self.files
+            .insert(name.to_string(), file_digest(name, bytes));
+        Ok(self)
+    }
+
+    /// The names of the arrays written so far.
+    pub fn array_names(&self) -> impl Iterator<Item = &str> {
+        self.arrays.keys().map(String::as_str)
+    }
+
+    /// The content digest of what has been written.
+    pub fn digest(&self) -> Digest {
+        artifact_digest(&self.attrs, &self.arrays, &self.files)
+    }
+
+    /// Writes the root group metadata with provenance, completing the store. `fill` receives the
+    /// arrays, files and digest and returns the full provenance record.
+    pub fn finish(
+        self,
+        fill: impl FnOnce(
+            &BTreeMap<String, ArrayRecord>,
+            &BTreeMap<String, Digest>,
+            Digest,
+        ) -> Provenance,
+    ) -> Result<Provenance, ArtifactError> {
+        let digest = self.digest();
+        let prov = fill(&self.arrays, &self.files, digest);
+        let mut attrs = self.attrs.clone();
+        attrs.insert(
+            "sdt".into(),
+            serde_json::to_value(&prov).map_err(|e| ArtifactError::BadMetadata {
+                path: self.dir.display().to_string(),
+                message: e.to_string(),
+            })?,
+        );
+        let group = GroupBuilder::new()
+            .attributes(attrs)
+            .build(self.store.clone(), "/")
+            .map_err(|e| zerr("creating root group")(&e))?;
+        group
+            .store_metadata()
+            .map_err(|e| zerr("writing root group metadata")(&e))?;
+        Ok(prov)
+    }
+}
