@@ -13,10 +13,13 @@
 use serde::{Deserialize, Serialize};
 use serde_json::Value as Json;
 
-use crate::stage::{ParamError, Stage, StageContext, StageError};
+use crate::stage::{ArtifactType, ParamError, Stage, StageContext, StageError};
 
 /// The kind name of sweep stages.
 pub const SWEEP_KIND: &str = "sweep";
+
+/// The artifact type of a sweep: its table of points.
+pub const SWEEP_TABLE: ArtifactType = ArtifactType::new("sweep_table");
 
 /// The `sweep` kind.
 pub struct Sweep;
@@ -34,6 +37,7 @@ pub struct SweepTable {
 impl Stage for Sweep {
     type Config = SweepTable;
     const KIND: &'static str = SWEEP_KIND;
+    const OUTPUTS: &'static [ArtifactType] = &[SWEEP_TABLE];
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "a table of parameter points; `foreach` fans stages out over it";
 

@@ -28,7 +28,7 @@ use crate::registry::Registry;
 use crate::spec::sweep::Points;
 use crate::spec::value::Span;
 use crate::spec::{PipelineSpec, Resources, SpecError};
-use crate::stage::DynStage;
+use crate::stage::{ArtifactType, DynStage};
 
 /// Index of a node in [`Plan::nodes`].
 pub type NodeIdx = usize;
@@ -84,6 +84,8 @@ pub struct Node {
     pub coords: Vec<(usize, usize)>,
     /// Canonical parameters.
     pub params: Json,
+    /// The type of artifact it makes.
+    pub output: ArtifactType,
     /// The node's seed (derived from the pipeline seed, the stage and its point values).
     pub seed: u64,
     /// Input slots (sorted by name) → upstream nodes.
@@ -121,7 +123,7 @@ impl Plan {
         let ordered = order::order(s)?;
         let axis_map = axes::assign(s, &validated, &ordered)?;
         let mut expanded = expand::expand(s, &validated, &ordered, &axis_map)?;
-        let dependents = bind::bind(s, &ordered, &axis_map.axes, &mut expanded);
+        let dependents = bind::bind(s, &ordered, &axis_map.axes, &mut expanded)?;
         let by_id = expanded
             .nodes
             .iter()

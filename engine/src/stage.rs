@@ -15,6 +15,35 @@ use serde_json::Value as Json;
 use crate::artifact::{ArtifactReader, ArtifactWriter};
 use crate::spec::value::PathSegment;
 
+/// The type of artifact a stage kind writes: the name of its schema family (`frames`, `volume`,
+/// …). Input slots accept artifact types, never kind names, so a new kind that writes an existing
+/// type plugs into every slot that takes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct ArtifactType(&'static str);
+
+impl ArtifactType {
+    /// The artifact type called `name`.
+    pub const fn new(name: &'static str) -> Self {
+        Self(name)
+    }
+    /// Its name.
+    pub const fn name(&self) -> &'static str {
+        self.0
+    }
+}
+
+impl std::fmt::Display for ArtifactType {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.0)
+    }
+}
+
+impl Serialize for ArtifactType {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.0)
+    }
+}
+
 /// How many artifacts an input slot takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Arity {
@@ -33,8 +62,8 @@ pub struct InputSlot {
     pub arity: Arity,
     /// Whether the pipeline must bind it.
     pub required: bool,
-    /// The stage kinds whose artifacts it accepts (empty: any).
-    pub accepts: &'static [&'static str],
+    /// The artifact types it accepts (empty: any).
+    pub accepts: &'static [ArtifactType],
     /// One line for `sdt kinds`.
     pub doc: &'static str,
 }
@@ -88,6 +117,8 @@ pub trait Stage: Send + Sync + 'static {
     const KIND: &'static str;
     /// The implementation version: part of every key, bumped when outputs change.
     const VERSION: u32;
+    /// The types of artifact it can write (one for most kinds; the first is the default).
+    const OUTPUTS: &'static [ArtifactType];
     /// The artifact schema version.
     const SCHEMA: u32 = 1;
     /// Whether the stage draws random numbers (then the node seed is part of its key).
@@ -103,6 +134,11 @@ pub trait Stage: Send + Sync + 'static {
     /// Names of the arrays it writes (checked after every run).
     fn outputs(&self) -> &'static [&'static str] {
         &[]
+    }
+    /// Which of [`Stage::OUTPUTS`] this configuration writes (default: the first). A kind whose
+    /// configuration picks what it makes (`import`'s `layout`) overrides it.
+    fn output(&self, _config: &Self::Config) -> ArtifactType {
+        Self::OUTPUTS[0]
     }
     /// Checks ranges and combinations the type system cannot.
     fn validate(&self, _config: &Self::Config) -> Result<(), ParamError> {
@@ -235,6 +271,10 @@ pub trait DynStage: Send + Sync {
     fn kind(&self) -> &'static str;
     /// Implementation version.
     fn version(&self) -> u32;
+    /// The types of artifact it can write.
+    fn outputs_types(&self) -> &'static [ArtifactType];
+    /// The type of artifact canonical parameters `params` make.
+    fn output_of(&self, params: &Json) -> ArtifactType;
     /// Schema version.
     fn schema(&self) -> u32;
     /// Seeded.
@@ -282,6 +322,13 @@ impl<S: Stage> DynStage for S {
     }
     fn version(&self) -> u32 {
         S::VERSION
+    }
+    fn outputs_types(&self) -> &'static [ArtifactType] {
+        S::OUTPUTS
+    }
+    fn output_of(&self, params: &Json) -> ArtifactType {
+        serde_json::from_value::<S::Config>(params.clone())
+            .map_or(S::OUTPUTS[0], |c| Stage::output(self, &c))
     }
     fn schema(&self) -> u32 {
         S::SCHEMA

@@ -15,7 +15,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::registry::Registry;
-use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// Parses and plans pipeline text (panics with the rendered diagnostic: for tests).
 pub fn plan_text(text: &str, registry: &Registry) -> crate::Plan {
@@ -100,6 +100,9 @@ pub fn array_bytes(
     out
 }
 
+/// The artifact type of every test kind: an array `x [i]` of `f64`.
+pub const NUMBERS: ArtifactType = ArtifactType::new("test.numbers");
+
 /// Registers the test kinds.
 pub fn register(r: &mut Registry) {
     r.register(Source);
@@ -163,6 +166,7 @@ fn four() -> usize {
 impl Stage for Source {
     type Config = SourceConfig;
     const KIND: &'static str = "test.source";
+    const OUTPUTS: &'static [ArtifactType] = &[NUMBERS];
     const VERSION: u32 = 1;
     const SEEDED: bool = true;
     const SUMMARY: &'static str = "test kind: x[i] = value + i*step (+ seeded noise)";
@@ -242,6 +246,7 @@ fn one() -> f64 {
 impl Stage for Map {
     type Config = MapConfig;
     const KIND: &'static str = "test.map";
+    const OUTPUTS: &'static [ArtifactType] = &[NUMBERS];
     const VERSION: u32 = 1;
     const SUMMARY: &'static str = "test kind: x = scale*input + offset, optionally quantised";
     fn inputs(&self) -> &'static [InputSlot] {
@@ -304,6 +309,7 @@ pub struct SumConfig {
 impl Stage for Sum {
     type Config = SumConfig;
     const KIND: &'static str = "test.sum";
+    const OUTPUTS: &'static [ArtifactType] = &[NUMBERS];
     const VERSION: u32 = 1;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "test kind: elementwise sum of all gathered inputs";

@@ -1,10 +1,12 @@
 //! Pass 5, bind: each node's input slots get the upstream nodes whose coordinates match its own
-//! (or every node of a gathered stage), and each node learns its dependents.
+//! (or every node of a gathered stage), and each node learns its dependents. A bound node whose
+//! artifact type (which may depend on its parameters, e.g. `import`'s `layout`) is not one the
+//! slot accepts is an error at the input reference.
 
 use super::expand::Expanded;
 use super::order::{Ordered, position};
-use super::{Axis, NodeIdx};
-use crate::spec::PipelineSpec;
+use super::{Axis, NodeIdx, err};
+use crate::spec::{PipelineSpec, SpecError};
 
 /// Binds inputs in place and returns node → dependents.
 pub(super) fn bind(
@@ -12,7 +14,7 @@ pub(super) fn bind(
     o: &Ordered,
     axes: &[Axis],
     e: &mut Expanded,
-) -> Vec<Vec<NodeIdx>> {
+) -> Result<Vec<Vec<NodeIdx>>, SpecError> {
     let order = &o.order;
     let stages = &e.stages;
     let stage_pos = &e.stage_pos;
@@ -48,7 +50,25 @@ pub(super) fn bind(
                     }
                     vec![ups.first + flat]
                 };
+                let accepts = ps.kind.inputs().iter().find(|sl| sl.name == inp.slot.value).map_or(&[][..], |sl| sl.accepts);
                 for &b in &bound {
+                    let made = nodes[b].output;
+                    if !accepts.is_empty() && !accepts.contains(&made) {
+                        let wanted: Vec<String> = accepts.iter().map(|t| format!("`{t}`")).collect();
+                        return Err(err(
+                            s,
+                            inp.stage.span.clone(),
+                            format!(
+                                "input `{}` of stage `{}` takes {} artifacts, but node `{}` makes a `{made}` artifact",
+                                inp.slot.value,
+                                st.name.value,
+                                wanted.join(" or "),
+                                nodes[b].id
+                            ),
+                        )
+                        .label("wrong artifact type")
+                        .help("check the parameters that choose what the input stage makes (e.g. `import`'s `layout`)"));
+                    }
                     dependents[b].push(n);
                 }
                 inputs.push((inp.slot.value.clone(), bound));
@@ -60,5 +80,5 @@ pub(super) fn bind(
         d.sort_unstable();
         d.dedup();
     }
-    dependents
+    Ok(dependents)
 }

@@ -70,12 +70,14 @@ pub(super) fn expand(
                     }
                 }
                 let params = kind.canonicalize(params).map_err(|e| (n, e))?;
+                let output = kind.output_of(&params);
                 let seed = node_seed(pipeline_seed, &stage_name, &coords, &axes);
                 Ok(Node {
                     id: node_id(&stage_name, &coords, &axes),
                     stage: 0,
                     coords,
                     params,
+                    output,
                     seed,
                     inputs: Vec::new(),
                 })

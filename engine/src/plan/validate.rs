@@ -121,22 +121,35 @@ pub(super) fn validate(s: &PipelineSpec, registry: &Registry) -> Result<Validate
                 }
                 _ => {}
             }
-            if !slot.accepts.is_empty() && !slot.accepts.contains(&target.kind.value.as_str()) {
+            if let Some(made) = registry.get(&target.kind.value).map(|k| k.outputs_types())
+                && !slot.accepts.is_empty()
+                && !made.iter().any(|t| slot.accepts.contains(t))
+            {
+                let made = made.iter().map(|t| format!("`{t}`")).collect::<Vec<_>>().join(" or ");
+                let wanted: Vec<String> = slot.accepts.iter().map(|t| format!("`{t}`")).collect();
+                let makers: Vec<&str> = registry
+                    .iter()
+                    .filter(|k| k.outputs_types().iter().any(|t| slot.accepts.contains(t)))
+                    .map(|k| k.kind())
+                    .collect();
                 return Err(err(
                     s,
                     inp.stage.span.clone(),
                     format!(
-                        "input `{}` of kind `{}` does not accept a `{}` artifact",
+                        "input `{}` of kind `{}` takes {} artifacts, but stage `{}` (kind `{}`) makes {made} artifacts",
                         slot.name,
                         kind.kind(),
+                        wanted.join(" or "),
+                        target.name.value,
                         target.kind.value
                     ),
                 )
+                .label("wrong artifact type")
                 .help(format!(
-                    "it accepts: {}",
-                    slot.accepts
+                    "bind a stage of kind {}",
+                    makers
                         .iter()
-                        .map(|a| format!("`{a}`"))
+                        .map(|k| format!("`{k}`"))
                         .collect::<Vec<_>>()
                         .join(", ")
                 )));
