@@ -97,7 +97,7 @@ fn check(name: &str, text: &str) {
 
 #[test]
 fn quick_pipeline_data_arrays_are_bit_identical_to_the_record() {
-    check("quick", sdt::spec::QUICK_PIPELINE);
+    check("quick", sdt::pipelines::QUICK_PIPELINE);
 }
 
 #[test]

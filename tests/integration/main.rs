@@ -1,4 +1,5 @@
-//! sdt's integration tests: one binary, a small fixture helper, one module per concern.
+//! sdt's integration tests: one binary, a small fixture helper, one module per concern. The
+//! engine's own integration tests (test kinds only) are in `engine/tests/`.
 
 mod fixture;
 
@@ -7,11 +8,8 @@ mod cli;
 mod concurrency;
 mod crash;
 mod data_stages;
-mod determinism;
 mod field_stages;
 mod fuzz_corpus;
 mod golden;
-mod incremental;
-mod model;
 mod release;
 mod slurm;
