@@ -35,4 +35,5 @@ pub mod cli;
 pub mod pipelines;
 pub mod registry;
 pub mod release;
+pub mod schema;
 pub mod stages;

@@ -40,7 +40,7 @@ pub mod store;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use ndarray::{Array1, Array4, ArrayViewD, Ix3, s};
+use ndarray::{Array1, Array4, ArrayViewD, s};
 use serde::Serialize;
 use serde_json::{Map, Value as Json, json};
 
@@ -49,6 +49,8 @@ use crate::artifact::{AnyArray, ArtifactReader, Elem};
 use crate::cache::Cache;
 use crate::key::{Digest, Key};
 use crate::plan::Plan;
+use crate::schema::projections::Projections;
+use crate::schema::volume::Volume;
 use inputs::{Inputs, Source};
 use samples::{SequenceFacts, Values};
 use store::{ArrayEntry, StoreWriter};
@@ -520,7 +522,7 @@ fn detector_coords(
     let v_centre = match det.v_centre {
         Some(c) => c,
         None => {
-            let g: sdt_volume::VolumeGrid = p.artifact.attr("grid")?;
+            let g = Projections::open(&p.artifact)?.attrs.grid;
             g.z0 + g.nz as f64 * g.dz / 2.0
         }
     };
@@ -559,7 +561,8 @@ fn detector_coords(
 /// `volumes/NAME`: the voxels `volume [t, z, y, x]`, `time`, and the centres `x`, `y`, `z`.
 fn write_volume(w: &mut StoreWriter, s: &Source, path: &str) -> Result<(), Error> {
     let a = &s.artifact;
-    let grid: sdt_volume::VolumeGrid = a.attr("grid")?;
+    let volume = Volume::open(a)?;
+    let grid = volume.attrs.grid;
     let mut attrs = a.attrs().clone();
     attrs.insert("source".into(), source_attr(s));
     w.group(path, attrs)?;
@@ -568,26 +571,15 @@ fn write_volume(w: &mut StoreWriter, s: &Source, path: &str) -> Result<(), Error
         ("long_name", json!("density")),
         ("units", json!("simulation density units")),
     ]);
-    if a.has_array("volume") {
+    if volume.has_voxels() {
         copy_array(w, a, "volume", &format!("{path}/volume"))?;
     } else {
-        let radius: f64 = a.attr("radius")?;
-        let supersample: usize = a.attr("supersample")?;
-        let perts: Vec<sdt_volume::FramePerturbation> = if a.attrs().contains_key("perturbations") {
-            a.attr("perturbations")?
-        } else {
-            Vec::new()
-        };
-        let profile = a
-            .read::<f32>("profile")?
-            .into_dimensionality::<Ix3>()
-            .map_err(|e| fail(&e))?;
-        let seq = sdt_volume::LiftedSequence::from_profiles(grid, profile, radius, supersample)
-            .map_err(|e| fail(&e))?;
+        let perts = &volume.attrs.perturbations;
+        let seq = volume.lifted()?;
         let nt = seq.num_frames();
         let mut vol = Array4::<f32>::zeros((nt, grid.nz, grid.ny, grid.nx));
         for t in 0..nt {
-            let v = sdt_volume::materialize_perturbed(&seq, &perts, t).map_err(|e| fail(&e))?;
+            let v = sdt_volume::materialize_perturbed(&seq, perts, t).map_err(|e| fail(&e))?;
             vol.slice_mut(s![t, .., .., ..]).assign(&v);
         }
         w.array(

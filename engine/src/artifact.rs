@@ -8,7 +8,7 @@
 //! xarray names their axes. Other files a stage attaches (figures) live under `files/`.
 //!
 //! ## Digest
-//! The artifact's [`Digest`] covers exactly its content: every array's name, data type, shape,
+//! The artifact's [`Digest`](crate::key::Digest) covers exactly its content: every array's name, data type, shape,
 //! dimension names, array attributes and element bytes (little-endian, C order), every attached
 //! file's name and bytes, and the content attributes — never the provenance, which holds wall
 //! times and host names. Two runs that compute the same thing therefore publish artifacts with

@@ -85,6 +85,15 @@ impl From<spec::SpecError> for Error {
     }
 }
 
+impl From<stage::StageError> for Error {
+    fn from(e: stage::StageError) -> Self {
+        match e {
+            stage::StageError::Artifact(a) => Error::Artifact(a),
+            other => Error::Failed(other.to_string()),
+        }
+    }
+}
+
 impl Error {
     /// The process exit code: 2 for bad input (pipeline files, arguments), 1 for failures.
     pub fn exit_code(&self) -> i32 {

@@ -114,8 +114,8 @@ pub(crate) fn err(spec: &PipelineSpec, span: Span, msg: impl Into<String>) -> Sp
 
 impl Plan {
     /// Checks a spec against the registry and expands it, in five passes over typed
-    /// intermediates: [`validate`](validate::validate) → [`order`](order::order) →
-    /// [`axes`](axes::assign) → [`expand`](expand::expand) → [`bind`](bind::bind).
+    /// intermediates: *validate* (kinds, inputs, `foreach`) → *order* (the stage DAG) → *axes*
+    /// (fan-out) → *expand* (one node per point, parameters canonicalised) → *bind* (edges).
     pub fn build(spec: PipelineSpec, registry: &Registry) -> Result<Self, SpecError> {
         let spec = Arc::new(spec);
         let s = &*spec;

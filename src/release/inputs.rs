@@ -1,6 +1,5 @@
-//! What a release is made of, found in the plan by stage kind: 2D frames (`simulate`, `import`
-//! of frames), volumes (`lift`, `perturb`, `import` of volumes), projections (`project`: one
-//! sequence each) and splits (`split`).
+//! What a release is made of, found in the plan by the type of artifact each node makes: 2D
+//! frames, volumes, projections (one sequence each) and splits.
 
 use std::collections::VecDeque;
 
@@ -10,15 +9,7 @@ use crate::cache::Cache;
 use crate::explain::resolve;
 use crate::key::{Digest, Key};
 use crate::plan::{NodeIdx, Plan};
-
-/// Kinds whose artifacts are 2D frames `[t, z, r]`.
-pub const FRAMES_KINDS: &[&str] = &["simulate", "import"];
-/// Kinds whose artifacts are (lazy) volumes.
-pub const VOLUME_KINDS: &[&str] = &["lift", "perturb"];
-/// The kind whose artifacts are projections; each of its nodes is one released sequence.
-pub const PROJECT_KIND: &str = "project";
-/// The kind whose artifacts are evaluation splits.
-pub const SPLIT_KIND: &str = "split";
+use crate::schema;
 
 /// What a node's artifact is to a release.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,40 +24,24 @@ pub enum Role {
     Split,
 }
 
-/// The role of node `n`, from its kind (and, for `import`, its `layout` parameter).
+/// The role of node `n`, from the type of artifact it makes.
 pub fn role(plan: &Plan, n: NodeIdx) -> Option<Role> {
-    let kind = plan.stage_of(n).kind.kind();
-    if kind == "import" {
-        let volumes =
-            plan.nodes[n].params.get("layout").and_then(|v| v.as_str()) == Some("volumes");
-        return Some(if volumes { Role::Volume } else { Role::Frames });
-    }
-    if FRAMES_KINDS.contains(&kind) {
-        Some(Role::Frames)
-    } else if VOLUME_KINDS.contains(&kind) {
-        Some(Role::Volume)
-    } else if kind == PROJECT_KIND {
-        Some(Role::Projections)
-    } else if kind == SPLIT_KIND {
-        Some(Role::Split)
-    } else {
-        None
-    }
-}
-
-/// Whether a release reads artifacts of this kind.
-pub fn is_release_kind(kind: &str) -> bool {
-    FRAMES_KINDS.contains(&kind)
-        || VOLUME_KINDS.contains(&kind)
-        || kind == PROJECT_KIND
-        || kind == SPLIT_KIND
+    let t = plan.nodes[n].output;
+    [
+        (schema::frames::TYPE, Role::Frames),
+        (schema::volume::TYPE, Role::Volume),
+        (schema::projections::TYPE, Role::Projections),
+        (schema::split::TYPE, Role::Split),
+    ]
+    .into_iter()
+    .find_map(|(ty, role)| (ty == t).then_some(role))
 }
 
 /// The stages whose nodes a release needs computed (running them runs everything upstream).
 pub fn release_stages(plan: &Plan) -> Vec<String> {
     plan.stages
         .iter()
-        .filter(|s| is_release_kind(s.kind.kind()))
+        .filter(|s| (s.first..s.first + s.count).any(|n| role(plan, n).is_some()))
         .map(|s| s.name.clone())
         .collect()
 }

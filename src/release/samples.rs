@@ -9,7 +9,10 @@ use serde_json::{Map, Value as Json, json};
 use super::inputs::{Inputs, Source};
 use super::splits::ReleasedSplit;
 use crate::Error;
-use sdt_field::PhysicalParams;
+use crate::schema::PhysicalParams;
+use crate::schema::frames::Frames;
+use crate::schema::projections::Projections;
+use crate::schema::volume::Volume;
 use sdt_volume::FramePerturbation;
 use sdt_xray::{Geometry, NoiseModel, ProjectParams};
 
@@ -89,11 +92,11 @@ pub struct SequenceFacts {
 impl SequenceFacts {
     /// Reads them from a `project` artifact.
     pub fn read(p: &Source) -> Result<Self, Error> {
-        let a = &p.artifact;
-        let time = a.read::<f64>("time")?.into_raw_vec_and_offset().0;
-        let angles = a.read::<f64>("angles")?.into_raw_vec_and_offset().0;
-        let shape = &a.array_record("projections")?.shape;
-        if shape.len() != 4 || shape[0] != time.len() as u64 || shape[1] != angles.len() as u64 {
+        let proj = Projections::open(&p.artifact)?;
+        let time = proj.time()?;
+        let angles = proj.angles()?;
+        let shape = proj.shape()?;
+        if shape[0] != time.len() || shape[1] != angles.len() {
             return Err(Error::Failed(format!(
                 "{}: projections of shape {shape:?} do not match {} times and {} angles",
                 p.id,
@@ -101,13 +104,16 @@ impl SequenceFacts {
                 angles.len()
             )));
         }
+        let a = proj.attrs;
         Ok(Self {
             time,
             angles,
-            physical: a.attr("physical")?,
-            geometry: a.attr("geometry")?,
-            params: a.attr("project_params")?,
-            variant: a.attr("variant")?,
+            physical: a.physical.ok_or_else(|| {
+                Error::Failed(format!("{}: projections without `physical`", p.id))
+            })?,
+            geometry: a.geometry,
+            params: a.project_params,
+            variant: a.variant.unwrap_or_default(),
         })
     }
 
@@ -184,19 +190,16 @@ pub fn table(
     for (si, (seq, f)) in inputs.sequences.iter().zip(facts).enumerate() {
         let fr = seq.frames.map(|f| &inputs.frames[f]);
         let frame_times = match fr {
-            Some(fr) => Some(fr.artifact.read::<f64>("time")?.into_raw_vec_and_offset().0),
+            Some(fr) => Some(Frames::time(&fr.artifact)?),
             None => None,
         };
         let perts: Vec<FramePerturbation> = match seq.volume {
-            Some(v)
-                if inputs.volumes[v]
-                    .artifact
-                    .attrs()
-                    .contains_key("perturbations") =>
-            {
-                inputs.volumes[v].artifact.attr("perturbations")?
+            Some(v) => {
+                Volume::open(&inputs.volumes[v].artifact)?
+                    .attrs
+                    .perturbations
             }
-            _ => Vec::new(),
+            None => Vec::new(),
         };
         let (ncode, nlevel) = f.noise();
         let vcode = variants

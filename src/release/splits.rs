@@ -5,13 +5,13 @@
 //! its own sequence order, so that `splits/NAME/roles[s]` and `projections/…` of sequence `s`
 //! line up; a sequence the split does not list gets role 0 (`unused`).
 
-use ndarray::{Array3, Ix3, s};
-use serde::Deserialize;
+use ndarray::{Array3, s};
 use serde_json::{Map, Value as Json};
 
 use super::inputs::Inputs;
 use crate::Error;
-use crate::key::Digest;
+use crate::schema::projections::Projections;
+use crate::schema::split::Split;
 
 /// One split, ready to write.
 #[derive(Debug, Clone)]
@@ -28,14 +28,6 @@ pub struct ReleasedSplit {
     pub attrs: Map<String, Json>,
 }
 
-#[derive(Deserialize)]
-struct SplitSequence {
-    node: String,
-    digest: Digest,
-    #[serde(default)]
-    held_out: bool,
-}
-
 /// Reorders every split of `inputs`.
 pub fn reorder(inputs: &Inputs) -> Result<Vec<ReleasedSplit>, Error> {
     inputs
@@ -44,20 +36,11 @@ pub fn reorder(inputs: &Inputs) -> Result<Vec<ReleasedSplit>, Error> {
         .enumerate()
         .map(|(i, src)| {
             let a = &src.artifact;
-            let listed: Vec<SplitSequence> = a.attr("sequences")?;
-            let role_names: Vec<String> = a.attr("role_names")?;
-            let roles = a
-                .read::<u8>("roles")?
-                .into_dimensionality::<Ix3>()
-                .map_err(|e| Error::Failed(format!("split {}: roles: {e}", src.id)))?;
-            let (n, nt, nv) = roles.dim();
-            if n != listed.len() {
-                return Err(Error::Failed(format!(
-                    "split {}: roles has {n} sequences but its `sequences` attribute lists {}",
-                    src.id,
-                    listed.len()
-                )));
-            }
+            let split = Split::read(a)?;
+            let listed = split.sequences();
+            let role_names = split.attrs.role_names.clone();
+            let roles = &split.roles;
+            let (_, nt, nv) = roles.dim();
             let mut out = Array3::<u8>::zeros((inputs.sequences.len(), nt, nv));
             let mut held_out = vec![None; inputs.sequences.len()];
             for (k, l) in listed.iter().enumerate() {
@@ -83,8 +66,8 @@ pub fn reorder(inputs: &Inputs) -> Result<Vec<ReleasedSplit>, Error> {
                         p.digest.short()
                     )));
                 }
-                let shape = &p.artifact.array_record("projections")?.shape;
-                if shape.len() != 4 || shape[0] != nt as u64 || shape[1] != nv as u64 {
+                let shape = Projections::open(&p.artifact)?.shape()?;
+                if shape[0] != nt || shape[1] != nv {
                     return Err(Error::Failed(format!(
                         "split {}: roles are {nt} frames × {nv} views but {} has projections \
                          of shape {shape:?}",

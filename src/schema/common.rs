@@ -88,7 +88,10 @@ pub struct FramesInfo {
 
 /// Writes every field of `attrs` as one content attribute under its serde name (`None` fields
 /// that skip serialising are not written).
-pub(crate) fn write_attrs<T: Serialize>(w: &mut ArtifactWriter, attrs: &T) -> Result<(), StageError> {
+pub(crate) fn write_attrs<T: Serialize>(
+    w: &mut ArtifactWriter,
+    attrs: &T,
+) -> Result<(), StageError> {
     let v = serde_json::to_value(attrs)
         .map_err(|e| StageError::failed(format!("serialising attributes: {e}")))?;
     let Json::Object(map) = v else {
@@ -110,14 +113,28 @@ pub(crate) fn read_attrs<T: DeserializeOwned>(a: &ArtifactReader) -> Result<T, S
         } else {
             format!(" attribute `{path}`")
         };
+        let family = std::any::type_name::<T>()
+            .rsplit("::")
+            .next()
+            .unwrap_or_default()
+            .trim_end_matches("Attrs")
+            .to_lowercase();
         StageError::failed(format!(
-            "input {} ({} artifact from stage kind `{}`):{what} {}",
+            "input {} (from stage kind `{}`, read as {family}):{what} {}",
             a.provenance().node,
-            std::any::type_name::<T>().rsplit("::").next().unwrap_or("an"),
             a.provenance().kind,
             e.into_inner()
         ))
     })
+}
+
+/// The sequence record of any artifact from `simulate` onwards (attribute `sequence`).
+pub fn sequence_of(a: &ArtifactReader) -> Result<SequenceRecord, StageError> {
+    #[derive(Deserialize)]
+    struct Sequence {
+        sequence: SequenceRecord,
+    }
+    Ok(read_attrs::<Sequence>(a)?.sequence)
 }
 
 /// Reads an array with a fixed number of axes; an error names the node and the array.

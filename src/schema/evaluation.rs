@@ -9,6 +9,7 @@ use super::common::{read_attrs, write_attrs};
 use super::latents::ModelRef;
 use super::{ArrayDoc, ArtifactType, Attributes};
 use sdt_engine::artifact::{ArtifactReader, ArtifactWriter};
+use sdt_engine::key::Digest;
 use sdt_engine::stage::StageError;
 
 /// The artifact type.
@@ -25,7 +26,7 @@ pub struct CaseEntry {
     /// Its `project` node.
     pub node: String,
     /// That artifact's digest.
-    pub digest: String,
+    pub digest: Digest,
     /// `"held_out"` or `"training"`.
     pub role: String,
     /// The volume artifact its ground truth came from.

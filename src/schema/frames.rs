@@ -49,13 +49,48 @@ pub struct FramesAttrs {
 impl Attributes for FramesAttrs {
     const TYPE: ArtifactType = TYPE;
     const ARRAYS: &'static [ArrayDoc] = &[
-        ArrayDoc { name: "density", dtype: "float32", dims: &["t", "z", "r"], always: true },
-        ArrayDoc { name: "heavy_fraction", dtype: "float32", dims: &["t", "z", "r"], always: false },
-        ArrayDoc { name: "velocity_r", dtype: "float32", dims: &["t", "z", "r"], always: false },
-        ArrayDoc { name: "velocity_z", dtype: "float32", dims: &["t", "z", "r"], always: false },
-        ArrayDoc { name: "r", dtype: "float64", dims: &["r"], always: true },
-        ArrayDoc { name: "z", dtype: "float64", dims: &["z"], always: true },
-        ArrayDoc { name: "time", dtype: "float64", dims: &["t"], always: true },
+        ArrayDoc {
+            name: "density",
+            dtype: "float32",
+            dims: &["t", "z", "r"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "heavy_fraction",
+            dtype: "float32",
+            dims: &["t", "z", "r"],
+            always: false,
+        },
+        ArrayDoc {
+            name: "velocity_r",
+            dtype: "float32",
+            dims: &["t", "z", "r"],
+            always: false,
+        },
+        ArrayDoc {
+            name: "velocity_z",
+            dtype: "float32",
+            dims: &["t", "z", "r"],
+            always: false,
+        },
+        ArrayDoc {
+            name: "r",
+            dtype: "float64",
+            dims: &["r"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "z",
+            dtype: "float64",
+            dims: &["z"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "time",
+            dtype: "float64",
+            dims: &["t"],
+            always: true,
+        },
     ];
 }
 
@@ -100,6 +135,11 @@ impl Frames {
     /// Reads the attributes only.
     pub fn attrs(a: &ArtifactReader) -> Result<FramesAttrs, StageError> {
         read_attrs(a)
+    }
+
+    /// Reads the frame times only.
+    pub fn time(a: &ArtifactReader) -> Result<Vec<f64>, StageError> {
+        read_vec(a, "time")
     }
 
     /// Reads the whole artifact.

@@ -8,6 +8,7 @@ use serde_json::Value as Json;
 use super::common::{read_array, read_attrs, write_attrs};
 use super::{ArrayDoc, ArtifactType, Attributes};
 use sdt_engine::artifact::{ArtifactReader, ArtifactWriter};
+use sdt_engine::key::Digest;
 use sdt_engine::stage::StageError;
 
 /// The artifact type.
@@ -26,7 +27,7 @@ pub struct FittedSequence {
     /// Its `project` node.
     pub node: String,
     /// That artifact's digest.
-    pub digest: String,
+    pub digest: Digest,
     /// The file holding its latent code.
     pub latents: String,
     /// The views fitted, per frame.
@@ -42,7 +43,7 @@ pub struct ModelRef {
     /// The `train` node.
     pub node: String,
     /// Its artifact's digest.
-    pub digest: String,
+    pub digest: Digest,
 }
 
 /// The content attributes of a latents artifact.
@@ -63,9 +64,24 @@ pub struct LatentsAttrs {
 impl Attributes for LatentsAttrs {
     const TYPE: ArtifactType = TYPE;
     const ARRAYS: &'static [ArrayDoc] = &[
-        ArrayDoc { name: "iteration", dtype: "uint32", dims: &["record"], always: true },
-        ArrayDoc { name: "psnr", dtype: "float64", dims: &["sequence", "record"], always: true },
-        ArrayDoc { name: "ssim", dtype: "float64", dims: &["sequence", "record"], always: true },
+        ArrayDoc {
+            name: "iteration",
+            dtype: "uint32",
+            dims: &["record"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "psnr",
+            dtype: "float64",
+            dims: &["sequence", "record"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "ssim",
+            dtype: "float64",
+            dims: &["sequence", "record"],
+            always: true,
+        },
     ];
 }
 
@@ -93,10 +109,20 @@ pub fn write(
     w.array(
         "iteration",
         &["record"],
-        Array1::from(progression.iteration.clone()).view().into_dyn(),
+        Array1::from(progression.iteration.clone())
+            .view()
+            .into_dyn(),
     )?;
-    w.array("psnr", &["sequence", "record"], progression.psnr.view().into_dyn())?;
-    w.array("ssim", &["sequence", "record"], progression.ssim.view().into_dyn())?;
+    w.array(
+        "psnr",
+        &["sequence", "record"],
+        progression.psnr.view().into_dyn(),
+    )?;
+    w.array(
+        "ssim",
+        &["sequence", "record"],
+        progression.ssim.view().into_dyn(),
+    )?;
     write_attrs(w, attrs)
 }
 

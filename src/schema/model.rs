@@ -7,6 +7,7 @@ use serde_json::Value as Json;
 use super::common::{read_array, read_attrs, write_attrs};
 use super::{ArrayDoc, ArtifactType, Attributes};
 use sdt_engine::artifact::{ArtifactReader, ArtifactWriter};
+use sdt_engine::key::Digest;
 use sdt_engine::stage::StageError;
 
 /// The artifact type.
@@ -23,7 +24,7 @@ pub struct SourceRecord {
     /// The input's node.
     pub node: String,
     /// Its content digest.
-    pub digest: String,
+    pub digest: Digest,
 }
 
 impl SourceRecord {
@@ -32,7 +33,7 @@ impl SourceRecord {
         Self {
             id: id.to_string(),
             node: node.to_string(),
-            digest: a.digest().to_string(),
+            digest: a.digest(),
         }
     }
 }
@@ -63,9 +64,24 @@ pub struct ModelAttrs {
 impl Attributes for ModelAttrs {
     const TYPE: ArtifactType = TYPE;
     const ARRAYS: &'static [ArrayDoc] = &[
-        ArrayDoc { name: "iteration", dtype: "uint32", dims: &["report"], always: true },
-        ArrayDoc { name: "loss", dtype: "float64", dims: &["report"], always: true },
-        ArrayDoc { name: "psnr", dtype: "float64", dims: &["report"], always: true },
+        ArrayDoc {
+            name: "iteration",
+            dtype: "uint32",
+            dims: &["report"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "loss",
+            dtype: "float64",
+            dims: &["report"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "psnr",
+            dtype: "float64",
+            dims: &["report"],
+            always: true,
+        },
     ];
 }
 
@@ -89,9 +105,21 @@ pub fn write(
 ) -> Result<(), StageError> {
     w.file(MODEL_FILE, model_bytes)?;
     let dims = ["report"];
-    w.array("iteration", &dims, Array1::from(history.iteration.clone()).view().into_dyn())?;
-    w.array("loss", &dims, Array1::from(history.loss.clone()).view().into_dyn())?;
-    w.array("psnr", &dims, Array1::from(history.psnr.clone()).view().into_dyn())?;
+    w.array(
+        "iteration",
+        &dims,
+        Array1::from(history.iteration.clone()).view().into_dyn(),
+    )?;
+    w.array(
+        "loss",
+        &dims,
+        Array1::from(history.loss.clone()).view().into_dyn(),
+    )?;
+    w.array(
+        "psnr",
+        &dims,
+        Array1::from(history.psnr.clone()).view().into_dyn(),
+    )?;
     write_attrs(w, attrs)
 }
 

@@ -54,10 +54,30 @@ pub struct ProjectionsAttrs {
 impl Attributes for ProjectionsAttrs {
     const TYPE: ArtifactType = TYPE;
     const ARRAYS: &'static [ArrayDoc] = &[
-        ArrayDoc { name: "projections", dtype: "float32", dims: &["t", "view", "v", "u"], always: true },
-        ArrayDoc { name: "projections_clean", dtype: "float32", dims: &["t", "view", "v", "u"], always: false },
-        ArrayDoc { name: "angles", dtype: "float64", dims: &["view"], always: true },
-        ArrayDoc { name: "time", dtype: "float64", dims: &["t"], always: true },
+        ArrayDoc {
+            name: "projections",
+            dtype: "float32",
+            dims: &["t", "view", "v", "u"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "projections_clean",
+            dtype: "float32",
+            dims: &["t", "view", "v", "u"],
+            always: false,
+        },
+        ArrayDoc {
+            name: "angles",
+            dtype: "float64",
+            dims: &["view"],
+            always: true,
+        },
+        ArrayDoc {
+            name: "time",
+            dtype: "float64",
+            dims: &["t"],
+            always: true,
+        },
     ];
 }
 

@@ -7,6 +7,7 @@ use serde_json::Value as Json;
 use super::common::{PhysicalParams, read_array, read_attrs, write_attrs};
 use super::{ArrayDoc, ArtifactType, Attributes};
 use sdt_engine::artifact::{ArtifactReader, ArtifactWriter};
+use sdt_engine::key::Digest;
 use sdt_engine::stage::StageError;
 
 /// The artifact type.
@@ -45,7 +46,7 @@ pub struct SplitSequence {
     /// Its `project` node.
     pub node: String,
     /// That artifact's content digest.
-    pub digest: String,
+    pub digest: Digest,
     /// Held out of training.
     pub held_out: bool,
     /// (g, A, a0), if its projections say.
@@ -82,7 +83,11 @@ impl Attributes for SplitAttrs {
 }
 
 /// Writes a split artifact.
-pub fn write(w: &mut ArtifactWriter, roles: &Array3<u8>, attrs: &SplitAttrs) -> Result<(), StageError> {
+pub fn write(
+    w: &mut ArtifactWriter,
+    roles: &Array3<u8>,
+    attrs: &SplitAttrs,
+) -> Result<(), StageError> {
     w.array("roles", &["sequence", "t", "view"], roles.view().into_dyn())?;
     write_attrs(w, attrs)
 }

@@ -55,9 +55,24 @@ pub struct VolumeAttrs {
 impl Attributes for VolumeAttrs {
     const TYPE: ArtifactType = TYPE;
     const ARRAYS: &'static [ArrayDoc] = &[
-        ArrayDoc { name: "profile", dtype: "float32", dims: &["t", "z", "r_node"], always: false },
-        ArrayDoc { name: "volume", dtype: "float32", dims: &["t", "z", "y", "x"], always: false },
-        ArrayDoc { name: "time", dtype: "float64", dims: &["t"], always: true },
+        ArrayDoc {
+            name: "profile",
+            dtype: "float32",
+            dims: &["t", "z", "r_node"],
+            always: false,
+        },
+        ArrayDoc {
+            name: "volume",
+            dtype: "float32",
+            dims: &["t", "z", "y", "x"],
+            always: false,
+        },
+        ArrayDoc {
+            name: "time",
+            dtype: "float64",
+            dims: &["t"],
+            always: true,
+        },
     ];
 }
 
@@ -123,7 +138,11 @@ pub fn write_lazy(
     voxels: Option<&Array4<f32>>,
     attrs: &VolumeAttrs,
 ) -> Result<(), StageError> {
-    w.array("profile", &["t", "z", "r_node"], seq.profiles.view().into_dyn())?;
+    w.array(
+        "profile",
+        &["t", "z", "r_node"],
+        seq.profiles.view().into_dyn(),
+    )?;
     write_vec(w, "time", "t", time)?;
     if let Some(v) = voxels {
         w.array("volume", &["t", "z", "y", "x"], v.view().into_dyn())?;

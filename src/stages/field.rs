@@ -127,19 +127,18 @@ mod train;
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use ndarray::{Array2, Array3, Array4, Ix3, Ix4};
-use sdt_field::{FieldError, PhysicalParams, Region, Sequence};
-use sdt_xray::{Geometry, NoiseModel, Output, ProjectParams, VolumeGrid};
-use serde::{Deserialize, Serialize};
+use ndarray::Array2;
+use sdt_field::{FieldError, Sequence};
 use serde_json::Value as Json;
 
 pub use evaluate::Evaluate;
 pub use finetune::Finetune;
 pub use train::Train;
 
-use super::common::{attr, read};
-use crate::artifact::ArtifactReader;
-use crate::registry::Registry;
+use crate::Registry;
+use crate::schema::model::SourceRecord;
+use crate::schema::projections::Projections;
+use crate::schema::split::{Split, SplitSequence};
 use crate::stage::{BoundInput, ParamError, StageError};
 
 /// Registers `train`, `finetune` and `evaluate`.
@@ -150,7 +149,7 @@ pub fn register(r: &mut Registry) {
 }
 
 /// Role codes of a split's `roles` array (`docs/artifacts.md`, "split").
-pub use super::split::role;
+pub use crate::schema::split::role;
 
 /// A domain crate's parameter error, named as the pipeline file names it.
 fn param_error(e: &sdt_field::ParamError) -> ParamError {
@@ -165,13 +164,14 @@ fn field_error(context: &str, e: FieldError) -> StageError {
     }
 }
 
-/// Writes `bytes` to `dir/name` through a temporary file, so a crash leaves the old or the new.
+/// Writes `bytes` to `dir/name` atomically (a crash leaves the old or the new).
 fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), StageError> {
-    let tmp = dir.join(format!("{name}.tmp"));
-    let dst = dir.join(name);
-    std::fs::write(&tmp, bytes)
-        .and_then(|()| std::fs::rename(&tmp, &dst))
-        .map_err(|e| StageError::failed(format!("writing {}: {e}", dst.display())))
+    crate::cache::write_atomic(&dir.join(name), bytes).map_err(StageError::failed)
+}
+
+/// A value as JSON for an attribute.
+fn to_json<T: serde::Serialize>(what: &str, v: &T) -> Result<Json, StageError> {
+    serde_json::to_value(v).map_err(|e| StageError::failed(format!("{what}: {e}")))
 }
 
 /// Removes the wall times (`seconds`, `elapsed_s`) the domain crate reports from a JSON value:
@@ -188,70 +188,6 @@ fn strip_timings(v: &mut Json) {
     }
 }
 
-/// The sequence record of a `project` artifact (only the id is needed here).
-#[derive(Debug, Clone, Deserialize)]
-struct SequenceId {
-    id: String,
-}
-
-/// One entry of a split's `sequences` attribute.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct SplitEntry {
-    id: String,
-    node: String,
-    digest: String,
-    held_out: bool,
-}
-
-/// A split: the role of every (sequence, frame, view), sequences in `roles` order.
-struct Split {
-    node: String,
-    roles: Array3<u8>,
-    sequences: Vec<SplitEntry>,
-}
-
-impl Split {
-    fn read(a: &ArtifactReader) -> Result<Self, StageError> {
-        let roles = read::<u8, Ix3>(a, "roles")?;
-        let sequences: Vec<SplitEntry> = attr(a, "sequences")?;
-        if sequences.len() != roles.dim().0 {
-            return Err(StageError::failed(format!(
-                "input {}: `sequences` lists {} sequences but `roles` has {}",
-                a.provenance().node,
-                sequences.len(),
-                roles.dim().0
-            )));
-        }
-        Ok(Self {
-            node: a.provenance().node.clone(),
-            roles,
-            sequences,
-        })
-    }
-
-    /// `[t, view]`: which samples of sequence `s` have one of `roles`.
-    fn mask(&self, s: usize, roles: &[u8]) -> Array2<bool> {
-        self.roles
-            .index_axis(ndarray::Axis(0), s)
-            .mapv(|r| roles.contains(&r))
-    }
-
-    /// Per frame, the views of sequence `s` with one of `roles`.
-    fn views(&self, s: usize, roles: &[u8]) -> Vec<Vec<usize>> {
-        let m = self.mask(s, roles);
-        m.outer_iter()
-            .map(|row| (0..row.len()).filter(|&v| row[v]).collect())
-            .collect()
-    }
-
-    /// The indices of the held-out (`true`) or training (`false`) sequences.
-    fn indices(&self, held_out: bool) -> Vec<usize> {
-        (0..self.sequences.len())
-            .filter(|&s| self.sequences[s].held_out == held_out)
-            .collect()
-    }
-}
-
 /// The artifacts of a `Many` slot by their `sequence.id` attribute (two with one id: an error).
 fn by_sequence_id<'a>(
     slot: &str,
@@ -259,11 +195,11 @@ fn by_sequence_id<'a>(
 ) -> Result<BTreeMap<String, &'a BoundInput>, StageError> {
     let mut out = BTreeMap::new();
     for b in inputs {
-        let seq: SequenceId = attr(&b.artifact, "sequence")?;
-        if let Some(other) = out.insert(seq.id.clone(), b) {
+        let id = crate::schema::common::sequence_of(&b.artifact)?.id;
+        if let Some(other) = out.insert(id.clone(), b) {
             return Err(StageError::failed(format!(
-                "inputs {} and {} of `{slot}` are both sequence `{}`; bind one artifact per sequence",
-                other.node, b.node, seq.id
+                "inputs {} and {} of `{slot}` are both sequence `{id}`; bind one artifact per sequence",
+                other.node, b.node
             )));
         }
     }
@@ -274,7 +210,7 @@ fn by_sequence_id<'a>(
 fn lookup<'a>(
     slot: &str,
     map: &BTreeMap<String, &'a BoundInput>,
-    e: &SplitEntry,
+    e: &SplitSequence,
     split: &Split,
 ) -> Result<&'a BoundInput, StageError> {
     map.get(&e.id).copied().ok_or_else(|| {
@@ -288,32 +224,11 @@ fn lookup<'a>(
     })
 }
 
-/// Line integrals from what `project` recorded (see the module docs).
-fn line_integrals(a: &ArtifactReader, mut p: Array4<f32>) -> Result<Array4<f32>, StageError> {
-    let Some(params) = a.attrs().get("project_params") else {
-        return Ok(p);
-    };
-    let params: ProjectParams = serde_json::from_value(params.clone()).map_err(|e| {
-        StageError::failed(format!(
-            "input {}: attribute `project_params`: {e}",
-            a.provenance().node
-        ))
-    })?;
-    if params.output == Output::Intensity {
-        let (i0, floor) = match params.noise {
-            NoiseModel::Poisson { i0 } => (i0, 1.0),
-            _ => (1.0, 1e-6),
-        };
-        p.mapv_inplace(|i| -(f64::from(i).max(floor) / i0).ln() as f32);
-    }
-    Ok(p)
-}
-
 /// A [`Sequence`] from a `project` artifact, with `usable` samples.
 fn read_sequence(b: &BoundInput, id: &str, usable: Array2<bool>) -> Result<Sequence, StageError> {
-    let a = &b.artifact;
-    let projections = line_integrals(a, read::<f32, Ix4>(a, "projections")?)?;
-    let times: Vec<f64> = read::<f64, ndarray::Ix1>(a, "time")?.to_vec();
+    let p = Projections::open(&b.artifact)?;
+    let projections = p.line_integrals()?;
+    let times = p.time()?;
     let (nt, nviews) = (projections.dim().0, projections.dim().1);
     if usable.dim() != (nt, nviews) {
         return Err(StageError::failed(format!(
@@ -323,25 +238,25 @@ fn read_sequence(b: &BoundInput, id: &str, usable: Array2<bool>) -> Result<Seque
             usable.dim().1
         )));
     }
-    let geometry: Geometry = attr(a, "geometry")?;
-    let grid: VolumeGrid = attr(a, "grid")?;
-    let regions: Vec<Region> = if a.attrs().contains_key("regions") {
-        attr(a, "regions")?
-    } else {
-        Vec::new()
-    };
+    let a = p.attrs;
+    let params = a.physical.ok_or_else(|| {
+        StageError::failed(format!(
+            "input {}: projections without physical parameters (attribute `physical`)",
+            b.node
+        ))
+    })?;
     let seq = Sequence {
         id: id.to_string(),
-        params: attr::<PhysicalParams>(a, "physical")?,
+        params,
         times,
-        geometry,
-        grid,
-        radius: attr(a, "radius")?,
-        attenuation: attr(a, "attenuation")?,
-        interface_height: attr(a, "interface_height")?,
+        geometry: a.geometry,
+        grid: a.grid,
+        radius: a.radius,
+        attenuation: a.attenuation,
+        interface_height: a.interface_height,
         projections,
         usable,
-        regions,
+        regions: a.regions,
     };
     seq.validate()
         .map_err(|e| field_error(&format!("input {}", b.node), e))?;
@@ -349,6 +264,6 @@ fn read_sequence(b: &BoundInput, id: &str, usable: Array2<bool>) -> Result<Seque
 }
 
 /// The `{ id, node, digest }` record of an input.
-fn source(id: &str, b: &BoundInput) -> Json {
-    serde_json::json!({ "id": id, "node": b.node, "digest": b.artifact.digest().to_string() })
+fn source(id: &str, b: &BoundInput) -> SourceRecord {
+    SourceRecord::of(id, &b.node, &b.artifact)
 }

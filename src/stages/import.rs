@@ -29,8 +29,12 @@ use ndarray::{Array3, Array4, ArrayD, Ix3, Ix4, IxDyn};
 use sdt_volume::{VolumeGrid, validate_frames, validate_volumes};
 use serde::{Deserialize, Serialize};
 
-use super::common::{FramesInfo, Physical, failed, own_sequence, write_vec, write3, write4};
-use crate::stage::{ParamError, Stage, StageContext, StageError};
+use super::common::failed;
+use crate::schema::frames::{Frames, FramesAttrs, ImportSource};
+use crate::schema::volume::VolumeAttrs;
+use crate::schema::{self, SequenceRecord};
+use crate::schema::{FramesInfo, PhysicalParams};
+use crate::stage::{ArtifactType, ParamError, Stage, StageContext, StageError};
 
 /// The `import` kind.
 pub struct Import;
@@ -76,7 +80,7 @@ pub struct ImportConfig {
     pub dt: f64,
     /// (g, A, a0) of the data, recorded as metadata (default zeros: unknown).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub physical: Option<Physical>,
+    pub physical: Option<PhysicalParams>,
     /// Height of the unperturbed interface (default mid-height).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub interface_height: Option<f64>,
@@ -166,6 +170,7 @@ fn read_zarr(path: &Path, array: Option<&str>) -> Result<ArrayD<f32>, String> {
 impl Stage for Import {
     type Config = ImportConfig;
     const KIND: &'static str = "import";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::frames::TYPE, schema::volume::TYPE];
     const VERSION: u32 = 1;
     const SUMMARY: &'static str =
         "reads your own 2D frames [t, z, r] or 3D volumes [t, z, y, x] from .npy or Zarr";
@@ -223,6 +228,13 @@ impl Stage for Import {
         Ok(())
     }
 
+    fn output(&self, c: &ImportConfig) -> ArtifactType {
+        match c.layout {
+            Layout::Frames => schema::frames::TYPE,
+            Layout::Volumes => schema::volume::TYPE,
+        }
+    }
+
     fn resolve(&self, c: &mut ImportConfig) -> Result<(), ParamError> {
         c.source_digest = digest_data(&c.path)
             .map_err(|e| bad("path", format!("reading {}: {e}", c.path.display())))?;
@@ -254,10 +266,15 @@ impl Stage for Import {
             Some(t) => t.clone(),
             None => (0..nt).map(|t| t as f64 * c.dt).collect(),
         };
-        let physical = c.physical.unwrap_or(Physical {
+        let physical = c.physical.unwrap_or(PhysicalParams {
             gravity: 0.0,
             atwood: 0.0,
             amplitude: 0.0,
+        });
+        let sequence = SequenceRecord::own(ctx.node, ctx.coords);
+        let source = Some(ImportSource {
+            path: c.path.clone(),
+            digest: c.source_digest.clone(),
         });
         match c.layout {
             Layout::Frames => {
@@ -279,13 +296,8 @@ impl Stage for Import {
                     .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
                         (a.min(v), b.max(v))
                     });
-                write3(ctx, "density", ["t", "z", "r"], &frames)?;
-                write_vec(ctx, "r", "r", &r)?;
-                write_vec(ctx, "z", "z", &z)?;
-                write_vec(ctx, "time", "t", &times)?;
-                ctx.output.attr(
-                    "frames",
-                    FramesInfo {
+                let attrs = FramesAttrs {
+                    frames: FramesInfo {
                         radius,
                         height,
                         geometry: "cylindrical".into(),
@@ -293,7 +305,22 @@ impl Stage for Import {
                         rho_heavy: f64::from(hi),
                         interface_height: c.interface_height.unwrap_or(height / 2.0),
                     },
-                )?;
+                    physical,
+                    sequence,
+                    simulation: None,
+                    diagnostics: None,
+                    source,
+                };
+                Frames {
+                    attrs,
+                    density: frames,
+                    heavy_fraction: None,
+                    velocity: None,
+                    r,
+                    z,
+                    time: times,
+                }
+                .write(ctx.output)?;
             }
             Layout::Volumes => {
                 let vol: Array4<f32> = data.into_dimensionality::<Ix4>().map_err(|_| {
@@ -313,34 +340,30 @@ impl Stage for Import {
                     z0: c.z0,
                 };
                 let height = nz as f64 * s[0];
-                write4(ctx, "volume", ["t", "z", "y", "x"], &vol)?;
-                write_vec(ctx, "time", "t", &times)?;
-                ctx.output
-                    .attr("grid", grid)?
-                    .attr("radius", nx as f64 * s[2] / 2.0)?
-                    .attr("variant", "imported")?
-                    .attr("perturbations", Vec::<sdt_volume::FramePerturbation>::new())?
-                    .attr(
-                        "frames",
-                        FramesInfo {
-                            radius: nx as f64 * s[2] / 2.0,
-                            height,
-                            geometry: "volume".into(),
-                            rho_light: 0.0,
-                            rho_heavy: 0.0,
-                            interface_height: c.interface_height.unwrap_or(c.z0 + height / 2.0),
-                        },
-                    )?;
+                let radius = nx as f64 * s[2] / 2.0;
+                let attrs = VolumeAttrs {
+                    grid,
+                    radius,
+                    dr: None,
+                    supersample: None,
+                    variant: "imported".into(),
+                    perturbations: Vec::new(),
+                    perturb_params: None,
+                    frames: Some(FramesInfo {
+                        radius,
+                        height,
+                        geometry: "volume".into(),
+                        rho_light: 0.0,
+                        rho_heavy: 0.0,
+                        interface_height: c.interface_height.unwrap_or(c.z0 + height / 2.0),
+                    }),
+                    physical: Some(physical),
+                    sequence,
+                    source,
+                };
+                schema::volume::write_voxels(ctx.output, &vol, &times, &attrs)?;
             }
         }
-        let sequence = own_sequence(ctx);
-        ctx.output
-            .attr("physical", physical)?
-            .attr("sequence", sequence)?
-            .attr(
-                "source",
-                serde_json::json!({ "path": c.path, "digest": c.source_digest }),
-            )?;
         Ok(())
     }
 }

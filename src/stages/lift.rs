@@ -12,15 +12,16 @@
 //! a symmetric scene never builds voxels. `materialize = true` also stores the voxels `volume`
 //! `[t, z, y, x]`. See `docs/artifacts.md`, "volume".
 
-use ndarray::{Array4, Axis, Ix3};
+use ndarray::{Array4, Axis};
 use sdt_volume::{Interpolation, LiftParams, LiftedSequence, lift};
 use serde::{Deserialize, Serialize};
 
-use super::common::{
-    FramesInfo, attr, copy_attrs, failed, param_error, read, read_vec, sequence_from_frames,
-    write_vec, write3, write4,
-};
-use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+use super::common::{failed, param_error};
+use crate::schema;
+use crate::schema::SequenceRecord;
+use crate::schema::frames::Frames;
+use crate::schema::volume::VolumeAttrs;
+use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// The `lift` kind.
 pub struct Lift;
@@ -82,23 +83,17 @@ impl LiftConfig {
     }
 }
 
-/// Writes a lazy volume: `profile`, `time`, grid attributes and, if asked, the voxels of every
-/// frame (`voxels(t)`).
+/// Writes a lazy volume (`lift`, `perturb`): its profile, times and attributes and, if asked, the
+/// voxels of every frame (`voxels(t)`).
 pub(super) fn write_volume(
     ctx: &mut StageContext<'_>,
     seq: &LiftedSequence,
     times: &[f64],
     materialize: bool,
     voxels: impl Fn(usize) -> Result<ndarray::Array3<f32>, StageError> + Sync,
+    attrs: &VolumeAttrs,
 ) -> Result<(), StageError> {
-    write3(ctx, "profile", ["t", "z", "r_node"], &seq.profiles)?;
-    write_vec(ctx, "time", "t", times)?;
-    ctx.output
-        .attr("grid", seq.grid)?
-        .attr("radius", seq.radius)?
-        .attr("dr", seq.dr)?
-        .attr("supersample", seq.supersample)?;
-    if materialize {
+    let vol = if materialize {
         let g = seq.grid;
         let mut vol = Array4::<f32>::zeros((seq.num_frames(), g.nz, g.ny, g.nx));
         for (t, mut v) in vol.axis_iter_mut(Axis(0)).enumerate() {
@@ -107,26 +102,34 @@ pub(super) fn write_volume(
             }
             v.assign(&voxels(t)?);
         }
-        write4(ctx, "volume", ["t", "z", "y", "x"], &vol)?;
-    }
-    Ok(())
+        Some(vol)
+    } else {
+        None
+    };
+    schema::volume::write_lazy(ctx.output, seq, times, vol.as_ref(), attrs)
 }
 
-/// Rebuilds the lazy volume of a `lift`/`perturb` artifact.
-pub fn read_lifted(a: &crate::artifact::ArtifactReader) -> Result<LiftedSequence, StageError> {
-    let profile = read::<f32, Ix3>(a, "profile")?;
-    LiftedSequence::from_profiles(
-        attr(a, "grid")?,
-        profile,
-        attr(a, "radius")?,
-        attr(a, "supersample")?,
-    )
-    .map_err(|e| failed(&format!("input {}", a.provenance().node), e))
+/// The attributes of a lazy volume made from `seq`.
+pub(super) fn lazy_attrs(seq: &LiftedSequence, sequence: SequenceRecord) -> VolumeAttrs {
+    VolumeAttrs {
+        grid: seq.grid,
+        radius: seq.radius,
+        dr: Some(seq.dr),
+        supersample: Some(seq.supersample),
+        variant: "identity".into(),
+        perturbations: Vec::new(),
+        perturb_params: None,
+        frames: None,
+        physical: None,
+        sequence,
+        source: None,
+    }
 }
 
 impl Stage for Lift {
     type Config = LiftConfig;
     const KIND: &'static str = "lift";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::volume::TYPE];
     const VERSION: u32 = 1;
     const SUMMARY: &'static str =
         "revolves 2D frames [t, z, r] into lazy 3D volumes on a [t, z, y, x] grid";
@@ -136,7 +139,7 @@ impl Stage for Lift {
             name: "frames",
             arity: Arity::One,
             required: true,
-            accepts: &["simulate", "import"],
+            accepts: &[schema::frames::TYPE],
             doc: "2D frames [t, z, r] (density, r, z, time)",
         }]
     }
@@ -157,34 +160,31 @@ impl Stage for Lift {
             .first()
             .ok_or_else(|| StageError::failed("input `frames` is not bound"))?;
         let input = &bound.artifact;
-        if !input.has_array("density") {
-            return Err(StageError::failed(format!(
-                "input {} has no `density` array: `lift` takes 2D frames [t, z, r]",
-                input.provenance().node
-            )));
-        }
-        let density = read::<f32, Ix3>(input, "density")?;
-        let r = read_vec(input, "r")?;
-        let z = read_vec(input, "z")?;
-        let times = read_vec(input, "time")?;
-        let info: FramesInfo = attr(input, "frames")?;
+        let frames = Frames::read(input)?;
+        let info = &frames.attrs.frames;
         ctx.progress(0.0, "lifting");
         let seq = lift(
-            density.view(),
-            &r,
-            &z,
+            frames.density.view(),
+            &frames.r,
+            &frames.z,
             info.radius,
             info.height,
             &c.params(),
         )
         .map_err(|e| failed("lift failed", e))?;
-        let sequence = sequence_from_frames(bound, ctx);
-        write_volume(ctx, &seq, &times, c.materialize, |t| Ok(seq.materialize(t)))?;
-        copy_attrs(ctx, input, &["frames", "physical"])?;
-        ctx.output
-            .attr("sequence", sequence)?
-            .attr("variant", "identity")?
-            .attr("perturbations", Vec::<sdt_volume::FramePerturbation>::new())?;
+        let attrs = VolumeAttrs {
+            frames: Some(frames.attrs.frames.clone()),
+            physical: Some(frames.attrs.physical),
+            ..lazy_attrs(&seq, SequenceRecord::from_frames(input, ctx.coords))
+        };
+        write_volume(
+            ctx,
+            &seq,
+            &frames.time,
+            c.materialize,
+            |t| Ok(seq.materialize(t)),
+            &attrs,
+        )?;
         Ok(())
     }
 }

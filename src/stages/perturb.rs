@@ -23,9 +23,11 @@ use sdt_volume::{
 };
 use serde::{Deserialize, Serialize};
 
-use super::common::{copy_attrs, failed, param_error, read_vec, sequence_id};
-use super::lift::{read_lifted, write_volume};
-use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+use super::common::{failed, param_error};
+use super::lift::{lazy_attrs, write_volume};
+use crate::schema;
+use crate::schema::volume::{Volume, VolumeAttrs};
+use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// The `perturb` kind.
 pub struct Perturb;
@@ -109,6 +111,7 @@ fn id_number(id: &str) -> u64 {
 impl Stage for Perturb {
     type Config = PerturbConfig;
     const KIND: &'static str = "perturb";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::volume::TYPE];
     const VERSION: u32 = 1;
     const SEEDED: bool = true;
     const SUMMARY: &'static str =
@@ -119,7 +122,7 @@ impl Stage for Perturb {
             name: "volume",
             arity: Arity::One,
             required: true,
-            accepts: &["lift"],
+            accepts: &[schema::volume::TYPE],
             doc: "a lifted sequence",
         }]
     }
@@ -136,23 +139,30 @@ impl Stage for Perturb {
 
     fn run(&self, c: &PerturbConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
         let input = ctx.input("volume")?;
-        let seq = read_lifted(input)?;
-        let times = read_vec(input, "time")?;
-        let mut sequence: super::common::SequenceInfo = super::common::attr(input, "sequence")?;
-        sequence.id = sequence_id(ctx.coords);
+        let volume = Volume::open(input)?;
+        let seq = volume.lifted()?;
+        let times = volume.time()?;
+        let sequence = volume.attrs.sequence.clone().at(ctx.coords);
         let params = c.params();
         ctx.progress(0.0, "perturbing");
         let perts = perturb(&seq, &params, ctx.seed, id_number(&sequence.id))
             .map_err(|e| failed("perturb failed", e))?;
-        write_volume(ctx, &seq, &times, c.materialize, |t| {
-            materialize_perturbed(&seq, &perts, t).map_err(|e| failed("materialize", e))
-        })?;
-        copy_attrs(ctx, input, &["frames", "physical"])?;
-        ctx.output
-            .attr("sequence", sequence)?
-            .attr("variant", variant_label(&c.variant))?
-            .attr("perturbations", &perts)?
-            .attr("perturb_params", &params)?;
+        let attrs = VolumeAttrs {
+            variant: variant_label(&c.variant),
+            perturbations: perts.clone(),
+            perturb_params: Some(params),
+            frames: volume.attrs.frames.clone(),
+            physical: volume.attrs.physical,
+            ..lazy_attrs(&seq, sequence)
+        };
+        write_volume(
+            ctx,
+            &seq,
+            &times,
+            c.materialize,
+            |t| materialize_perturbed(&seq, &perts, t).map_err(|e| failed("materialize", e)),
+            &attrs,
+        )?;
         Ok(())
     }
 }

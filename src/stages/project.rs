@@ -19,36 +19,22 @@
 //! imported voxel volume. With noise, blur or intensity output the noise-free line integrals are
 //! kept as `projections_clean`. See `docs/artifacts.md`, "projections".
 
-use ndarray::{Array4, Axis, Ix4};
+use ndarray::{Array4, Axis};
 use sdt_volume::{FramePerturbation, VolumeGrid};
 use sdt_xray::{
     FrameRecord, NoiseModel, Output, ProjectParams, ProjectionPath, ProjectionRecord,
     VolumeProjector, apply_detector, project_scene, stream_seed,
 };
-use serde::Serialize;
 
-use super::common::{
-    FramesInfo, SequenceInfo, attr, copy_attrs, failed, param_error, read, read_vec, sequence_id,
-    write_vec, write4,
-};
-use super::lift::read_lifted;
-use crate::artifact::ArtifactReader;
-use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+use super::common::{failed, param_error};
+use crate::schema;
+use crate::schema::Region;
+use crate::schema::projections::{ProjectionsAttrs, REGION_SCALE};
+use crate::schema::volume::Volume;
+use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// The `project` kind.
 pub struct Project;
-
-/// The neighbourhood of an embedded perturbation, for region metrics (`sdt_field::Region`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Region {
-    /// Centre `[x, y, z]`.
-    pub centre: [f64; 3],
-    /// Radius.
-    pub radius: f64,
-}
-
-/// How much larger than a sphere its evaluation region is.
-pub const REGION_SCALE: f64 = 1.5;
 
 /// The distinct spheres of a sequence, as regions.
 fn regions(perts: &[FramePerturbation]) -> Vec<Region> {
@@ -73,13 +59,9 @@ fn noisy(p: &ProjectParams) -> bool {
 type Projected = (Array4<f32>, ProjectionRecord, VolumeGrid, f64, Vec<Region>);
 
 /// Noise-free line integrals of a lazy (lifted or perturbed) volume.
-fn project_lazy(
-    input: &ArtifactReader,
-    p: &ProjectParams,
-    seed: u64,
-) -> Result<Projected, StageError> {
-    let seq = read_lifted(input)?;
-    let perts: Vec<FramePerturbation> = attr(input, "perturbations")?;
+fn project_lazy(input: &Volume<'_>, p: &ProjectParams, seed: u64) -> Result<Projected, StageError> {
+    let seq = input.lifted()?;
+    let perts = &input.attrs.perturbations;
     let clean = ProjectParams {
         noise: NoiseModel::None,
         blur: 0.0,
@@ -87,19 +69,19 @@ fn project_lazy(
         ..p.clone()
     };
     let (proj, record) =
-        project_scene(&seq, &perts, &clean, seed).map_err(|e| failed("projection failed", e))?;
-    Ok((proj, record, seq.grid, seq.radius, regions(&perts)))
+        project_scene(&seq, perts, &clean, seed).map_err(|e| failed("projection failed", e))?;
+    Ok((proj, record, seq.grid, seq.radius, regions(perts)))
 }
 
 /// Noise-free line integrals of imported voxels `volume [t, z, y, x]` (Joseph's method).
 fn project_voxels(
-    input: &ArtifactReader,
+    input: &Volume<'_>,
     p: &ProjectParams,
     seed: u64,
 ) -> Result<(Array4<f32>, ProjectionRecord, VolumeGrid, f64), StageError> {
-    let grid: VolumeGrid = attr(input, "grid")?;
-    let radius: f64 = attr(input, "radius")?;
-    let vol = read::<f32, Ix4>(input, "volume")?;
+    let grid = input.attrs.grid;
+    let radius = input.attrs.radius;
+    let vol = input.voxels()?;
     let geometry = p.geometry(&grid).map_err(|e| failed("bad geometry", e))?;
     let a = VolumeProjector::new(grid, &geometry).map_err(|e| failed("projector", e))?;
     let [nviews, nv, nu] = geometry.shape();
@@ -136,6 +118,7 @@ fn project_voxels(
 impl Stage for Project {
     type Config = ProjectParams;
     const KIND: &'static str = "project";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::projections::TYPE];
     const VERSION: u32 = 1;
     const SEEDED: bool = true;
     const SUMMARY: &'static str = "radiographs [t, view, v, u]: parallel or cone beam, noise, skipping work a scene does not need";
@@ -145,7 +128,7 @@ impl Stage for Project {
             name: "volume",
             arity: Arity::One,
             required: true,
-            accepts: &["lift", "perturb", "import"],
+            accepts: &[schema::volume::TYPE],
             doc: "a lazy volume (lift, perturb) or imported voxels [t, z, y, x]",
         }]
     }
@@ -159,22 +142,22 @@ impl Stage for Project {
     }
 
     fn run(&self, p: &ProjectParams, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
-        let input = ctx.input("volume")?;
-        let times = read_vec(input, "time")?;
+        let artifact = ctx.input("volume")?;
+        let input = Volume::open(artifact)?;
+        let times = input.time()?;
         ctx.progress(0.0, "projecting");
-        let (clean, mut record, grid, radius, regions) = if input.has_array("profile") {
-            project_lazy(input, p, ctx.seed)?
-        } else if input.has_array("volume") {
-            let (c, r, g, rad) = project_voxels(input, p, ctx.seed)?;
+        let (clean, mut record, grid, radius, regions) = if input.is_lazy() {
+            project_lazy(&input, p, ctx.seed)?
+        } else if input.has_voxels() {
+            let (c, r, g, rad) = project_voxels(&input, p, ctx.seed)?;
             (c, r, g, rad, Vec::new())
         } else {
             return Err(StageError::failed(format!(
                 "input {} has neither `profile` nor `volume`",
-                input.provenance().node
+                artifact.provenance().node
             )));
         };
-        let dims = ["t", "view", "v", "u"];
-        if noisy(p) {
+        let noisy_out = if noisy(p) {
             let mut out = clean.clone();
             let (_, _, nv, nu) = out.dim();
             for (t, mut frame) in out.outer_iter_mut().enumerate() {
@@ -191,30 +174,36 @@ impl Stage for Project {
                 record.frames[t].noise = Some(rec);
             }
             record.output = p.output;
-            write4(ctx, "projections", dims, &out)?;
-            write4(ctx, "projections_clean", dims, &clean)?;
+            Some(out)
         } else {
-            write4(ctx, "projections", dims, &clean)?;
-        }
+            None
+        };
         let angles: Vec<f64> = record.geometry.angles().to_vec();
-        write_vec(ctx, "angles", "view", &angles)?;
-        write_vec(ctx, "time", "t", &times)?;
-        let mut sequence: SequenceInfo = attr(input, "sequence")?;
-        sequence.id = sequence_id(ctx.coords);
-        let interface_height = attr::<FramesInfo>(input, "frames")
-            .map(|f| f.interface_height)
-            .unwrap_or(grid.z_mid());
-        copy_attrs(ctx, input, &["frames", "physical", "variant"])?;
-        ctx.output
-            .attr("geometry", &record.geometry)?
-            .attr("record", &record)?
-            .attr("project_params", p)?
-            .attr("grid", grid)?
-            .attr("radius", radius)?
-            .attr("attenuation", p.attenuation)?
-            .attr("interface_height", interface_height)?
-            .attr("regions", regions)?
-            .attr("sequence", sequence)?;
+        let interface_height = input
+            .attrs
+            .frames
+            .as_ref()
+            .map_or(grid.z_mid(), |f| f.interface_height);
+        let attrs = ProjectionsAttrs {
+            geometry: record.geometry.clone(),
+            record,
+            project_params: p.clone(),
+            grid,
+            radius,
+            attenuation: p.attenuation,
+            interface_height,
+            regions,
+            variant: Some(input.attrs.variant.clone()),
+            frames: input.attrs.frames.clone(),
+            physical: input.attrs.physical,
+            sequence: input.attrs.sequence.clone().at(ctx.coords),
+        };
+        match &noisy_out {
+            Some(out) => {
+                schema::projections::write(ctx.output, out, Some(&clean), &angles, &times, &attrs)?
+            }
+            None => schema::projections::write(ctx.output, &clean, None, &angles, &times, &attrs)?,
+        }
         Ok(())
     }
 }

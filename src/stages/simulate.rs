@@ -19,8 +19,11 @@
 
 use sdt_hydro::{SimParams, simulate};
 
-use super::common::{FramesInfo, Physical, failed, own_sequence, param_error, write_vec, write3};
-use crate::stage::{ParamError, Stage, StageContext, StageError};
+use super::common::{failed, param_error};
+use crate::schema;
+use crate::schema::frames::{Frames, FramesAttrs};
+use crate::schema::{FramesInfo, PhysicalParams, SequenceRecord};
+use crate::stage::{ArtifactType, ParamError, Stage, StageContext, StageError};
 
 /// The `simulate` kind.
 pub struct Simulate;
@@ -28,6 +31,7 @@ pub struct Simulate;
 impl Stage for Simulate {
     type Config = SimParams;
     const KIND: &'static str = "simulate";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::frames::TYPE];
     const VERSION: u32 = 1;
     const SUMMARY: &'static str =
         "axisymmetric two-fluid Rayleigh-Taylor simulation: density frames [t, z, r]";
@@ -45,40 +49,41 @@ impl Stage for Simulate {
             let mut report = |f: f64| ctx.progress(f, "simulating");
             simulate(p, &mut report).map_err(|e| failed("simulation failed", e))?
         };
-        let dims = ["t", "z", "r"];
-        write3(ctx, "density", dims, &sim.density)?;
-        write3(ctx, "heavy_fraction", dims, &sim.heavy_fraction)?;
-        if let (Some(vr), Some(vz)) = (&sim.velocity_r, &sim.velocity_z) {
-            write3(ctx, "velocity_r", dims, vr)?;
-            write3(ctx, "velocity_z", dims, vz)?;
-        }
-        write_vec(ctx, "r", "r", &sim.r)?;
-        write_vec(ctx, "z", "z", &sim.z)?;
-        write_vec(ctx, "time", "t", &sim.times)?;
         let geometry = match p.geometry {
             sdt_hydro::Geometry::Cylindrical => "cylindrical",
             sdt_hydro::Geometry::Planar => "planar",
         };
-        let frames = FramesInfo {
-            radius: p.radius,
-            height: p.height,
-            geometry: geometry.into(),
-            rho_light: sim.rho_light,
-            rho_heavy: sim.rho_heavy,
-            interface_height: sim.interface_height,
+        let attrs = FramesAttrs {
+            frames: FramesInfo {
+                radius: p.radius,
+                height: p.height,
+                geometry: geometry.into(),
+                rho_light: sim.rho_light,
+                rho_heavy: sim.rho_heavy,
+                interface_height: sim.interface_height,
+            },
+            physical: PhysicalParams {
+                gravity: p.g,
+                atwood: p.atwood,
+                amplitude: sim.a0,
+            },
+            sequence: SequenceRecord::own(ctx.node, ctx.coords),
+            simulation: Some(sim.attributes()),
+            diagnostics: Some(
+                serde_json::to_value(&sim.diagnostics).map_err(|e| failed("diagnostics", e))?,
+            ),
+            source: None,
         };
-        let physical = Physical {
-            gravity: p.g,
-            atwood: p.atwood,
-            amplitude: sim.a0,
-        };
-        let sequence = own_sequence(ctx);
-        ctx.output
-            .attr("frames", frames)?
-            .attr("physical", physical)?
-            .attr("sequence", sequence)?
-            .attr("simulation", sim.attributes())?
-            .attr("diagnostics", &sim.diagnostics)?;
+        Frames {
+            attrs,
+            density: sim.density,
+            heavy_fraction: Some(sim.heavy_fraction),
+            velocity: sim.velocity_r.zip(sim.velocity_z),
+            r: sim.r,
+            z: sim.z,
+            time: sim.times,
+        }
+        .write(ctx.output)?;
         Ok(())
     }
 }

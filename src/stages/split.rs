@@ -26,38 +26,14 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use serde_json::Value as Json;
 
-use super::common::{SequenceInfo, attr};
-use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+use crate::schema;
+use crate::schema::projections::Projections;
+use crate::schema::split::{SplitAttrs, SplitSequence, role};
+use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// The `split` kind.
 pub struct Split;
-
-/// Role codes of `roles`.
-pub mod role {
-    /// Not used.
-    pub const UNUSED: u8 = 0;
-    /// Training sample.
-    pub const TRAIN: u8 = 1;
-    /// Training sequence and time, held-out angle.
-    pub const TEST_VIEW: u8 = 2;
-    /// Training sequence, held-out later time.
-    pub const TEST_TIME: u8 = 3;
-    /// Held-out sequence: a view fine-tuning may use.
-    pub const FINETUNE: u8 = 4;
-    /// Held-out sequence: every other sample.
-    pub const TEST_SEQUENCE: u8 = 5;
-    /// Names by code.
-    pub const NAMES: [&str; 6] = [
-        "unused",
-        "train",
-        "test_view",
-        "test_time",
-        "finetune",
-        "test_sequence",
-    ];
-}
 
 /// How training views are chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -110,23 +86,6 @@ fn one() -> usize {
     1
 }
 
-/// One entry of the `sequences` attribute.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SplitSequence {
-    /// Sequence id.
-    pub id: String,
-    /// The `project` node.
-    pub node: String,
-    /// Its content digest.
-    pub digest: String,
-    /// Held out of training.
-    pub held_out: bool,
-    /// (g, A, a0).
-    pub physical: Json,
-    /// Perturbation family.
-    pub variant: Json,
-}
-
 /// Evenly spread `k` of the views at `angles` over the distinct directions.
 fn even_views(angles: &[f64], k: usize, parallel: bool) -> Vec<usize> {
     let period = if parallel {
@@ -157,6 +116,7 @@ fn even_views(angles: &[f64], k: usize, parallel: bool) -> Vec<usize> {
 impl Stage for Split {
     type Config = SplitConfig;
     const KIND: &'static str = "split";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::split::TYPE];
     const VERSION: u32 = 1;
     const SEEDED: bool = true;
     const SUMMARY: &'static str = "evaluation splits: held-out sequences, later times and views, as roles [sequence, t, view]";
@@ -166,7 +126,7 @@ impl Stage for Split {
             name: "projections",
             arity: Arity::Many,
             required: true,
-            accepts: &["project"],
+            accepts: &[schema::projections::TYPE],
             doc: "every sequence's projections (`project[*]`)",
         }]
     }
@@ -220,15 +180,13 @@ impl Stage for Split {
         let mut angles: Vec<f64> = Vec::new();
         let mut parallel = true;
         for b in inputs {
-            let a = &b.artifact;
-            let rec = a.array_record("projections")?;
-            let (nt, nviews) = (rec.shape[0] as usize, rec.shape[1] as usize);
+            let p = Projections::open(&b.artifact)?;
+            let [nt, nviews, _, _] = p.shape()?;
             match shape {
                 None => {
                     shape = Some((nt, nviews));
-                    angles = super::common::read_vec(a, "angles")?;
-                    let g: sdt_xray::Geometry = attr(a, "geometry")?;
-                    parallel = matches!(g, sdt_xray::Geometry::Parallel(_));
+                    angles = p.angles()?;
+                    parallel = matches!(p.attrs.geometry, sdt_xray::Geometry::Parallel(_));
                 }
                 Some(s) if s != (nt, nviews) => {
                     return Err(StageError::failed(format!(
@@ -238,13 +196,15 @@ impl Stage for Split {
                 }
                 Some(_) => {}
             }
-            let seq: SequenceInfo = attr(a, "sequence")?;
-            seqs.push((b, seq));
+            seqs.push((b, p.attrs));
         }
         let (nt, nviews) = shape.expect("at least one input");
 
         // Hold out whole (g, A, a0) points: group sequences by their frames node.
-        let points: BTreeSet<String> = seqs.iter().map(|(_, s)| s.frames_node.clone()).collect();
+        let points: BTreeSet<String> = seqs
+            .iter()
+            .map(|(_, s)| s.sequence.frames_node.clone())
+            .collect();
         let points: Vec<String> = points.into_iter().collect();
         let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed ^ c.seed);
         let mut order = points.clone();
@@ -260,11 +220,13 @@ impl Stage for Split {
         for want in &c.hold_out {
             let hits: Vec<&String> = seqs
                 .iter()
-                .filter(|(_, s)| s.id == *want || s.id.split(',').next() == Some(want.as_str()))
-                .map(|(_, s)| &s.frames_node)
+                .filter(|(_, s)| {
+                    s.sequence.id == *want || s.sequence.id.split(',').next() == Some(want.as_str())
+                })
+                .map(|(_, s)| &s.sequence.frames_node)
                 .collect();
             if hits.is_empty() {
-                let ids: Vec<&str> = seqs.iter().map(|(_, s)| s.id.as_str()).collect();
+                let ids: Vec<&str> = seqs.iter().map(|(_, s)| s.sequence.id.as_str()).collect();
                 return Err(StageError::failed(format!(
                     "hold_out names `{want}`, which is no sequence; sequences are {ids:?}"
                 )));
@@ -292,7 +254,7 @@ impl Stage for Split {
         let mut roles = Array3::<u8>::zeros((seqs.len(), nt, nviews));
         let mut entries = Vec::with_capacity(seqs.len());
         for (s, (b, seq)) in seqs.iter().enumerate() {
-            let held_out = held.contains(&seq.frames_node);
+            let held_out = held.contains(&seq.sequence.frames_node);
             for t in 0..nt {
                 let train_here: Vec<usize> = match (c.view_selection, &c.train_view_indices) {
                     (ViewSelection::Random, None) => {
@@ -330,14 +292,13 @@ impl Stage for Split {
                     };
                 }
             }
-            let a = &b.artifact;
             entries.push(SplitSequence {
-                id: seq.id.clone(),
+                id: seq.sequence.id.clone(),
                 node: b.node.clone(),
-                digest: a.digest().to_string(),
+                digest: b.artifact.digest(),
                 held_out,
-                physical: a.attrs().get("physical").cloned().unwrap_or(Json::Null),
-                variant: a.attrs().get("variant").cloned().unwrap_or(Json::Null),
+                physical: seq.physical,
+                variant: seq.variant.clone(),
             });
         }
         let mut ids: Vec<&str> = entries.iter().map(|e| e.id.as_str()).collect();
@@ -348,22 +309,16 @@ impl Stage for Split {
                 w[0]
             )));
         }
-        ctx.output
-            .array("roles", &["sequence", "t", "view"], roles.view().into_dyn())?;
-        ctx.output
-            .attr("role_names", role::NAMES)?
-            .attr("sequences", &entries)?
-            .attr("train_frames", n_train_frames)?
-            .attr("train_views", &train_views)?
-            .attr(
-                "finetune_views",
-                train_views
-                    .iter()
-                    .copied()
-                    .take(c.finetune_views)
-                    .collect::<Vec<_>>(),
-            )?
-            .attr("split_params", c)?;
+        let attrs = SplitAttrs {
+            role_names: role::NAMES.iter().map(|s| s.to_string()).collect(),
+            sequences: entries,
+            train_frames: n_train_frames,
+            finetune_views: train_views.iter().copied().take(c.finetune_views).collect(),
+            train_views,
+            split_params: serde_json::to_value(c)
+                .map_err(|e| StageError::failed(format!("split_params: {e}")))?,
+        };
+        schema::split::write(ctx.output, &roles, &attrs)?;
         Ok(())
     }
 }

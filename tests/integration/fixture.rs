@@ -4,19 +4,14 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use sdt::Registry;
 use sdt::schedule::RunReport;
-use sdt::{Plan, Registry};
 
 /// The standard kinds plus the engine's test kinds.
 pub fn registry() -> Registry {
     let mut r = sdt::registry::standard();
     sdt::testing::register(&mut r);
     r
-}
-
-/// Parses and plans pipeline text.
-pub fn plan(text: &str) -> Plan {
-    sdt::testing::plan_text(text, &registry())
 }
 
 /// Runs pipeline text in-process on `cache` with `jobs` threads.

@@ -50,11 +50,17 @@ pub(super) fn bind(
                     }
                     vec![ups.first + flat]
                 };
-                let accepts = ps.kind.inputs().iter().find(|sl| sl.name == inp.slot.value).map_or(&[][..], |sl| sl.accepts);
+                let accepts = ps
+                    .kind
+                    .inputs()
+                    .iter()
+                    .find(|sl| sl.name == inp.slot.value)
+                    .map_or(&[][..], |sl| sl.accepts);
                 for &b in &bound {
                     let made = nodes[b].output;
                     if !accepts.is_empty() && !accepts.contains(&made) {
-                        let wanted: Vec<String> = accepts.iter().map(|t| format!("`{t}`")).collect();
+                        let wanted: Vec<String> =
+                            accepts.iter().map(|t| format!("`{t}`")).collect();
                         return Err(err(
                             s,
                             inp.stage.span.clone(),

@@ -71,9 +71,9 @@ pub(super) fn expand(
                 }
                 let params = kind.canonicalize(params).map_err(|e| (n, e))?;
                 let output = kind.output_of(&params);
-                let seed = node_seed(pipeline_seed, &stage_name, &coords, &axes);
+                let seed = node_seed(pipeline_seed, &stage_name, &coords, axes);
                 Ok(Node {
-                    id: node_id(&stage_name, &coords, &axes),
+                    id: node_id(&stage_name, &coords, axes),
                     stage: 0,
                     coords,
                     params,
@@ -87,7 +87,7 @@ pub(super) fn expand(
         if let Some((n, e)) = failures.next() {
             let more = failures.count();
             let coords = unravel(*n, &ax, &lens);
-            return Err(param_error(s, st, &axes, &param_axes, &coords, e, more));
+            return Err(param_error(s, st, axes, &param_axes, &coords, e, more));
         }
         let pidx = stages.len();
         for r in results {

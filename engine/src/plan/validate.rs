@@ -125,7 +125,11 @@ pub(super) fn validate(s: &PipelineSpec, registry: &Registry) -> Result<Validate
                 && !slot.accepts.is_empty()
                 && !made.iter().any(|t| slot.accepts.contains(t))
             {
-                let made = made.iter().map(|t| format!("`{t}`")).collect::<Vec<_>>().join(" or ");
+                let made = made
+                    .iter()
+                    .map(|t| format!("`{t}`"))
+                    .collect::<Vec<_>>()
+                    .join(" or ");
                 let wanted: Vec<String> = slot.accepts.iter().map(|t| format!("`{t}`")).collect();
                 let makers: Vec<&str> = registry
                     .iter()

@@ -1,34 +1,31 @@
 //! `evaluate`: held-out views, volumes against the ground truth, regions, the angular table and
 //! classical baselines, for every held-out (and optionally every training) sequence.
 
-use ndarray::{Array4, Array5, Ix4, s};
+use ndarray::{Array4, Array5, s};
 use sdt_field::{
     CaseMetrics, EvalCase, EvaluateConfig, EvaluationMetrics, FinetuneRecord, FinetuneResult,
     Region, Sequence, TrainedModel,
 };
-use sdt_volume::{FramePerturbation, VolumeGrid, materialize_perturbed};
-use serde::Deserialize;
+use sdt_volume::materialize_perturbed;
 use serde_json::{Value as Json, json};
 
 use super::finetune::read_model;
 use super::{
-    Split, attr, by_sequence_id, field_error, lookup, param_error, read, read_sequence, role,
-    source, strip_timings,
+    by_sequence_id, field_error, lookup, param_error, read_sequence, role, source, strip_timings,
+    to_json,
 };
 use crate::artifact::ArtifactReader;
-use crate::stage::{Arity, BoundInput, InputSlot, ParamError, Stage, StageContext, StageError};
+use crate::schema;
+use crate::schema::evaluation::{CaseEntry, EvaluationAttrs};
+use crate::schema::latents::{Latents, ModelRef};
+use crate::schema::split::Split;
+use crate::schema::volume::Volume;
+use crate::stage::{
+    Arity, ArtifactType, BoundInput, InputSlot, ParamError, Stage, StageContext, StageError,
+};
 
 /// The `evaluate` kind.
 pub struct Evaluate;
-
-/// One entry of a `finetune` artifact's `sequences`.
-#[derive(Debug, Clone, Deserialize)]
-struct Fitted {
-    id: String,
-    latents: String,
-    views: Vec<Vec<usize>>,
-    peak: Option<f64>,
-}
 
 /// What is scored for one sequence.
 struct Case {
@@ -44,45 +41,38 @@ fn read_fits(
     ft: &ArtifactReader,
     model: &ArtifactReader,
 ) -> Result<Vec<FinetuneResult>, StageError> {
-    let node = &ft.provenance().node;
-    let of: Json = attr(ft, "model")?;
-    let digest = model.digest().to_string();
-    if of.get("digest").and_then(Json::as_str) != Some(digest.as_str()) {
+    let latents = Latents::open(ft)?;
+    let of = &latents.attrs.model;
+    if of.digest != model.digest() {
         return Err(StageError::failed(format!(
-            "input {node} fine-tuned model {}, but `model` is {} ({}): bind the model it was fitted with",
-            of,
+            "input {} fine-tuned model {} ({}), but `model` is {} ({}): bind the model it was fitted with",
+            ft.provenance().node,
+            of.node,
+            of.digest.short(),
             model.provenance().node,
             model.digest().short()
         )));
     }
-    let entries: Vec<Fitted> = attr(ft, "sequences")?;
-    let iteration = read::<u32, ndarray::Ix1>(ft, "iteration")?;
-    let psnr = read::<f64, ndarray::Ix2>(ft, "psnr")?;
-    let ssim = read::<f64, ndarray::Ix2>(ft, "ssim")?;
-    if psnr.dim() != (entries.len(), iteration.len()) || ssim.dim() != psnr.dim() {
-        return Err(StageError::failed(format!(
-            "input {node}: `psnr`/`ssim` do not match its {} sequences × {} records",
-            entries.len(),
-            iteration.len()
-        )));
-    }
-    entries
-        .into_iter()
+    let p = latents.progression()?;
+    latents
+        .attrs
+        .sequences
+        .iter()
         .enumerate()
         .map(|(k, e)| {
             Ok(FinetuneResult {
-                sequence_id: e.id,
-                views: e.views,
-                progression: (0..iteration.len())
+                sequence_id: e.id.clone(),
+                views: e.views.clone(),
+                progression: (0..p.iteration.len())
                     .map(|j| FinetuneRecord {
-                        iteration: iteration[j] as usize,
-                        psnr: psnr[[k, j]],
-                        ssim: ssim[[k, j]],
+                        iteration: p.iteration[j] as usize,
+                        psnr: p.psnr[[k, j]],
+                        ssim: p.ssim[[k, j]],
                         elapsed_s: 0.0,
                     })
                     .collect(),
                 peak: e.peak.unwrap_or(f64::NAN),
-                latents: ft.file(&e.latents)?,
+                latents: latents.code(e)?,
                 elapsed_s: 0.0,
             })
         })
@@ -92,25 +82,21 @@ fn read_fits(
 /// The ground-truth attenuation volumes `[t, z, y, x]` of `seq` from a volume artifact, and the
 /// regions of its embedded spheres.
 fn ground_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Region>), StageError> {
-    let a = &b.artifact;
-    let grid: VolumeGrid = attr(a, "grid")?;
+    let v = Volume::open(&b.artifact)?;
+    let grid = v.attrs.grid;
     if grid != seq.grid {
         return Err(StageError::failed(format!(
             "volume {} has grid {grid:?}, but the projections of `{}` were made on {:?}",
             b.node, seq.id, seq.grid
         )));
     }
-    let perts: Vec<FramePerturbation> = if a.attrs().contains_key("perturbations") {
-        attr(a, "perturbations")?
-    } else {
-        Vec::new()
-    };
+    let perts = &v.attrs.perturbations;
     let nt = seq.num_frames();
     let kappa = seq.attenuation as f32;
     let fail = |e: sdt_volume::VolumeError| StageError::failed(format!("volume {}: {e}", b.node));
     let mut truth = Array4::<f32>::zeros((nt, grid.nz, grid.ny, grid.nx));
-    if a.has_array("profile") {
-        let lifted = crate::stages::lift::read_lifted(a)?;
+    if v.is_lazy() {
+        let lifted = v.lifted()?;
         if lifted.num_frames() != nt {
             return Err(StageError::failed(format!(
                 "volume {} has {} frames, the projections of `{}` {nt}",
@@ -120,22 +106,22 @@ fn ground_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Regi
             )));
         }
         for t in 0..nt {
-            let v = materialize_perturbed(&lifted, &perts, t).map_err(fail)?;
+            let vol = materialize_perturbed(&lifted, perts, t).map_err(fail)?;
             truth
                 .slice_mut(s![t, .., .., ..])
-                .assign(&v.mapv(|x| x * kappa));
+                .assign(&vol.mapv(|x| x * kappa));
         }
-    } else if a.has_array("volume") {
-        let v = read::<f32, Ix4>(a, "volume")?;
-        if v.dim() != truth.dim() {
+    } else if v.has_voxels() {
+        let vox = v.voxels()?;
+        if vox.dim() != truth.dim() {
             return Err(StageError::failed(format!(
                 "volume {} has shape {:?}, expected {:?}",
                 b.node,
-                v.shape(),
+                vox.shape(),
                 truth.shape()
             )));
         }
-        truth = v.mapv(|x| x * kappa);
+        truth = vox.mapv(|x| x * kappa);
     } else {
         return Err(StageError::failed(format!(
             "input {} has neither `profile` nor `volume`",
@@ -238,6 +224,7 @@ fn mean_json(items: &[&Json]) -> Json {
 impl Stage for Evaluate {
     type Config = EvaluateConfig;
     const KIND: &'static str = "evaluate";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::evaluation::TYPE];
     const VERSION: u32 = 1;
     const METRICS: bool = true;
     const SUMMARY: &'static str =
@@ -249,35 +236,35 @@ impl Stage for Evaluate {
                 name: "model",
                 arity: Arity::One,
                 required: true,
-                accepts: &["train"],
+                accepts: &[schema::model::TYPE],
                 doc: "the trained field",
             },
             InputSlot {
                 name: "finetune",
                 arity: Arity::One,
                 required: true,
-                accepts: &["finetune"],
+                accepts: &[schema::latents::TYPE],
                 doc: "the held-out sequences' fitted latent codes (of this model)",
             },
             InputSlot {
                 name: "split",
                 arity: Arity::One,
                 required: true,
-                accepts: &["split"],
+                accepts: &[schema::split::TYPE],
                 doc: "the split: which samples are scored (roles 5, and 2 and 3)",
             },
             InputSlot {
                 name: "projections",
                 arity: Arity::Many,
                 required: true,
-                accepts: &["project"],
+                accepts: &[schema::projections::TYPE],
                 doc: "every sequence's projections (`project[*]`), matched to the split by sequence id",
             },
             InputSlot {
                 name: "volumes",
                 arity: Arity::Many,
                 required: true,
-                accepts: &["perturb", "lift", "import"],
+                accepts: &[schema::volume::TYPE],
                 doc: "the ground-truth volumes the projections were made from (`perturb[*]`)",
             },
         ]
@@ -301,7 +288,7 @@ impl Stage for Evaluate {
 
         let mut cases = Vec::new();
         for s in split.indices(true) {
-            let id = &split.sequences[s].id;
+            let id = &split.sequences()[s].id;
             let fit = fits.iter().find(|f| &f.sequence_id == id).ok_or_else(|| {
                 StageError::failed(format!(
                     "held-out sequence `{id}` of split {} has no fitted latent code in `finetune`",
@@ -344,7 +331,7 @@ impl Stage for Evaluate {
             if ctx.is_cancelled() {
                 return Err(StageError::Cancelled);
             }
-            let e = &split.sequences[case.split_index];
+            let e = &split.sequences()[case.split_index];
             ctx.progress(
                 k as f64 / n as f64,
                 &format!("evaluating {} ({}/{n})", e.id, k + 1),
@@ -402,12 +389,18 @@ impl Stage for Evaluate {
                     .cloned()
                     .zip(ev.figures.into_iter().map(|f| f.1)),
             );
-            let mut entry = source(&e.id, b);
-            entry["role"] = json!(case.role);
-            entry["volume"] =
-                json!({ "node": vb.node, "digest": vb.artifact.digest().to_string() });
-            entry["figures"] = json!(names);
-            entries.push(entry);
+            let src = source(&e.id, b);
+            entries.push(CaseEntry {
+                id: src.id,
+                node: src.node,
+                digest: src.digest,
+                role: case.role.to_string(),
+                volume: ModelRef {
+                    node: vb.node.clone(),
+                    digest: vb.artifact.digest(),
+                },
+                figures: names,
+            });
             let frames_of = |r: u8| -> Vec<usize> {
                 let mask = split.mask(case.split_index, &[r]);
                 (0..mask.nrows())
@@ -432,15 +425,6 @@ impl Stage for Evaluate {
         let full = serde_json::to_vec_pretty(&full)
             .map_err(|e| StageError::failed(format!("evaluation metrics: {e}")))?;
         let recon = recon.expect("at least one case");
-        ctx.output.array(
-            "reconstruction",
-            &["sequence", "t", "z", "y", "x"],
-            recon.view().into_dyn(),
-        )?;
-        ctx.output.file("evaluation.json", &full)?;
-        for (name, bytes) in &figures {
-            ctx.output.file(name, bytes)?;
-        }
         let group = |m: serde_json::Map<String, Json>| -> Json {
             let items: Vec<&Json> = m.values().collect();
             let mean = mean_json(&items);
@@ -453,11 +437,16 @@ impl Stage for Evaluate {
         if !train_summary.is_empty() {
             summary.insert("training".into(), group(train_summary));
         }
-        ctx.output
-            .attr("cases", &entries)?
-            .attr("model", model.config.model)?
-            .attr("evaluate_config", c)?
-            .attr("metrics", Json::Object(summary))?;
+        let attrs = EvaluationAttrs {
+            cases: entries,
+            model: to_json("model", &model.config.model)?
+                .as_str()
+                .unwrap_or_default()
+                .to_string(),
+            evaluate_config: to_json("evaluate_config", c)?,
+            metrics: Json::Object(summary),
+        };
+        schema::evaluation::write(ctx.output, &recon, &full, &figures, &attrs)?;
         Ok(())
     }
 }

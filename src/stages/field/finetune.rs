@@ -1,20 +1,26 @@
 //! `finetune`: the latent code of every held-out sequence, fitted to its fine-tuning views with
 //! the network frozen.
 
-use ndarray::{Array1, Array2};
+use ndarray::Array2;
 use sdt_field::{FinetuneConfig, FinetuneRecord, FinetuneResult, TrainedModel};
 use serde_json::json;
 
-use super::{Split, by_sequence_id, field_error, lookup, param_error, read_sequence, role, source};
+use super::{
+    by_sequence_id, field_error, lookup, param_error, read_sequence, role, source, to_json,
+};
 use crate::artifact::ArtifactReader;
-use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+use crate::schema;
+use crate::schema::latents::{FittedSequence, LatentsAttrs, ModelRef, Progression, latents_file};
+use crate::schema::model::Model;
+use crate::schema::split::Split;
+use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// The `finetune` kind.
 pub struct Finetune;
 
 /// Reads the model of a `train` artifact.
 pub(super) fn read_model(a: &ArtifactReader) -> Result<TrainedModel, StageError> {
-    TrainedModel::from_bytes(&a.file("model.bin")?).map_err(|e| {
+    TrainedModel::from_bytes(&Model::open(a)?.bytes()?).map_err(|e| {
         field_error(
             &format!("input {}: files/model.bin", a.provenance().node),
             e,
@@ -22,14 +28,10 @@ pub(super) fn read_model(a: &ArtifactReader) -> Result<TrainedModel, StageError>
     })
 }
 
-/// The file of the `k`-th held-out sequence's latent code.
-pub(super) fn latents_file(k: usize) -> String {
-    format!("latents_{k}.bin")
-}
-
 impl Stage for Finetune {
     type Config = FinetuneConfig;
     const KIND: &'static str = "finetune";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::latents::TYPE];
     const VERSION: u32 = 1;
     const SEEDED: bool = true;
     const METRICS: bool = true;
@@ -42,21 +44,21 @@ impl Stage for Finetune {
                 name: "model",
                 arity: Arity::One,
                 required: true,
-                accepts: &["train"],
+                accepts: &[schema::model::TYPE],
                 doc: "the trained field",
             },
             InputSlot {
                 name: "projections",
                 arity: Arity::Many,
                 required: true,
-                accepts: &["project"],
+                accepts: &[schema::projections::TYPE],
                 doc: "every sequence's projections (`project[*]`), matched to the split by sequence id",
             },
             InputSlot {
                 name: "split",
                 arity: Arity::One,
                 required: true,
-                accepts: &["split"],
+                accepts: &[schema::split::TYPE],
                 doc: "the split: held-out sequences and their fine-tuning views (role 4)",
             },
         ]
@@ -92,7 +94,7 @@ impl Stage for Finetune {
         let mut results: Vec<FinetuneResult> = Vec::with_capacity(n);
         let mut sources = Vec::with_capacity(n);
         for (k, &s) in held.iter().enumerate() {
-            let e = &split.sequences[s];
+            let e = &split.sequences()[s];
             let b = lookup("projections", &projections, e, &split)?;
             sources.push(source(&e.id, b));
             // A sequence finished before an interruption is not fitted again.
@@ -149,18 +151,24 @@ impl Stage for Finetune {
             .iter()
             .map(|r| r.iteration as u32)
             .collect();
-        let psnr = Array2::from_shape_fn((n, records), |(k, j)| results[k].progression[j].psnr);
-        let ssim = Array2::from_shape_fn((n, records), |(k, j)| results[k].progression[j].ssim);
+        let progression = Progression {
+            iteration,
+            psnr: Array2::from_shape_fn((n, records), |(k, j)| results[k].progression[j].psnr),
+            ssim: Array2::from_shape_fn((n, records), |(k, j)| results[k].progression[j].ssim),
+        };
         let mut entries = Vec::with_capacity(n);
         let mut per_sequence = serde_json::Map::new();
         let (mut mp, mut ms, mut mg) = (0.0, 0.0, 0.0);
         for (k, r) in results.iter().enumerate() {
-            ctx.output.file(&latents_file(k), &r.latents)?;
-            let mut entry = sources[k].clone();
-            entry["latents"] = json!(latents_file(k));
-            entry["views"] = json!(r.views);
-            entry["peak"] = json!(r.peak);
-            entries.push(entry);
+            let src = &sources[k];
+            entries.push(FittedSequence {
+                id: src.id.clone(),
+                node: src.node.clone(),
+                digest: src.digest,
+                latents: latents_file(k),
+                views: r.views.clone(),
+                peak: Some(r.peak),
+            });
             let first = r.progression[0];
             let last = *r
                 .progression
@@ -179,31 +187,21 @@ impl Stage for Finetune {
             ms += last.ssim / n as f64;
             mg += (last.psnr - first.psnr) / n as f64;
         }
-        ctx.output.array(
-            "iteration",
-            &["record"],
-            Array1::from(iteration).view().into_dyn(),
-        )?;
-        ctx.output
-            .array("psnr", &["sequence", "record"], psnr.view().into_dyn())?;
-        ctx.output
-            .array("ssim", &["sequence", "record"], ssim.view().into_dyn())?;
-        let model_node = model_input.map(|b| b.node.clone()).unwrap_or_default();
-        ctx.output
-            .attr("sequences", &entries)?
-            .attr(
-                "model",
-                json!({ "node": model_node, "digest": model_artifact.digest().to_string() }),
-            )?
-            .attr("seed", cfg.seed)?
-            .attr("finetune_config", &cfg)?
-            .attr(
-                "metrics",
-                json!({
-                    "sequences": per_sequence,
-                    "mean": { "psnr": mp, "ssim": ms, "gain": mg },
-                }),
-            )?;
+        let attrs = LatentsAttrs {
+            sequences: entries,
+            model: ModelRef {
+                node: model_input.map(|b| b.node.clone()).unwrap_or_default(),
+                digest: model_artifact.digest(),
+            },
+            seed: cfg.seed,
+            finetune_config: to_json("finetune_config", &cfg)?,
+            metrics: json!({
+                "sequences": per_sequence,
+                "mean": { "psnr": mp, "ssim": ms, "gain": mg },
+            }),
+        };
+        let codes: Vec<Vec<u8>> = results.iter().map(|r| r.latents.clone()).collect();
+        schema::latents::write(ctx.output, &codes, &progression, &attrs)?;
         Ok(())
     }
 }

@@ -2,11 +2,15 @@
 
 use std::collections::BTreeMap;
 
-use ndarray::Array1;
 use sdt_field::{TrainConfig, TrainProgress, TrainingSet};
 
-use super::{Split, by_sequence_id, field_error, lookup, param_error, read_sequence, role, source};
-use crate::stage::{Arity, InputSlot, ParamError, Stage, StageContext, StageError};
+use super::{
+    by_sequence_id, field_error, lookup, param_error, read_sequence, role, source, to_json,
+};
+use crate::schema;
+use crate::schema::model::ModelAttrs;
+use crate::schema::split::Split;
+use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// The `train` kind.
 pub struct Train;
@@ -21,6 +25,7 @@ type History = BTreeMap<usize, (f64, f64)>;
 impl Stage for Train {
     type Config = TrainConfig;
     const KIND: &'static str = "train";
+    const OUTPUTS: &'static [ArtifactType] = &[schema::model::TYPE];
     const VERSION: u32 = 1;
     const SEEDED: bool = true;
     const METRICS: bool = true;
@@ -32,14 +37,14 @@ impl Stage for Train {
                 name: "projections",
                 arity: Arity::Many,
                 required: true,
-                accepts: &["project"],
+                accepts: &[schema::projections::TYPE],
                 doc: "every sequence's projections (`project[*]`), matched to the split by sequence id",
             },
             InputSlot {
                 name: "split",
                 arity: Arity::One,
                 required: true,
-                accepts: &["split"],
+                accepts: &[schema::split::TYPE],
                 doc: "the split: training sequences and their training views (role 1)",
             },
         ]
@@ -59,7 +64,7 @@ impl Stage for Train {
         let mut sequences = Vec::new();
         let mut sources = Vec::new();
         for s in split.indices(false) {
-            let e = &split.sequences[s];
+            let e = &split.sequences()[s];
             let b = lookup("projections", &projections, e, &split)?;
             sequences.push(read_sequence(b, &e.id, split.mask(s, &[role::TRAIN]))?);
             sources.push(source(&e.id, b));
@@ -108,37 +113,31 @@ impl Stage for Train {
         let bytes = model
             .to_bytes()
             .map_err(|e| field_error("serialising the model", e))?;
-        let its: Vec<u32> = history.keys().map(|&i| i as u32).collect();
-        let loss: Vec<f64> = history.values().map(|v| v.0).collect();
-        let psnr: Vec<f64> = history.values().map(|v| v.1).collect();
         let last = history
             .values()
             .next_back()
             .copied()
             .unwrap_or((f64::NAN, f64::NAN));
-        ctx.output.file("model.bin", &bytes)?;
-        ctx.output.array(
-            "iteration",
-            &["report"],
-            Array1::from(its).view().into_dyn(),
-        )?;
-        ctx.output
-            .array("loss", &["report"], Array1::from(loss).view().into_dyn())?;
-        ctx.output
-            .array("psnr", &["report"], Array1::from(psnr).view().into_dyn())?;
-        ctx.output
-            .attr("model", cfg.model)?
-            .attr("layout", &model.layout)?
-            .attr("sequence_ids", &model.sequence_ids)?
-            .attr("sequences", &sources)?
-            .attr("peak", model.peak)?
-            .attr("iterations", model.iteration)?
-            .attr("seed", cfg.seed)?
-            .attr("train_config", &cfg)?
-            .attr(
-                "metrics",
-                serde_json::json!({ "loss": last.0, "train_psnr": last.1 }),
-            )?;
+        let recorded = schema::model::History {
+            iteration: history.keys().map(|&i| i as u32).collect(),
+            loss: history.values().map(|v| v.0).collect(),
+            psnr: history.values().map(|v| v.1).collect(),
+        };
+        let attrs = ModelAttrs {
+            model: to_json("model", &cfg.model)?
+                .as_str()
+                .unwrap_or_default()
+                .to_string(),
+            layout: to_json("layout", &model.layout)?,
+            sequence_ids: model.sequence_ids.clone(),
+            sequences: sources,
+            peak: model.peak,
+            iterations: model.iteration,
+            seed: cfg.seed,
+            train_config: to_json("train_config", &cfg)?,
+            metrics: serde_json::json!({ "loss": last.0, "train_psnr": last.1 }),
+        };
+        schema::model::write(ctx.output, &bytes, &recorded, &attrs)?;
         Ok(())
     }
 }
