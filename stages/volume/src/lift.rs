@@ -120,19 +120,35 @@ impl ProfileView<'_> {
     #[inline]
     #[must_use]
     pub fn eval_row(&self, k: usize, r: f64) -> f64 {
-        let row = self.values.row(k);
-        let nr = row.len();
+        self.row_at(k, self.radial(r))
+    }
+
+    /// Where radius `r` falls among the radial nodes (computed once for every row it is used on).
+    #[inline]
+    pub(crate) fn radial(&self, r: f64) -> Radial {
+        let nr = self.values.ncols();
         let f = r / self.dr;
         if f >= (nr - 1) as f64 {
             return if r <= self.radius() {
-                f64::from(row[nr - 1])
+                Radial::Wall
             } else {
-                0.0
+                Radial::Outside
             };
         }
         let j = f as usize;
-        let w = f - j as f64;
-        f64::from(row[j]) * (1.0 - w) + f64::from(row[j + 1]) * w
+        Radial::Between(j, f - j as f64)
+    }
+
+    /// Value of row `k` at the radial position `at`.
+    #[inline]
+    pub(crate) fn row_at(&self, k: usize, at: Radial) -> f64 {
+        match at {
+            Radial::Between(j, w) => {
+                f64::from(self.values[[k, j]]) * (1.0 - w) + f64::from(self.values[[k, j + 1]]) * w
+            }
+            Radial::Wall => f64::from(self.values[[k, self.values.ncols() - 1]]),
+            Radial::Outside => 0.0,
+        }
     }
 
     /// Fractional row position and weight for height `z`: `Some((k0, k1, w1))`, or `None` outside.
@@ -146,14 +162,21 @@ impl ProfileView<'_> {
     #[inline]
     #[must_use]
     pub fn eval_rz(&self, r: f64, z: f64) -> f64 {
-        match self.z_weights(z) {
+        self.eval_at(self.z_weights(z), self.radial(r))
+    }
+
+    /// Density at the radial position `at` on the height whose [`ProfileView::z_weights`] are
+    /// `zw` (so that samples sharing a radius or a height compute them once).
+    #[inline]
+    pub(crate) fn eval_at(&self, zw: Option<(usize, usize, f64)>, at: Radial) -> f64 {
+        match zw {
             None => 0.0,
             Some((k0, k1, w)) => {
-                let a = self.eval_row(k0, r);
+                let a = self.row_at(k0, at);
                 if w == 0.0 {
                     a
                 } else {
-                    a * (1.0 - w) + self.eval_row(k1, r) * w
+                    a * (1.0 - w) + self.row_at(k1, at) * w
                 }
             }
         }
@@ -165,6 +188,17 @@ impl ProfileView<'_> {
     pub fn eval(&self, p: [f64; 3]) -> f64 {
         self.eval_rz(p[0].hypot(p[1]), p[2])
     }
+}
+
+/// A radius located among a profile's radial nodes ([`ProfileView::radial`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Radial {
+    /// Between nodes `j` and `j + 1`, with weight `w` on `j + 1`.
+    Between(usize, f64),
+    /// On or just inside the outer radius: the last node's value.
+    Wall,
+    /// Beyond the outer radius: zero.
+    Outside,
 }
 
 /// Linear interpolation weights along z on `grid` with the edge rule of [`ProfileView`].
@@ -293,20 +327,29 @@ impl LiftedSequence {
             .collect();
         let norm = 1.0 / (s * s) as f64;
         let mut out = Array3::<f32>::zeros(g.shape());
-        out.axis_iter_mut(Axis(0))
+        // By y rows: a column's sample radii are located once for all z.
+        out.axis_iter_mut(Axis(1))
             .into_par_iter()
             .enumerate()
-            .for_each(|(k, mut slice)| {
-                for j in 0..g.ny {
-                    for i in 0..g.nx {
-                        let (xc, yc) = (g.x_centre(i), g.y_centre(j));
-                        let mut acc = 0.0;
-                        for oy in &offs_y {
-                            for ox in &offs_x {
-                                acc += prof.eval_row(k, (xc + ox).hypot(yc + oy));
-                            }
+            .for_each(|(j, mut rows)| {
+                let yc = g.y_centre(j);
+                // `[i][oy][ox]`, the order in which a voxel sums its samples.
+                let mut at = Vec::with_capacity(g.nx * s * s);
+                for i in 0..g.nx {
+                    let xc = g.x_centre(i);
+                    for oy in &offs_y {
+                        for ox in &offs_x {
+                            at.push(prof.radial((xc + ox).hypot(yc + oy)));
                         }
-                        slice[[j, i]] = (acc * norm) as f32;
+                    }
+                }
+                for (k, mut row) in rows.outer_iter_mut().enumerate() {
+                    for (v, samples) in row.iter_mut().zip(at.chunks_exact(s * s)) {
+                        let mut acc = 0.0;
+                        for &a in samples {
+                            acc += prof.row_at(k, a);
+                        }
+                        *v = (acc * norm) as f32;
                     }
                 }
             });

@@ -1,14 +1,17 @@
 //! Symmetry-broken variants of a lifted sequence: embedded spheres, smooth deformations,
 //! correlated density noise — seeded, recorded (serde) and re-applicable.
 
-use ndarray::{Array3, Axis};
+mod materialize;
+
+pub use materialize::materialize_perturbed;
+
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ParamError, VolumeError, check_positive, check_range};
-use crate::lift::{LiftedSequence, ProfileView};
+use crate::lift::{LiftedSequence, ProfileView, Radial};
 
 /// One kind of perturbation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -344,10 +347,12 @@ impl Deformation {
     /// The displacement at `p`.
     #[must_use]
     pub fn displacement(&self, p: [f64; 3]) -> [f64; 3] {
-        let w = self.support.map_or(1.0, |b| b.window(p));
-        if w == 0.0 {
-            return [0.0; 3];
-        }
+        self.windowed(p, || self.mode_sum(p))
+    }
+
+    /// `Σ a_m cos(k_m·p + φ_m)`, unwindowed.
+    #[inline]
+    fn mode_sum(&self, p: [f64; 3]) -> [f64; 3] {
         let mut u = [0.0; 3];
         for m in &self.modes {
             let c = m.cos(p);
@@ -355,7 +360,18 @@ impl Deformation {
                 *ua += ma * c;
             }
         }
-        u.map(|v| v * w)
+        u
+    }
+
+    /// The displacement at `p` from its unwindowed mode sum `Σ a_m cos(k_m·p + φ_m)`, evaluated
+    /// only where the window is non-zero.
+    #[inline]
+    fn windowed(&self, p: [f64; 3], mode_sum: impl FnOnce() -> [f64; 3]) -> [f64; 3] {
+        let w = self.support.map_or(1.0, |b| b.window(p));
+        if w == 0.0 {
+            return [0.0; 3];
+        }
+        mode_sum().map(|v| v * w)
     }
 }
 
@@ -376,12 +392,25 @@ impl DensityNoise {
     /// The factor multiplying the density at `p`.
     #[must_use]
     pub fn factor(&self, p: [f64; 3]) -> f64 {
+        self.factor_from(p, || self.mode_sum(p))
+    }
+
+    /// `Σ cos(k_m·p + φ_m)`, unnormalised and unwindowed.
+    #[inline]
+    fn mode_sum(&self, p: [f64; 3]) -> f64 {
+        self.modes.iter().map(|m| m.cos(p)).sum::<f64>()
+    }
+
+    /// The factor at `p` from the raw mode sum `Σ cos(k_m·p + φ_m)`, evaluated only where the
+    /// window is non-zero.
+    #[inline]
+    fn factor_from(&self, p: [f64; 3], mode_sum: impl FnOnce() -> f64) -> f64 {
         let w = self.support.map_or(1.0, |b| b.window(p));
         if w == 0.0 {
             return 1.0;
         }
         let norm = (2.0 / self.modes.len() as f64).sqrt();
-        let n: f64 = self.modes.iter().map(|m| m.cos(p)).sum::<f64>() * norm;
+        let n: f64 = mode_sum() * norm;
         (1.0 + w * self.amplitude * n).max(0.0)
     }
 }
@@ -467,12 +496,38 @@ impl FramePerturbation {
     /// The perturbed density at `p` over the base profile `base`.
     #[must_use]
     pub fn density(&self, base: &ProfileView<'_>, p: [f64; 3]) -> f64 {
+        let r = p[0].hypot(p[1]);
+        self.compose(
+            base,
+            p,
+            (r, base.radial(r)),
+            base.z_weights(p[2]),
+            |d| d.mode_sum(p),
+            |n| n.mode_sum(p),
+        )
+    }
+
+    /// The density at `p` given what a caller may have computed for many points at once: the
+    /// radius `r = |(p_x, p_y)|` with its position among the profile's radial nodes
+    /// ([`ProfileView::radial`]), the profile's z weights `zw` at `p_z`, and (called only where
+    /// needed) the raw mode sums of the deformation and the noise at `p`. The one place where the
+    /// perturbations are composed, shared by [`FramePerturbation::density`] and
+    /// [`materialize_perturbed`].
+    #[inline]
+    fn compose(
+        &self,
+        base: &ProfileView<'_>,
+        p: [f64; 3],
+        (r, at): (f64, Radial),
+        zw: Option<(usize, usize, f64)>,
+        deformation_sum: impl FnOnce(&Deformation) -> [f64; 3],
+        noise_sum: impl FnOnce(&DensityNoise) -> f64,
+    ) -> f64 {
         for s in self.spheres.iter().rev() {
             if s.ball().contains(p) {
                 return s.density;
             }
         }
-        let r = p[0].hypot(p[1]);
         let (lo, hi) = (
             base.grid.z0,
             base.grid.z0 + base.grid.nz as f64 * base.grid.dz,
@@ -482,19 +537,19 @@ impl FramePerturbation {
         }
         let mut rho = match &self.deformation {
             Some(d) => {
-                let u = d.displacement(p);
+                let u = d.windowed(p, || deformation_sum(d));
                 if u == [0.0; 3] {
-                    base.eval_rz(r, p[2])
+                    base.eval_at(zw, at)
                 } else {
                     // Displaced sample point, kept inside the material so the walls stay put.
                     let q = [p[0] - u[0], p[1] - u[1], (p[2] - u[2]).clamp(lo, hi)];
                     base.eval_rz(q[0].hypot(q[1]).min(base.radius()), q[2])
                 }
             }
-            None => base.eval_rz(r, p[2]),
+            None => base.eval_at(zw, at),
         };
         if let Some(n) = &self.noise {
-            rho *= n.factor(p);
+            rho *= n.factor_from(p, || noise_sum(n));
         }
         rho
     }
@@ -756,71 +811,4 @@ pub fn perturb(
         })
         .collect();
     Ok(out)
-}
-
-/// Voxelises frame `t` with its perturbation from `perts` (matched by `frame`; identity when
-/// absent). Voxels that no support touches equal [`LiftedSequence::materialize`] exactly; touched
-/// voxels average `supersample³` samples of [`FramePerturbation::density`].
-///
-/// # Errors
-/// A frame index out of range.
-pub fn materialize_perturbed(
-    seq: &LiftedSequence,
-    perts: &[FramePerturbation],
-    t: usize,
-) -> Result<Array3<f32>, VolumeError> {
-    seq.check_frame(t)?;
-    let mut vol = seq.materialize(t);
-    let Some(pert) = perts.iter().find(|p| p.frame == t) else {
-        return Ok(vol);
-    };
-    if pert.is_identity() {
-        return Ok(vol);
-    }
-    let base = seq.profile(t);
-    let g = seq.grid;
-    let s = seq.supersample;
-    let balls = pert.support_balls();
-    let global = pert.support() == Support::Global;
-    let half = [g.dx / 2.0, g.dy / 2.0, g.dz / 2.0];
-    let off = |a: usize, d: f64| ((a as f64 + 0.5) / s as f64 - 0.5) * d;
-    vol.axis_iter_mut(Axis(0))
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(k, mut slice)| {
-            let zc = g.z_centre(k);
-            for j in 0..g.ny {
-                for i in 0..g.nx {
-                    let c = [g.x_centre(i), g.y_centre(j), zc];
-                    let touched = global
-                        || balls.iter().any(|b| {
-                            // Distance from the ball centre to the voxel box.
-                            let d2: f64 = (0..3)
-                                .map(|a| ((b.centre[a] - c[a]).abs() - half[a]).max(0.0).powi(2))
-                                .sum();
-                            d2 <= b.radius * b.radius
-                        });
-                    if !touched {
-                        continue;
-                    }
-                    let mut acc = 0.0;
-                    for cz in 0..s {
-                        for by in 0..s {
-                            for ax in 0..s {
-                                acc += pert.density(
-                                    &base,
-                                    [
-                                        c[0] + off(ax, g.dx),
-                                        c[1] + off(by, g.dy),
-                                        c[2] + off(cz, g.dz),
-                                    ],
-                                );
-                            }
-                        }
-                    }
-                    slice[[j, i]] = (acc / (s * s * s) as f64) as f32;
-                }
-            }
-        });
-    Ok(vol)
 }

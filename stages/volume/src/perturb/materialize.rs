@@ -1,0 +1,297 @@
+//! Voxelising a perturbed frame on its grid.
+//!
+//! ## Design
+//! A voxel is the mean of `supersample³` samples of [`FramePerturbation::density`] on a regular
+//! sub-grid, so the deformation and noise fields are sums of plane waves evaluated on a tensor
+//! grid of points. Their modes are separable: with `X_m(x) = e^{i k_x x}`, `Y_m(y) = e^{i k_y y}`
+//! and `Z_m(z) = e^{i (k_z z + φ)}` tabulated once per axis (`modes × supersample × (nx + ny + nz)`
+//! `sin_cos` calls in all), `cos(k_m·p + φ_m) = Re(X_m(x) · Y_m(y) Z_m(z))`: one complex product
+//! per mode and (y, z) sample row, then two products per sample, in place of a `cos` per mode and
+//! sample. This is the angle-addition identity, exact up to rounding (a few ulp of each mode's
+//! value; the direct argument `k·p + φ` itself carries rounding of order `|k·p|·ε`), and the
+//! modes are summed in the point evaluator's order. Everything else a sample needs (spheres, the
+//! walls, the window, the displaced profile lookup) is the point evaluator's own code
+//! (`FramePerturbation::compose`), with the column radius `hypot(x, y)` computed once per voxel
+//! row for all its z samples and the profile's z weights once per sample row; so identity and
+//! sphere-only perturbations give the same bits as averaging `density` directly, and the other
+//! variants agree to rounding (see the `grid_matches_point_evaluation` test).
+//!
+//! Slices are voxelised in parallel; each voxel depends only on its own samples, so results are
+//! bit-identical whatever the thread count.
+
+use ndarray::{Array3, Axis};
+use rayon::prelude::*;
+
+use super::{Ball, FramePerturbation, Mode, Support};
+use crate::error::VolumeError;
+use crate::lift::{LiftedSequence, Radial};
+
+/// Voxelises frame `t` with its perturbation from `perts` (matched by `frame`; identity when
+/// absent). Voxels that no support touches equal [`LiftedSequence::materialize`] exactly; touched
+/// voxels average `supersample³` samples of [`FramePerturbation::density`] (evaluated with
+/// separable phase tables, equal to the point evaluation up to rounding).
+///
+/// # Errors
+/// A frame index out of range.
+pub fn materialize_perturbed(
+    seq: &LiftedSequence,
+    perts: &[FramePerturbation],
+    t: usize,
+) -> Result<Array3<f32>, VolumeError> {
+    seq.check_frame(t)?;
+    let Some(pert) = perts
+        .iter()
+        .find(|p| p.frame == t)
+        .filter(|p| !p.is_identity())
+    else {
+        return Ok(seq.materialize(t));
+    };
+    let base = seq.profile(t);
+    let g = seq.grid;
+    let s = seq.supersample;
+    let balls = pert.support_balls();
+    let global = pert.support() == Support::Global;
+    // Every voxel is recomputed under a global support: no base volume to start from.
+    let mut vol = if global {
+        Array3::zeros(g.shape())
+    } else {
+        seq.materialize(t)
+    };
+    let half = [g.dx / 2.0, g.dy / 2.0, g.dz / 2.0];
+    let xs = subsamples(g.nx, s, g.dx, |i| g.x_centre(i));
+    let ys = subsamples(g.ny, s, g.dy, |j| g.y_centre(j));
+    let zs = subsamples(g.nz, s, g.dz, |k| g.z_centre(k));
+    let deformation = pert
+        .deformation
+        .as_ref()
+        .map(|d| ModeField::new(&d.modes, |m| m.amplitude, [&xs, &ys, &zs]));
+    // Unit amplitudes: `1·c` is exactly `c`, the point evaluator's plain sum.
+    let noise = pert
+        .noise
+        .as_ref()
+        .map(|n| ModeField::new(&n.modes, |_| [1.0], [&xs, &ys, &zs]));
+    let norm = 1.0 / (s * s * s) as f64;
+    let w = g.nx * s;
+    // By y rows (`rows` is `[z, x]`): a column's radii are computed once for all z.
+    vol.axis_iter_mut(Axis(1))
+        .into_par_iter()
+        .enumerate()
+        .for_each_init(
+            || Scratch::new(g.nx, s),
+            |sc, (j, mut rows)| {
+                let yc = g.y_centre(j);
+                let mut columns_ready = false;
+                for k in 0..g.nz {
+                    let zc = g.z_centre(k);
+                    sc.touched.clear();
+                    sc.touched.extend((0..g.nx).map(|i| {
+                        global
+                            || balls
+                                .iter()
+                                .any(|b| box_touches(b, [g.x_centre(i), yc, zc], half))
+                    }));
+                    let Some(i_lo) = sc.touched.iter().position(|&v| v) else {
+                        continue;
+                    };
+                    let i_hi = sc.touched.iter().rposition(|&v| v).unwrap_or(i_lo) + 1;
+                    if !columns_ready {
+                        for by in 0..s {
+                            let y = ys[j * s + by];
+                            for ((r, at), &x) in sc.radius[by * w..(by + 1) * w]
+                                .iter_mut()
+                                .zip(&mut sc.at[by * w..(by + 1) * w])
+                                .zip(&xs)
+                            {
+                                *r = x.hypot(y);
+                                *at = base.radial(*r);
+                            }
+                        }
+                        columns_ready = true;
+                    }
+                    // Fine x samples lo..hi cover the voxels i_lo..i_hi.
+                    let (lo, hi) = (i_lo * s, i_hi * s);
+                    let acc = &mut sc.acc[i_lo..i_hi];
+                    acc.fill(0.0);
+                    // Samples in the point evaluator's order: z, then y, then x within a voxel.
+                    for cz in 0..s {
+                        let iz = k * s + cz;
+                        let z = zs[iz];
+                        let zw = base.z_weights(z);
+                        for by in 0..s {
+                            let iy = j * s + by;
+                            let y = ys[iy];
+                            if let Some(f) = &deformation {
+                                f.row(iy, iz, lo..hi, &mut sc.cos, &mut sc.u);
+                            }
+                            if let Some(f) = &noise {
+                                f.row(iy, iz, lo..hi, &mut sc.cos, &mut sc.n);
+                            }
+                            let radius = &sc.radius[by * w + lo..by * w + hi];
+                            let at = &sc.at[by * w + lo..by * w + hi];
+                            for (vi, a) in acc.iter_mut().enumerate() {
+                                for ax in 0..s {
+                                    let o = vi * s + ax;
+                                    *a += pert.compose(
+                                        &base,
+                                        [xs[lo + o], y, z],
+                                        (radius[o], at[o]),
+                                        zw,
+                                        |_| [sc.u[0][o], sc.u[1][o], sc.u[2][o]],
+                                        |_| sc.n[0][o],
+                                    );
+                                }
+                            }
+                        }
+                    }
+                    for (i, &a) in (i_lo..i_hi).zip(acc.iter()) {
+                        if sc.touched[i] {
+                            rows[[k, i]] = (a * norm) as f32;
+                        }
+                    }
+                }
+            },
+        );
+    Ok(vol)
+}
+
+/// Sub-sample coordinates along one axis: sample `a` of cell `i` at
+/// `centre(i) + ((a + 0.5)/s − 0.5)·d`, in order `i·s + a`.
+fn subsamples(n: usize, s: usize, d: f64, centre: impl Fn(usize) -> f64) -> Vec<f64> {
+    (0..n)
+        .flat_map(|i| {
+            let c = centre(i);
+            (0..s).map(move |a| c + ((a as f64 + 0.5) / s as f64 - 0.5) * d)
+        })
+        .collect()
+}
+
+/// True when the voxel box of centre `c` and half-sizes `half` meets the ball.
+fn box_touches(b: &Ball, c: [f64; 3], half: [f64; 3]) -> bool {
+    let d2: f64 = (0..3)
+        .map(|a| ((b.centre[a] - c[a]).abs() - half[a]).max(0.0).powi(2))
+        .sum();
+    d2 <= b.radius * b.radius
+}
+
+/// `cos` and `sin` of one phase per mode and coordinate, `[mode · len + i]`.
+struct PhaseTable {
+    cos: Vec<f64>,
+    sin: Vec<f64>,
+    len: usize,
+}
+
+impl PhaseTable {
+    fn new(modes: &[Mode], coords: &[f64], phase: impl Fn(&Mode, f64) -> f64) -> Self {
+        let n = modes.len() * coords.len();
+        let (mut cos, mut sin) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for m in modes {
+            for &c in coords {
+                let (sv, cv) = phase(m, c).sin_cos();
+                cos.push(cv);
+                sin.push(sv);
+            }
+        }
+        Self {
+            cos,
+            sin,
+            len: coords.len(),
+        }
+    }
+
+    /// `(cos, sin)` of mode `m` at coordinate `i`.
+    #[inline]
+    fn at(&self, m: usize, i: usize) -> (f64, f64) {
+        let o = m * self.len + i;
+        (self.cos[o], self.sin[o])
+    }
+}
+
+/// `Σ_m a_m cos(k_m·p + φ_m)` (`C` components per amplitude) on the sub-sample grid.
+struct ModeField<const C: usize> {
+    amplitudes: Vec<[f64; C]>,
+    x: PhaseTable,
+    y: PhaseTable,
+    /// Carries the phases φ_m.
+    z: PhaseTable,
+}
+
+impl<const C: usize> ModeField<C> {
+    fn new(
+        modes: &[Mode],
+        amplitude: impl Fn(&Mode) -> [f64; C],
+        [xs, ys, zs]: [&[f64]; 3],
+    ) -> Self {
+        Self {
+            amplitudes: modes.iter().map(amplitude).collect(),
+            x: PhaseTable::new(modes, xs, |m, x| m.k[0] * x),
+            y: PhaseTable::new(modes, ys, |m, y| m.k[1] * y),
+            z: PhaseTable::new(modes, zs, |m, z| m.k[2] * z + m.phase),
+        }
+    }
+
+    /// The field at the x samples `cols` of sample row `(iy, iz)` into `out[c][0..cols.len()]`,
+    /// using `cos` as scratch; modes are added in order, as the point evaluator adds them.
+    fn row(
+        &self,
+        iy: usize,
+        iz: usize,
+        cols: std::ops::Range<usize>,
+        cos: &mut [f64],
+        out: &mut [Vec<f64>; C],
+    ) {
+        let width = cols.len();
+        let cos = &mut cos[..width];
+        for o in out.iter_mut() {
+            o[..width].fill(0.0);
+        }
+        for (m, a) in self.amplitudes.iter().enumerate() {
+            // Y·Z for this row: e^{i (k_y y + k_z z + φ)}.
+            let ((yc, ys), (zc, zs)) = (self.y.at(m, iy), self.z.at(m, iz));
+            let (pr, pi) = (yc * zc - ys * zs, ys * zc + yc * zs);
+            let base = m * self.x.len;
+            let (xc, xs) = (
+                &self.x.cos[base + cols.start..base + cols.end],
+                &self.x.sin[base + cols.start..base + cols.end],
+            );
+            for ((c, &xc), &xs) in cos.iter_mut().zip(xc).zip(xs) {
+                *c = xc * pr - xs * pi;
+            }
+            for (o, &am) in out.iter_mut().zip(a) {
+                for (v, &c) in o[..width].iter_mut().zip(cos.iter()) {
+                    *v += am * c;
+                }
+            }
+        }
+    }
+}
+
+/// One worker's buffers, sized for a full row of sub-samples.
+struct Scratch {
+    /// Which voxels of the current row a support touches.
+    touched: Vec<bool>,
+    /// Column radii `[by][x sample]` of the current y row, and where they fall on the profile.
+    radius: Vec<f64>,
+    at: Vec<Radial>,
+    /// Per-voxel sample sums of the current row.
+    acc: Vec<f64>,
+    cos: Vec<f64>,
+    /// Deformation mode sums per component.
+    u: [Vec<f64>; 3],
+    /// Noise mode sums.
+    n: [Vec<f64>; 1],
+}
+
+impl Scratch {
+    fn new(nx: usize, s: usize) -> Self {
+        let w = nx * s;
+        Self {
+            touched: Vec::with_capacity(nx),
+            radius: vec![0.0; s * w],
+            at: vec![Radial::Outside; s * w],
+            acc: vec![0.0; nx],
+            cos: vec![0.0; w],
+            u: std::array::from_fn(|_| vec![0.0; w]),
+            n: [vec![0.0; w]],
+        }
+    }
+}
