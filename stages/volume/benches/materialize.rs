@@ -5,7 +5,7 @@
 //! supersample 3, so 27 samples per touched voxel) and each variant at its default parameters,
 //! the median wall time of both, the speed-up and the largest difference relative to the peak
 //! density. `-- --sizes 64` or `-- --reps 5` narrow or lengthen the run; `-- --tables-only` skips
-//! the direct path (for profiling the new one).
+//! the direct path (for profiling the new one), `-- --variant noise` runs one variant.
 
 #[path = "../tests/common/direct.rs"]
 mod direct;
@@ -18,14 +18,22 @@ use sdt_volume::{
     perturb,
 };
 
-/// Median wall time in ms of `reps` calls after one warm-up (`reps = 0`: the warm-up alone), and
-/// the last result.
-fn median_ms<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
-    let s = Instant::now();
+/// Timings of one case: median wall time and mean process CPU time (all threads) per call, in ms.
+struct Timing {
+    wall_ms: f64,
+    cpu_ms: f64,
+}
+
+/// Times `reps` calls after one warm-up (`reps = 0`: the warm-up alone), returning the last result.
+fn time<T>(reps: usize, mut f: impl FnMut() -> T) -> (Timing, T) {
+    let (c, s) = (cpu_seconds(), Instant::now());
     let mut out = f();
     if reps == 0 {
-        return (s.elapsed().as_secs_f64() * 1e3, out);
+        let cpu_ms = cpu_ms(c, 1);
+        let wall_ms = s.elapsed().as_secs_f64() * 1e3;
+        return (Timing { wall_ms, cpu_ms }, out);
     }
+    let c = cpu_seconds();
     let mut t: Vec<f64> = (0..reps)
         .map(|_| {
             let s = Instant::now();
@@ -33,8 +41,28 @@ fn median_ms<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
             s.elapsed().as_secs_f64() * 1e3
         })
         .collect();
+    let cpu_ms = cpu_ms(c, reps);
     t.sort_by(f64::total_cmp);
-    (t[t.len() / 2], out)
+    let wall_ms = t[t.len() / 2];
+    (Timing { wall_ms, cpu_ms }, out)
+}
+
+/// CPU seconds of this process so far (user + system, all threads), from `/proc/self/stat` in
+/// clock ticks of 1/100 s (Linux's `USER_HZ`); `None` elsewhere.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// CPU ms per call since `since`, over `calls` calls (NaN where unknown).
+fn cpu_ms(since: Option<f64>, calls: usize) -> f64 {
+    since
+        .zip(cpu_seconds())
+        .map_or(f64::NAN, |(a, b)| (b - a) * 1e3 / calls as f64)
 }
 
 /// The load average over the last minute, as `uptime` prints it.
@@ -78,6 +106,7 @@ fn main() {
     });
     let reps: usize = arg(&args, "--reps").map_or(3, |v| v.parse().expect("reps"));
     let tables_only = args.iter().any(|a| a == "--tables-only");
+    let only = arg(&args, "--variant");
     use Variant::{Deformation, Identity, Noise, Sphere};
     let variants: [(&str, Vec<Variant>); 6] = [
         ("identity", vec![Identity]),
@@ -92,26 +121,36 @@ fn main() {
         rayon::current_num_threads(),
         load()
     );
-    println!("| size | variant | direct (ms) | tables (ms) | speed-up | max |Δ| / peak | load |");
+    println!(
+        "| size | variant | direct: wall / CPU (ms) | tables: wall / CPU (ms) | speed-up (wall, CPU) | max |Δ| / peak | load |"
+    );
     println!("|---|---|---:|---:|---:|---:|---:|");
     for &n in &sizes {
         let seq = rt_sequence(n);
         for (name, v) in &variants {
+            if only.as_ref().is_some_and(|o| o != name) {
+                continue;
+            }
             let params = PerturbParams {
                 variant: VariantSpec::Many(v.clone()),
                 ..PerturbParams::default()
             };
             let perts = perturb(&seq, &params, 7, 0).expect("valid parameters");
-            let (new_ms, new) = median_ms(reps, || {
+            let (new_t, new) = time(reps, || {
                 materialize_perturbed(&seq, &perts, 0).expect("frame 0 exists")
             });
             if tables_only {
-                println!("| {n}³ | {name} | – | {new_ms:.1} | – | – | {} |", load());
+                println!(
+                    "| {n}³ | {name} | – | {:.1} / {:.0} | – | – | {} |",
+                    new_t.wall_ms,
+                    new_t.cpu_ms,
+                    load()
+                );
                 continue;
             }
             // The direct path costs seconds at 128³: a single call there.
             let direct_reps = if n >= 128 { 0 } else { reps };
-            let (old_ms, old) = median_ms(direct_reps, || {
+            let (old_t, old) = time(direct_reps, || {
                 direct::materialize_direct(&seq, &perts[0], 0)
             });
             let peak = old.iter().fold(0.0f64, |m, &x| m.max(f64::from(x).abs()));
@@ -121,8 +160,13 @@ fn main() {
                 .map(|(&a, &b)| (f64::from(a) - f64::from(b)).abs())
                 .fold(0.0, f64::max);
             println!(
-                "| {n}³ | {name} | {old_ms:.1} | {new_ms:.1} | {:.1}× | {:.1e} | {} |",
-                old_ms / new_ms,
+                "| {n}³ | {name} | {:.1} / {:.0} | {:.1} / {:.0} | {:.1}×, {:.1}× | {:.1e} | {} |",
+                old_t.wall_ms,
+                old_t.cpu_ms,
+                new_t.wall_ms,
+                new_t.cpu_ms,
+                old_t.wall_ms / new_t.wall_ms,
+                old_t.cpu_ms / new_t.cpu_ms,
                 dev / peak,
                 load()
             );

@@ -167,7 +167,7 @@ impl ProfileView<'_> {
 
     /// Density at the radial position `at` on the height whose [`ProfileView::z_weights`] are
     /// `zw` (so that samples sharing a radius or a height compute them once).
-    #[inline]
+    #[inline(always)]
     pub(crate) fn eval_at(&self, zw: Option<(usize, usize, f64)>, at: Radial) -> f64 {
         match zw {
             None => 0.0,

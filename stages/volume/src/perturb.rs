@@ -543,7 +543,7 @@ impl FramePerturbation {
                 } else {
                     // Displaced sample point, kept inside the material so the walls stay put.
                     let q = [p[0] - u[0], p[1] - u[1], (p[2] - u[2]).clamp(lo, hi)];
-                    base.eval_rz(q[0].hypot(q[1]).min(base.radius()), q[2])
+                    base.eval_rz((q[0] * q[0] + q[1] * q[1]).sqrt().min(base.radius()), q[2])
                 }
             }
             None => base.eval_at(zw, at),

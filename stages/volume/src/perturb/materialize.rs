@@ -121,10 +121,10 @@ pub fn materialize_perturbed(
                             let iy = j * s + by;
                             let y = ys[iy];
                             if let Some(f) = &deformation {
-                                f.row(iy, iz, lo..hi, &mut sc.cos, &mut sc.u);
+                                f.row::<4>(iy, iz, lo..hi, &mut sc.phase, &mut sc.u);
                             }
                             if let Some(f) = &noise {
-                                f.row(iy, iz, lo..hi, &mut sc.cos, &mut sc.n);
+                                f.row::<8>(iy, iz, lo..hi, &mut sc.phase, &mut sc.n);
                             }
                             let radius = &sc.radius[by * w + lo..by * w + hi];
                             let at = &sc.at[by * w + lo..by * w + hi];
@@ -173,16 +173,21 @@ fn box_touches(b: &Ball, c: [f64; 3], half: [f64; 3]) -> bool {
     d2 <= b.radius * b.radius
 }
 
-/// `cos` and `sin` of one phase per mode and coordinate, `[mode · len + i]`.
+/// Widest block of samples that [`ModeField::row`] holds in registers.
+const MAX_BLOCK: usize = 8;
+
+/// `cos` and `sin` of one phase per mode and coordinate, `[mode · stride + i]`; each mode's row
+/// is padded with [`MAX_BLOCK`] zero phases so that a block may run past the last coordinate.
 struct PhaseTable {
     cos: Vec<f64>,
     sin: Vec<f64>,
-    len: usize,
+    stride: usize,
 }
 
 impl PhaseTable {
-    fn new(modes: &[Mode], coords: &[f64], phase: impl Fn(&Mode, f64) -> f64) -> Self {
-        let n = modes.len() * coords.len();
+    fn new(modes: &[Mode], coords: &[f64], pad: usize, phase: impl Fn(&Mode, f64) -> f64) -> Self {
+        let stride = coords.len() + pad;
+        let n = modes.len() * stride;
         let (mut cos, mut sin) = (Vec::with_capacity(n), Vec::with_capacity(n));
         for m in modes {
             for &c in coords {
@@ -190,19 +195,26 @@ impl PhaseTable {
                 cos.push(cv);
                 sin.push(sv);
             }
+            cos.extend(std::iter::repeat_n(1.0, pad));
+            sin.extend(std::iter::repeat_n(0.0, pad));
         }
-        Self {
-            cos,
-            sin,
-            len: coords.len(),
-        }
+        Self { cos, sin, stride }
     }
 
     /// `(cos, sin)` of mode `m` at coordinate `i`.
     #[inline]
     fn at(&self, m: usize, i: usize) -> (f64, f64) {
-        let o = m * self.len + i;
+        let o = m * self.stride + i;
         (self.cos[o], self.sin[o])
+    }
+
+    /// `B` consecutive `cos` and `sin` of mode `m` from coordinate `i` (into the padding).
+    #[inline]
+    fn block<const B: usize>(&self, m: usize, i: usize) -> (&[f64; B], &[f64; B]) {
+        let o = m * self.stride + i;
+        let cos = self.cos[o..o + B].try_into().expect("B values");
+        let sin = self.sin[o..o + B].try_into().expect("B values");
+        (cos, sin)
     }
 }
 
@@ -223,42 +235,46 @@ impl<const C: usize> ModeField<C> {
     ) -> Self {
         Self {
             amplitudes: modes.iter().map(amplitude).collect(),
-            x: PhaseTable::new(modes, xs, |m, x| m.k[0] * x),
-            y: PhaseTable::new(modes, ys, |m, y| m.k[1] * y),
-            z: PhaseTable::new(modes, zs, |m, z| m.k[2] * z + m.phase),
+            x: PhaseTable::new(modes, xs, MAX_BLOCK, |m, x| m.k[0] * x),
+            y: PhaseTable::new(modes, ys, 0, |m, y| m.k[1] * y),
+            z: PhaseTable::new(modes, zs, 0, |m, z| m.k[2] * z + m.phase),
         }
     }
 
     /// The field at the x samples `cols` of sample row `(iy, iz)` into `out[c][0..cols.len()]`,
-    /// using `cos` as scratch; modes are added in order, as the point evaluator adds them.
-    fn row(
+    /// using `phase` as scratch. Blocks of `B ≤ MAX_BLOCK` samples stay in registers while the
+    /// modes are added, in order, as the point evaluator adds them.
+    fn row<const B: usize>(
         &self,
         iy: usize,
         iz: usize,
         cols: std::ops::Range<usize>,
-        cos: &mut [f64],
+        phase: &mut Vec<(f64, f64)>,
         out: &mut [Vec<f64>; C],
     ) {
-        let width = cols.len();
-        let cos = &mut cos[..width];
-        for o in out.iter_mut() {
-            o[..width].fill(0.0);
-        }
-        for (m, a) in self.amplitudes.iter().enumerate() {
-            // Y·Z for this row: e^{i (k_y y + k_z z + φ)}.
+        const { assert!(B <= MAX_BLOCK) };
+        // Y·Z for this row: e^{i (k_y y + k_z z + φ)}.
+        phase.clear();
+        phase.extend((0..self.amplitudes.len()).map(|m| {
             let ((yc, ys), (zc, zs)) = (self.y.at(m, iy), self.z.at(m, iz));
-            let (pr, pi) = (yc * zc - ys * zs, ys * zc + yc * zs);
-            let base = m * self.x.len;
-            let (xc, xs) = (
-                &self.x.cos[base + cols.start..base + cols.end],
-                &self.x.sin[base + cols.start..base + cols.end],
-            );
-            for ((c, &xc), &xs) in cos.iter_mut().zip(xc).zip(xs) {
-                *c = xc * pr - xs * pi;
+            (yc * zc - ys * zs, ys * zc + yc * zs)
+        }));
+        for start in cols.clone().step_by(B) {
+            let mut acc = [[0.0; B]; C];
+            for (m, (&(pr, pi), a)) in phase.iter().zip(&self.amplitudes).enumerate() {
+                let (xc, xs) = self.x.block::<B>(m, start);
+                for l in 0..B {
+                    let c = xc[l] * pr - xs[l] * pi;
+                    for (acc, &am) in acc.iter_mut().zip(a) {
+                        acc[l] += am * c;
+                    }
+                }
             }
-            for (o, &am) in out.iter_mut().zip(a) {
-                for (v, &c) in o[..width].iter_mut().zip(cos.iter()) {
-                    *v += am * c;
+            let (o, n) = (start - cols.start, B.min(cols.end - start));
+            for (out, acc) in out.iter_mut().zip(&acc) {
+                // Element by element: a `copy_from_slice` this short is a call to `memmove`.
+                for (v, &a) in out[o..o + n].iter_mut().zip(acc) {
+                    *v = a;
                 }
             }
         }
@@ -274,7 +290,8 @@ struct Scratch {
     at: Vec<Radial>,
     /// Per-voxel sample sums of the current row.
     acc: Vec<f64>,
-    cos: Vec<f64>,
+    /// Row phases per mode.
+    phase: Vec<(f64, f64)>,
     /// Deformation mode sums per component.
     u: [Vec<f64>; 3],
     /// Noise mode sums.
@@ -289,7 +306,7 @@ impl Scratch {
             radius: vec![0.0; s * w],
             at: vec![Radial::Outside; s * w],
             acc: vec![0.0; nx],
-            cos: vec![0.0; w],
+            phase: Vec::new(),
             u: std::array::from_fn(|_| vec![0.0; w]),
             n: [vec![0.0; w]],
         }
