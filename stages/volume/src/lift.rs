@@ -135,8 +135,10 @@ impl ProfileView<'_> {
                 Radial::Outside
             };
         }
-        let j = f as usize;
-        Radial::Between(j, f - j as f64)
+        // Through i64, whose conversions are single instructions (usize's are not on x86-64);
+        // the same values as `f as usize` for every f (negative and NaN: 0).
+        let j = f.max(0.0) as i64;
+        Radial::Between(j as usize, f - j as f64)
     }
 
     /// Value of row `k` at the radial position `at`.
@@ -211,9 +213,10 @@ pub fn z_weights(grid: &VolumeGrid, z: f64) -> Option<(usize, usize, f64)> {
         return None;
     }
     let f = (f - 0.5).clamp(0.0, (nz - 1) as f64);
-    let k0 = f as usize;
-    let k1 = (k0 + 1).min(nz - 1);
-    Some((k0, k1, f - k0 as f64))
+    // f ≥ 0 here: `as i64` is `as usize` in fewer instructions.
+    let k0 = f as i64;
+    let k1 = (k0 as usize + 1).min(nz - 1);
+    Some((k0 as usize, k1, f - k0 as f64))
 }
 
 /// A lifted sequence: per-frame radial profiles plus the grid (a lazy volume).

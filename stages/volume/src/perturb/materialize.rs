@@ -272,9 +272,11 @@ impl<const C: usize> ModeField<C> {
             }
             let (o, n) = (start - cols.start, B.min(cols.end - start));
             for (out, acc) in out.iter_mut().zip(&acc) {
-                // Element by element: a `copy_from_slice` this short is a call to `memmove`.
-                for (v, &a) in out[o..o + n].iter_mut().zip(acc) {
-                    *v = a;
+                if n == B {
+                    // A fixed length, so moves rather than a call to `memmove`.
+                    out[o..o + B].copy_from_slice(acc);
+                } else {
+                    out[o..o + n].copy_from_slice(&acc[..n]);
                 }
             }
         }
