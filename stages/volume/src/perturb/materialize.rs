@@ -11,20 +11,25 @@
 //! value; the direct argument `k·p + φ` itself carries rounding of order `|k·p|·ε`), and the
 //! modes are summed in the point evaluator's order. Everything else a sample needs (spheres, the
 //! walls, the window, the displaced profile lookup) is the point evaluator's own code
-//! (`FramePerturbation::compose`), with the column radius `hypot(x, y)` computed once per voxel
-//! row for all its z samples and the profile's z weights once per sample row; so identity and
-//! sphere-only perturbations give the same bits as averaging `density` directly, and the other
-//! variants agree to rounding (see the `grid_matches_point_evaluation` test).
+//! (`FramePerturbation::compose`), with the radius `hypot(x, y)` of each sub-sample column
+//! located on the profile once for all z, and the profile's z weights once per sample row; so
+//! identity and sphere-only perturbations give the same bits as averaging `density` directly, and
+//! the other variants agree to rounding (the `grid_matches_point_evaluation_for_every_variant`
+//! test in `tests/materialize.rs` checks both).
 //!
-//! Slices are voxelised in parallel; each voxel depends only on its own samples, so results are
-//! bit-identical whatever the thread count.
+//! Under a global support every voxel is recomputed, so no base volume is built first.
+//!
+//! y rows are voxelised in parallel; each voxel depends only on its own samples, so results are
+//! bit-identical whatever the thread count. Extra memory: the phase tables,
+//! `16·modes·(supersample·(nx + ny + nz) + 8)` bytes, and about `32·supersample²·nx` bytes per
+//! worker.
 
-use ndarray::{Array3, Axis};
+use ndarray::{Array3, ArrayViewMut1, Axis};
 use rayon::prelude::*;
 
 use super::{Ball, FramePerturbation, Mode, Support};
 use crate::error::VolumeError;
-use crate::lift::{LiftedSequence, Radial};
+use crate::lift::{LiftedSequence, ProfileView, Radial};
 
 /// Voxelises frame `t` with its perturbation from `perts` (matched by `frame`; identity when
 /// absent). Voxels that no support touches equal [`LiftedSequence::materialize`] exactly; touched
@@ -57,21 +62,28 @@ pub fn materialize_perturbed(
     } else {
         seq.materialize(t)
     };
-    let half = [g.dx / 2.0, g.dy / 2.0, g.dz / 2.0];
     let xs = subsamples(g.nx, s, g.dx, |i| g.x_centre(i));
     let ys = subsamples(g.ny, s, g.dy, |j| g.y_centre(j));
     let zs = subsamples(g.nz, s, g.dz, |k| g.z_centre(k));
-    let deformation = pert
-        .deformation
-        .as_ref()
-        .map(|d| ModeField::new(&d.modes, |m| m.amplitude, [&xs, &ys, &zs]));
-    // Unit amplitudes: `1·c` is exactly `c`, the point evaluator's plain sum.
-    let noise = pert
-        .noise
-        .as_ref()
-        .map(|n| ModeField::new(&n.modes, |_| [1.0], [&xs, &ys, &zs]));
-    let norm = 1.0 / (s * s * s) as f64;
-    let w = g.nx * s;
+    let v = Voxeliser {
+        pert,
+        base,
+        deformation: pert
+            .deformation
+            .as_ref()
+            .map(|d| ModeField::new(&d.modes, |m| m.amplitude, [&xs, &ys, &zs])),
+        // Unit amplitudes: `1·c` is exactly `c`, the point evaluator's plain sum.
+        noise: pert
+            .noise
+            .as_ref()
+            .map(|n| ModeField::new(&n.modes, |_| [1.0], [&xs, &ys, &zs])),
+        balls,
+        global,
+        supersample: s,
+        xs: &xs,
+        ys: &ys,
+        zs: &zs,
+    };
     // By y rows (`rows` is `[z, x]`): a column's radii are computed once for all z.
     vol.axis_iter_mut(Axis(1))
         .into_par_iter()
@@ -79,79 +91,117 @@ pub fn materialize_perturbed(
         .for_each_init(
             || Scratch::new(g.nx, s),
             |sc, (j, mut rows)| {
-                let yc = g.y_centre(j);
                 let mut columns_ready = false;
-                for k in 0..g.nz {
-                    let zc = g.z_centre(k);
-                    sc.touched.clear();
-                    sc.touched.extend((0..g.nx).map(|i| {
-                        global
-                            || balls
-                                .iter()
-                                .any(|b| box_touches(b, [g.x_centre(i), yc, zc], half))
-                    }));
-                    let Some(i_lo) = sc.touched.iter().position(|&v| v) else {
-                        continue;
-                    };
-                    let i_hi = sc.touched.iter().rposition(|&v| v).unwrap_or(i_lo) + 1;
-                    if !columns_ready {
-                        for by in 0..s {
-                            let y = ys[j * s + by];
-                            for ((r, at), &x) in sc.radius[by * w..(by + 1) * w]
-                                .iter_mut()
-                                .zip(&mut sc.at[by * w..(by + 1) * w])
-                                .zip(&xs)
-                            {
-                                *r = x.hypot(y);
-                                *at = base.radial(*r);
-                            }
+                for (k, row) in rows.outer_iter_mut().enumerate() {
+                    if v.touch(sc, j, k) {
+                        if !columns_ready {
+                            v.columns(sc, j);
+                            columns_ready = true;
                         }
-                        columns_ready = true;
-                    }
-                    // Fine x samples lo..hi cover the voxels i_lo..i_hi.
-                    let (lo, hi) = (i_lo * s, i_hi * s);
-                    let acc = &mut sc.acc[i_lo..i_hi];
-                    acc.fill(0.0);
-                    // Samples in the point evaluator's order: z, then y, then x within a voxel.
-                    for cz in 0..s {
-                        let iz = k * s + cz;
-                        let z = zs[iz];
-                        let zw = base.z_weights(z);
-                        for by in 0..s {
-                            let iy = j * s + by;
-                            let y = ys[iy];
-                            if let Some(f) = &deformation {
-                                f.row::<4>(iy, iz, lo..hi, &mut sc.phase, &mut sc.u);
-                            }
-                            if let Some(f) = &noise {
-                                f.row::<8>(iy, iz, lo..hi, &mut sc.phase, &mut sc.n);
-                            }
-                            let radius = &sc.radius[by * w + lo..by * w + hi];
-                            let at = &sc.at[by * w + lo..by * w + hi];
-                            for (vi, a) in acc.iter_mut().enumerate() {
-                                for ax in 0..s {
-                                    let o = vi * s + ax;
-                                    *a += pert.compose(
-                                        &base,
-                                        [xs[lo + o], y, z],
-                                        (radius[o], at[o]),
-                                        zw,
-                                        |_| [sc.u[0][o], sc.u[1][o], sc.u[2][o]],
-                                        |_| sc.n[0][o],
-                                    );
-                                }
-                            }
-                        }
-                    }
-                    for (i, &a) in (i_lo..i_hi).zip(acc.iter()) {
-                        if sc.touched[i] {
-                            rows[[k, i]] = (a * norm) as f32;
-                        }
+                        v.voxelise(sc, j, k, row);
                     }
                 }
             },
         );
     Ok(vol)
+}
+
+/// Everything a worker needs to voxelise rows of one perturbed frame.
+struct Voxeliser<'a> {
+    pert: &'a FramePerturbation,
+    base: ProfileView<'a>,
+    deformation: Option<ModeField<3>>,
+    noise: Option<ModeField<1>>,
+    balls: Vec<Ball>,
+    global: bool,
+    supersample: usize,
+    /// Sub-sample coordinates per axis (`i·supersample + a`).
+    xs: &'a [f64],
+    ys: &'a [f64],
+    zs: &'a [f64],
+}
+
+impl Voxeliser<'_> {
+    /// Marks the voxels of row `(j, k)` that a support touches; false when none is.
+    fn touch(&self, sc: &mut Scratch, j: usize, k: usize) -> bool {
+        let g = &self.base.grid;
+        let (yc, zc) = (g.y_centre(j), g.z_centre(k));
+        let half = [g.dx / 2.0, g.dy / 2.0, g.dz / 2.0];
+        sc.touched.clear();
+        sc.touched.extend((0..g.nx).map(|i| {
+            self.global
+                || self
+                    .balls
+                    .iter()
+                    .any(|b| box_touches(b, [g.x_centre(i), yc, zc], half))
+        }));
+        sc.touched.contains(&true)
+    }
+
+    /// Radii of the sub-sample columns of y row `j` and where they fall on the profile.
+    fn columns(&self, sc: &mut Scratch, j: usize) {
+        let (w, s) = (self.xs.len(), self.supersample);
+        for by in 0..s {
+            let y = self.ys[j * s + by];
+            for ((r, at), &x) in sc.radius[by * w..(by + 1) * w]
+                .iter_mut()
+                .zip(&mut sc.at[by * w..(by + 1) * w])
+                .zip(self.xs)
+            {
+                *r = x.hypot(y);
+                *at = self.base.radial(*r);
+            }
+        }
+    }
+
+    /// The touched voxels of row `(j, k)` into `row` (after [`Voxeliser::touch`] and
+    /// [`Voxeliser::columns`]).
+    fn voxelise(&self, sc: &mut Scratch, j: usize, k: usize, mut row: ArrayViewMut1<'_, f32>) {
+        let (w, s) = (self.xs.len(), self.supersample);
+        let i_lo = sc.touched.iter().position(|&v| v).unwrap_or(0);
+        let i_hi = sc.touched.iter().rposition(|&v| v).map_or(i_lo, |i| i + 1);
+        // Sub-samples lo..hi cover the voxels i_lo..i_hi.
+        let (lo, hi) = (i_lo * s, i_hi * s);
+        let acc = &mut sc.acc[i_lo..i_hi];
+        acc.fill(0.0);
+        // Samples in the point evaluator's order: z, then y, then x within a voxel.
+        for cz in 0..s {
+            let iz = k * s + cz;
+            let z = self.zs[iz];
+            let zw = self.base.z_weights(z);
+            for by in 0..s {
+                let iy = j * s + by;
+                let y = self.ys[iy];
+                if let Some(f) = &self.deformation {
+                    f.row::<4>(iy, iz, lo..hi, &mut sc.phase, &mut sc.u);
+                }
+                if let Some(f) = &self.noise {
+                    f.row::<8>(iy, iz, lo..hi, &mut sc.phase, &mut sc.n);
+                }
+                let radius = &sc.radius[by * w + lo..by * w + hi];
+                let at = &sc.at[by * w + lo..by * w + hi];
+                for (vi, a) in acc.iter_mut().enumerate() {
+                    for ax in 0..s {
+                        let o = vi * s + ax;
+                        *a += self.pert.compose(
+                            &self.base,
+                            [self.xs[lo + o], y, z],
+                            (radius[o], at[o]),
+                            zw,
+                            |_| [sc.u[0][o], sc.u[1][o], sc.u[2][o]],
+                            |_| sc.n[0][o],
+                        );
+                    }
+                }
+            }
+        }
+        let norm = 1.0 / (s * s * s) as f64;
+        for (i, &a) in (i_lo..i_hi).zip(acc.iter()) {
+            if sc.touched[i] {
+                row[i] = (a * norm) as f32;
+            }
+        }
+    }
 }
 
 /// Sub-sample coordinates along one axis: sample `a` of cell `i` at
