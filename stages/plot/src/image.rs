@@ -490,7 +490,7 @@ fn y_axis(extent: Extent, label: &str, tick_labels: bool, origin: Origin) -> Axi
 
 fn colour_bar_axis(scale: &ColourScale, range: (f64, f64), height: i32) -> Axis<'_> {
     Axis::new(Scale::linear(range), &scale.label)
-        .max_ticks(((height / 40) as usize).clamp(3, 7))
+        .max_ticks(((height / 35) as usize).clamp(4, 7))
         .fit_to(height)
 }
 

@@ -274,7 +274,7 @@ pub(crate) fn polyline(
     let mut path: Vec<(i32, i32)> = Vec::new();
     let flush = |path: &mut Vec<(i32, i32)>| {
         if path.len() > 1 {
-            area.draw(&PathElement::new(std::mem::take(path), style))
+            area.draw(&PathElement::new(m4(&std::mem::take(path)), style))
         } else {
             path.clear();
             Ok(())
@@ -297,6 +297,32 @@ pub(crate) fn polyline(
         }
     }
     flush(&mut path)
+}
+
+/// Keeps, of each run of points in one pixel column, the first, the lowest, the highest and the
+/// last, in their order (M4, Jugel et al. 2014): the drawn line is the same, the path of a dense
+/// series is at most four points a column.
+pub(crate) fn m4(path: &[(i32, i32)]) -> Vec<(i32, i32)> {
+    let mut out: Vec<(i32, i32)> = Vec::with_capacity(path.len().min(4096));
+    let mut i = 0;
+    while i < path.len() {
+        let mut j = i;
+        while j + 1 < path.len() && path[j + 1].0 == path[i].0 {
+            j += 1;
+        }
+        let run = &path[i..=j];
+        let lowest = (0..run.len()).min_by_key(|&k| run[k].1).unwrap_or(0);
+        let highest = (0..run.len()).max_by_key(|&k| run[k].1).unwrap_or(0);
+        let mut keep = [0, lowest, highest, run.len() - 1];
+        keep.sort_unstable();
+        for k in keep {
+            if out.last() != Some(&run[k]) {
+                out.push(run[k]);
+            }
+        }
+        i = j + 1;
+    }
+    out
 }
 
 const MARGIN: i32 = 12;
@@ -509,5 +535,21 @@ mod tests {
             Some(((5.0, 5.0), (10.0, 5.0)))
         );
         assert_eq!(clip((-5.0, 20.0), (-1.0, 30.0), r), None);
+    }
+
+    #[test]
+    fn m4_keeps_the_ends_and_extremes_of_each_column_in_order() {
+        let path = [(0, 5), (0, 9), (0, 1), (0, 4), (1, 3), (2, 2), (2, 2)];
+        assert_eq!(
+            m4(&path),
+            vec![(0, 5), (0, 9), (0, 1), (0, 4), (1, 3), (2, 2)]
+        );
+        let dense: Vec<(i32, i32)> = (0..1000).map(|i| (i / 100, (i * 37) % 50)).collect();
+        let kept = m4(&dense);
+        assert!(kept.len() <= 40, "{}", kept.len());
+        for col in 0..10 {
+            let ys: Vec<i32> = kept.iter().filter(|p| p.0 == col).map(|p| p.1).collect();
+            assert_eq!((ys.iter().min(), ys.iter().max()), (Some(&0), Some(&49)));
+        }
     }
 }

@@ -311,7 +311,14 @@ fn draw_panel(
         area.draw(&Circle::new(q, 4, colour.plotters().filled()))?;
         area.draw(&Circle::new(q, 4, WHITE.stroke_width(1)))?;
     }
-    for (i, line) in summary(&est).iter().enumerate() {
+    let lines = summary(&est);
+    let box_w = text::max_width(&lines, text::SMALL) + 8;
+    let box_h = lines.len() as i32 * axes::line(text::SMALL) + 6;
+    area.draw(&Rectangle::new(
+        [(r.x0 + 2, r.y0 + 2), (r.x0 + 2 + box_w, r.y0 + 2 + box_h)],
+        WHITE.mix(0.85).filled(),
+    ))?;
+    for (i, line) in lines.iter().enumerate() {
         area.draw(&Text::new(
             line.as_str(),
             (r.x0 + 6, r.y0 + 5 + i as i32 * axes::line(text::SMALL)),

@@ -548,3 +548,38 @@ fn bad_inputs_are_errors_that_name_the_offender() {
         Err(PlotError::Empty { .. })
     ));
 }
+
+#[test]
+fn dense_series_stay_small_and_keep_their_extremes() {
+    // 200 000 points of a noisy loss: M4 keeps at most four a pixel column.
+    let pts: Vec<(f64, f64)> = (0..200_000)
+        .map(|i| {
+            let x = f64::from(i);
+            (x, 1.0 / (1.0 + x / 1000.0) + 0.01 * (x * 0.7).sin())
+        })
+        .collect();
+    let svg = LineChart::new("iteration", "loss")
+        .series(Series::new("train", pts))
+        .to_svg()
+        .unwrap();
+    assert!(svg.len() < 40_000, "{} bytes", svg.len());
+    let doc = roxmltree::Document::parse(&svg).unwrap();
+    let line = doc
+        .descendants()
+        .find(|n| n.tag_name().name() == "polyline" && n.attribute("stroke-width") == Some("2"))
+        .expect("the series' line");
+    let ys: Vec<i32> = line
+        .attribute("points")
+        .unwrap()
+        .split_whitespace()
+        .map(|p| p.split(',').nth(1).unwrap().parse().unwrap())
+        .collect();
+    // The highest point (smallest pixel row) is the first sample's, at the top of the padded range.
+    let top = *ys.iter().min().unwrap();
+    assert!(
+        ys.len() > 500,
+        "the curve has its shape: {} points",
+        ys.len()
+    );
+    assert!(top < 80, "{top}");
+}
