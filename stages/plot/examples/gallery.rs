@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use ndarray::{Array2, Array3};
 use sdt_plot::{
     CategoricalMaps, Category, Colormap, ColourScale, Estimate, Extent, Figure, GroupedBars,
-    ImagePanels, LineChart, Panel, ParameterRecovery, RecoveryPanel, Rgb, Series,
+    Histogram, ImagePanels, LineChart, Panel, ParameterRecovery, RecoveryPanel, Rgb, Series,
 };
 
 /// A Rayleigh–Taylor-like density frame `[z, r]`: heavy fluid above a perturbed interface.
@@ -238,6 +238,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     .series("FBP, 8 views", [21.7, 20.9, 21.2])
     .series("paper (MedNeRF)", [35.0, 34.6, 31.0]);
     figures.push(("bars", fig.to_svg()?));
+
+    // 6b. Error distributions of two reconstructions.
+    let err_a: Vec<f64> = (&recon - &truth).iter().copied().collect();
+    let err_b: Vec<f64> = (0..n * n)
+        .map(|i| 0.08 * (noise(7 * i) + noise(7 * i + 3)))
+        .collect();
+    let fig = Histogram::new("voxel error: reconstruction − truth (domain units)")
+        .title("Error distributions, frame 12")
+        .bins(60)
+        .range(-0.5, 0.5)
+        .fraction(true)
+        .sample("MLP field (ours)", err_a)
+        .sample("voxel grid + TV", err_b);
+    figures.push(("histogram", fig.to_svg()?));
 
     // Degenerate inputs: NaN pixels and a constant error.
     let mut holes = truth.clone();

@@ -323,8 +323,8 @@ fn resolve(scale: &ColourScale, panels: &[Panel]) -> Result<Resolved, PlotError>
                 notes.push(format!(
                     "{}: values outside [{}, {}] shown in the end colours",
                     scale.label,
-                    text::value(lo, 3),
-                    text::value(hi, 3)
+                    text::short(lo, 3),
+                    text::short(hi, 3)
                 ));
             }
             ((lo, hi), None)
@@ -337,7 +337,7 @@ fn resolve(scale: &ColourScale, panels: &[Panel]) -> Result<Resolved, PlotError>
         Some(Degenerate::Constant(c)) => notes.push(format!(
             "{}: every pixel is {}",
             scale.label,
-            text::value(c, 6)
+            text::short(c, 6)
         )),
         None => {}
     }

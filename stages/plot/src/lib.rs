@@ -13,6 +13,7 @@
 //! | [`ParameterRecovery`] | recovered against true parameters, with intervals and the identity line, one panel a parameter |
 //! | [`CategoricalMaps`] | small multiples of categorical arrays with a legend: a split's roles over frames × views, one panel a sequence |
 //! | [`GroupedBars`] | grouped bars with value labels: metrics of several methods over several families |
+//! | [`Histogram`] | distributions of several samples on shared bins: voxel errors, densities |
 //!
 //! # Getting started
 //! ```
@@ -61,6 +62,7 @@ mod canvas;
 mod categorical;
 mod colour;
 mod error;
+mod histogram;
 mod image;
 mod legend;
 mod line;
@@ -73,6 +75,7 @@ pub use bars::GroupedBars;
 pub use categorical::{CategoricalMaps, Category};
 pub use colour::{Colormap, Rgb};
 pub use error::PlotError;
+pub use histogram::Histogram;
 pub use image::{ColourScale, Extent, ImagePanels, Origin, Panel, RangeMode};
 pub use line::{LineChart, Series};
 pub use scatter::{Estimate, ParameterRecovery, RecoveryPanel};

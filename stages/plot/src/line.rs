@@ -76,6 +76,8 @@ pub struct LineChart {
     x_range: Option<(f64, f64)>,
     y_range: Option<(f64, f64)>,
     size: (u32, u32),
+    /// Notes from the figure that built this chart (a histogram's binning).
+    pub(crate) notes: Vec<String>,
 }
 
 impl LineChart {
@@ -91,6 +93,7 @@ impl LineChart {
             x_range: None,
             y_range: None,
             size: (640, 400),
+            notes: Vec::new(),
         }
     }
 
@@ -361,6 +364,7 @@ impl Figure for LineChart {
             }
         }
         let (kept, mut notes) = self.usable();
+        notes.extend(self.notes.iter().cloned());
         let flat = kept.iter().flatten().flatten();
         let xs = Finite::of(flat.clone().map(|p| p.0));
         let ys = Finite::of(flat.map(|p| p.1));
@@ -392,14 +396,15 @@ impl Figure for LineChart {
         let (lw, lh) = legend.size();
         let top = canvas::title_height(self.title.as_deref()) + 6;
         let notes_h = canvas::notes_height(notes.len());
-        let layout = |right: i32| {
+        let layout = |right: i32, below: i32| {
             let y_axis = Axis::new(scale(self.log_y, y_range), &self.y_label)
-                .max_ticks(((h - top) / 50).clamp(3, 8) as usize)
-                .fit_to(h - top - 60);
-            let x_axis = Axis::new(scale(self.log_x, x_range), &self.x_label)
-                .max_ticks(((w - right) / 90).clamp(3, 10) as usize);
+                .max_ticks(((h - top - below) / 50).clamp(3, 8) as usize)
+                .fit_to(h - top - below - 60);
             let left = MARGIN + y_axis.width_beside();
-            let bottom = x_axis.height_below() + 8 + notes_h;
+            let x_axis = Axis::new(scale(self.log_x, x_range), &self.x_label)
+                .max_ticks(((w - right) / 90).clamp(3, 10) as usize)
+                .fit_to(w - left - right);
+            let bottom = x_axis.height_below() + 8 + below + notes_h;
             let r = Rect::new(
                 left,
                 top,
@@ -408,16 +413,22 @@ impl Figure for LineChart {
             );
             (r, x_axis, y_axis)
         };
-        // The legend goes in a corner of the plot that no curve crosses, or else beside it.
-        let inside = layout(MARGIN + 8);
+        // The legend goes in a corner of the plot that no curve crosses, or else beside it, or
+        // under it when it is too wide to stand beside.
+        let inside = layout(MARGIN + 8, 0);
         let (r, x_axis, y_axis, legend_at) = match free_corner(&inside, &kept, (lw + 16, lh + 8)) {
             Some(at) => (inside.0, inside.1, inside.2, at),
-            None => {
-                let (r, x, y) = layout(lw + 2 * MARGIN + 8);
+            None if lw + 2 * MARGIN + 8 <= w * 3 / 10 => {
+                let (r, x, y) = layout(lw + 2 * MARGIN + 8, 0);
                 (r, x, y, (r.x1 + MARGIN + 8, r.y0))
             }
+            None => {
+                let (r, x, y) = layout(MARGIN + 8, lh + 6);
+                let at = (r.x0, r.y1 + x.height_below() + 8);
+                (r, x, y, at)
+            }
         };
-        let boxed = legend_at.0 < r.x1;
+        let boxed = legend_at.0 < r.x1 && legend_at.1 < r.y1;
 
         let svg_title = self.title.clone().unwrap_or_else(|| self.y_label.clone());
         canvas::render(FIGURE, &svg_title, (w, h), |area, layers| {

@@ -194,6 +194,18 @@ pub(crate) fn value(v: f64, sig: usize) -> String {
     fixed(v, d)
 }
 
+/// [`value`] without trailing zeros, for prose (notes).
+pub(crate) fn short(v: f64, sig: usize) -> String {
+    let s = value(v, sig);
+    match s.split_once('×') {
+        Some((m, e)) if m.contains('.') => {
+            format!("{}×{e}", m.trim_end_matches('0').trim_end_matches('.'))
+        }
+        None if s.contains('.') => s.trim_end_matches('0').trim_end_matches('.').to_owned(),
+        _ => s,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -220,5 +232,8 @@ mod tests {
         assert_eq!(value(-0.004, 2), "−0.0040");
         assert_eq!(value(123456.0, 3), "1.23×10⁵");
         assert_eq!(value(f64::NAN, 3), "n/a");
+        assert_eq!(short(4.0, 3), "4");
+        assert_eq!(short(0.250, 3), "0.25");
+        assert_eq!(short(120000.0, 3), "1.2×10⁵");
     }
 }
