@@ -103,6 +103,46 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     figures.push(("radiographs", fig.to_svg()?));
 
+    // 6c. Orthogonal slices of a volume, each panel with its own extent and axes.
+    let (nz, ny, nx) = (96, 64, 64);
+    let vol = Array3::from_shape_fn((nz, ny, nx), |(z, y, x)| {
+        let (x, y, z) = (
+            x as f64 / 32.0 - 1.0,
+            y as f64 / 32.0 - 1.0,
+            z as f64 / 48.0,
+        );
+        let r = x.hypot(y);
+        if r > 1.0 {
+            0.0
+        } else {
+            let sphere = if (x - 0.3).powi(2) + y.powi(2) + (z - 1.2).powi(2) < 0.04 {
+                3.0
+            } else {
+                0.0
+            };
+            1.0 + 2.0 / (1.0 + (-(z - 1.0 - 0.15 * bessel_j0(3.8317 * r)) / 0.03).exp()) + sphere
+        }
+    });
+    let xy = vol.index_axis(ndarray::Axis(0), 58).to_owned();
+    let xz = vol.index_axis(ndarray::Axis(1), 32).to_owned();
+    let fig = ImagePanels::new(
+        "x (domain units)",
+        "y (domain units)",
+        Extent::new((-1.0, 1.0), (-1.0, 1.0)),
+    )
+    .title("Volume slices through the sphere")
+    .panel_height(200)
+    .group(
+        ColourScale::sequential("density (domain units)").colormap(Colormap::Magma),
+        [
+            Panel::new("z ≈ 1.2 (x–y)", xy.view()),
+            Panel::new("y = 0 (x–z)", xz.view())
+                .extent(Extent::new((-1.0, 1.0), (0.0, 2.0)))
+                .axis_labels("x (domain units)", "z (domain units)"),
+        ],
+    );
+    figures.push(("slices", fig.to_svg()?));
+
     // 2a. Fine-tuning progression, two metrics against iterations (log x).
     let iters: Vec<f64> = (0..=12).map(|k| 2f64.powi(k) * 10.0).collect();
     let psnr = |a: f64, b: f64| -> Vec<(f64, f64)> {

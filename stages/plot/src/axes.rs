@@ -42,6 +42,10 @@ impl Scale {
     /// Tick values inside the axis, about `max` of them at most.
     pub fn ticks(&self, max: usize) -> Vec<f64> {
         let (lo, hi) = (self.lo.min(self.hi), self.lo.max(self.hi));
+        if !(hi - lo).is_finite() || hi <= lo {
+            // A span past f64's range (data near ±1e308): just the ends, when they are numbers.
+            return [lo, hi].into_iter().filter(|v| v.is_finite()).collect();
+        }
         let eps = (hi - lo).abs() * 1e-9;
         let inside = |v: &f64| *v >= lo - eps && *v <= hi + eps;
         let mut t: Vec<f64> = if self.log {

@@ -382,6 +382,18 @@ fn nan_constant_and_empty_inputs_draw_with_notes_instead_of_panicking() {
     let (_, texts) = read(&bars.to_svg().unwrap());
     assert!(has(&texts, "n/a") && has(&texts, "no finite values"));
 
+    let extreme = Array2::from_shape_fn((4, 4), |(i, _)| if i == 0 { -1e308 } else { 1e308 });
+    let svg = ImagePanels::new("x", "y", Extent::pixels(4, 4))
+        .group(
+            ColourScale::sequential("v"),
+            [Panel::new("extreme", extreme.view())],
+        )
+        .to_svg()
+        .unwrap();
+    read(&svg);
+    let far = LineChart::new("x", "y").series(Series::new("far", [(0.0, -1e308), (1.0, 1e308)]));
+    read(&far.to_svg().unwrap());
+
     let rec = ParameterRecovery::new().panel(RecoveryPanel::new(
         "A",
         [Estimate::new(f64::NAN, 1.0), Estimate::new(1.0, 1.0)],
