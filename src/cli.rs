@@ -1226,7 +1226,11 @@ fn cmd_exec_node(
             })
             .collect();
         let o = crate::exec::execute_node(&engine, n, key, &input_keys, &crate::exec::NoProgress)
-            .map_err(|e| Error::Failed(format!("node {id}: {e}")))?;
+            .map_err(|e| {
+            // The typed cause, for the submitting side (see `NodeError::from_log`).
+            eprintln!("{}", e.log_line());
+            Error::Failed(format!("node {id}: {e}"))
+        })?;
         println!("{id} {:?} {} {}", o.status, key, o.digest);
     }
     Ok(0)

@@ -9,11 +9,15 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+mod failure;
+
+pub use failure::NodeError;
+
 use crate::artifact::{ARTIFACT_FORMAT, ArtifactReader, ArtifactWriter, InputRecord, Provenance};
 use crate::cache::{Cache, IndexRecord};
 use crate::key::{Digest, Key};
 use crate::plan::{NodeIdx, Plan};
-use crate::stage::{BoundInput, StageContext, StageError};
+use crate::stage::{BoundInput, StageContext};
 
 /// The environment variable naming a file to which every node that actually runs its stage
 /// appends `NODE_ID KEY` (one line, one `write`), across processes. Tests read it.
@@ -99,7 +103,7 @@ pub fn execute_node(
     key: Key,
     input_keys: &[(String, Vec<(NodeIdx, Key)>)],
     progress: &dyn ProgressSink,
-) -> Result<Outcome, String> {
+) -> Result<Outcome, NodeError> {
     let plan = &engine.plan;
     let node = &plan.nodes[n];
     let stage = plan.stage_of(n);
@@ -124,7 +128,7 @@ pub fn execute_node(
             ));
             tracing::info!(node = %node.id, key = %key.short(), "waiting for the key's lock");
         })
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| NodeError::io(format!("locking key {}", key.short()), e))?;
     if let Some(digest) = cache.digest_of(&key) {
         tracing::info!("cache hit after waiting: another process computed it");
         return Ok(Outcome {
@@ -141,8 +145,9 @@ pub fn execute_node(
     for (slot, ups) in input_keys {
         let mut v = Vec::with_capacity(ups.len());
         for &(u, ukey) in ups {
-            let artifact = ArtifactReader::open(&cache.artifact_dir(&ukey))
-                .map_err(|e| format!("input `{slot}` from {}: {e}", plan.nodes[u].id))?;
+            let artifact = ArtifactReader::open(&cache.artifact_dir(&ukey)).map_err(|e| {
+                NodeError::io(format!("input `{slot}` from {}", plan.nodes[u].id), e)
+            })?;
             records.entry(slot.clone()).or_default().push(InputRecord {
                 node: plan.nodes[u].id.clone(),
                 digest: artifact.digest(),
@@ -156,13 +161,15 @@ pub fn execute_node(
         bound.push((slot.clone(), v));
     }
 
-    let tmp = cache.begin(&key).map_err(|e| e.to_string())?;
+    let tmp = cache
+        .begin(&key)
+        .map_err(|e| NodeError::io("starting the artifact", e))?;
     let started = now();
     let t0 = Instant::now();
     progress.started(&node.id);
     log_execution(&node.id, &key);
-    let result = (|| -> Result<Provenance, String> {
-        let mut writer = ArtifactWriter::create(&tmp).map_err(|e| e.to_string())?;
+    let result = (|| -> Result<Provenance, NodeError> {
+        let mut writer = ArtifactWriter::create(&tmp)?;
         let coords = plan.named_coords(n);
         let id = node.id.clone();
         let report = |f: f64, msg: &str| progress.update(&id, f, msg);
@@ -183,15 +190,14 @@ pub fn execute_node(
         }));
         match run {
             Ok(Ok(())) => {}
-            Ok(Err(StageError::Cancelled)) => return Err("cancelled".into()),
-            Ok(Err(e)) => return Err(e.to_string()),
+            Ok(Err(e)) => return Err(e.into()),
             Err(panic) => {
-                let msg = panic
+                let message = panic
                     .downcast_ref::<String>()
                     .cloned()
                     .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
                     .unwrap_or_else(|| "unknown panic".into());
-                return Err(format!("stage panicked: {msg}"));
+                return Err(NodeError::Panic { message });
             }
         }
         let written: Vec<&str> = writer.array_names().collect();
@@ -202,10 +208,12 @@ pub fn execute_node(
             .filter(|o| !written.contains(o))
             .collect();
         if !missing.is_empty() {
-            return Err(format!(
-                "stage `{}` did not write its declared output(s) {missing:?}",
-                stage.kind.kind()
-            ));
+            return Err(NodeError::Stage {
+                message: format!(
+                    "stage `{}` did not write its declared output(s) {missing:?}",
+                    stage.kind.kind()
+                ),
+            });
         }
         let wall = t0.elapsed().as_secs_f64();
         let kind = &stage.kind;
@@ -231,7 +239,7 @@ pub fn execute_node(
                 started: started.clone(),
                 finished: now(),
             })
-            .map_err(|e| e.to_string())
+            .map_err(NodeError::from)
     })();
     progress.finished(&node.id);
     let prov = match result {
@@ -243,7 +251,9 @@ pub fn execute_node(
         }
     };
     tracing::info!(seconds = prov.wall_seconds, digest = %prov.digest.short(), "published");
-    cache.publish(&tmp, &key).map_err(|e| e.to_string())?;
+    cache
+        .publish(&tmp, &key)
+        .map_err(|e| NodeError::io("publishing the artifact", e))?;
     let _ = std::fs::remove_dir_all(cache.scratch_dir(&key));
     record_index(engine, n, key, prov.digest, records);
     Ok(Outcome {

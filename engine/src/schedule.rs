@@ -14,7 +14,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::artifact::InputRecord;
-use crate::exec::{Engine, Outcome, Status, record_index};
+use crate::exec::{Engine, NodeError, Outcome, Status, record_index};
 use crate::key::{Digest, Key};
 use crate::plan::NodeIdx;
 
@@ -37,14 +37,15 @@ pub struct Completion {
     /// The node.
     pub node: NodeIdx,
     /// How it ended.
-    pub result: Result<Outcome, String>,
+    pub result: Result<Outcome, NodeError>,
 }
 
 /// Where nodes run: the local thread pool, or a cluster.
 pub trait Executor {
     /// A short name (`local`, `slurm`).
     fn name(&self) -> &'static str;
-    /// Starts these jobs (an executor may batch them, e.g. into job arrays).
+    /// Starts these jobs (an executor may batch them, e.g. into job arrays). An error fails
+    /// every job of the batch with [`NodeError::Submit`].
     fn submit(&mut self, engine: &Arc<Engine>, jobs: Vec<Job>) -> Result<(), String>;
     /// Blocks until at least one job ends (or about a second passes); returns what ended.
     fn wait(&mut self, engine: &Arc<Engine>) -> Vec<Completion>;
@@ -83,6 +84,9 @@ pub struct NodeReport {
     /// The error, for failed nodes; why it was skipped, for skipped ones.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// Why it failed, typed (failed nodes only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub failure: Option<NodeError>,
     /// Tries made.
     pub attempts: u32,
 }
@@ -167,7 +171,13 @@ pub fn run(
         status,
         seconds,
         error,
+        failure: None,
         attempts,
+    };
+    let failed_report = |n: NodeIdx, key: Option<Key>, e: NodeError, attempts: u32| NodeReport {
+        error: Some(e.to_string()),
+        failure: Some(e),
+        ..report_of(n, Status::Failed, key, None, 0.0, None, attempts)
     };
 
     loop {
@@ -219,15 +229,8 @@ pub fn run(
             && let Err(e) = executor.submit(engine, jobs.clone())
         {
             for j in jobs {
-                let r = report_of(
-                    j.node,
-                    Status::Failed,
-                    Some(j.key),
-                    None,
-                    0.0,
-                    Some(format!("could not submit: {e}")),
-                    attempts[j.node],
-                );
+                let failure = NodeError::Submit { message: e.clone() };
+                let r = failed_report(j.node, Some(j.key), failure, attempts[j.node]);
                 on_done(&r);
                 reports[j.node] = Some(r);
             }
@@ -257,16 +260,20 @@ pub fn run(
                     release(&plan, n, &need, &mut pending, &mut ready);
                 }
                 Err(e)
-                    if attempts[n] <= plan.stage_of(n).retries
+                    if e.is_transient()
+                        && attempts[n] <= plan.stage_of(n).retries
                         && !stopping
                         && !engine.cancel.load(Ordering::Relaxed) =>
                 {
-                    tracing::warn!(node = %plan.nodes[n].id, attempt = attempts[n], "failed, retrying: {e}");
+                    tracing::warn!(node = %plan.nodes[n].id, attempt = attempts[n], kind = e.kind(), "failed, retrying: {e}");
                     // Retry: back on the ready list (its key is recomputed identically).
                     ready.push(Reverse(n));
                 }
                 Err(e) => {
-                    let r = report_of(n, Status::Failed, keys[n], None, 0.0, Some(e), attempts[n]);
+                    if !e.is_transient() && attempts[n] <= plan.stage_of(n).retries {
+                        tracing::info!(node = %plan.nodes[n].id, kind = e.kind(), "not retried: the failure is deterministic");
+                    }
+                    let r = failed_report(n, keys[n], e, attempts[n]);
                     on_done(&r);
                     reports[n] = Some(r);
                     if !opts.keep_going {

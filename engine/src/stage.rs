@@ -88,15 +88,25 @@ impl ParamError {
     }
 }
 
-/// An error from a stage's `run`.
+/// An error from a stage's `run`. Which variant a stage returns decides whether a retry can help
+/// ([`crate::exec::NodeError::is_transient`]): a failure or a bad parameter happens again with the
+/// same inputs; an I/O failure may not.
 #[derive(Debug, thiserror::Error)]
 pub enum StageError {
     /// Writing or reading an artifact failed.
     #[error(transparent)]
     Artifact(#[from] crate::artifact::ArtifactError),
-    /// The stage failed; the message says why.
+    /// The stage failed; the message says why (deterministic).
     #[error("{0}")]
     Failed(String),
+    /// A parameter does not fit the data the stage received (deterministic): reported at the
+    /// parameter in the pipeline file.
+    #[error("parameter `{}`: {}", .0.parameter, .0.message)]
+    BadParameter(ParamError),
+    /// Reading or writing something outside the artifact failed (may be transient: a full disk,
+    /// a network filesystem).
+    #[error("{0}")]
+    Io(String),
     /// The run was cancelled.
     #[error("cancelled")]
     Cancelled,
@@ -106,6 +116,16 @@ impl StageError {
     /// A failure with a message.
     pub fn failed(msg: impl std::fmt::Display) -> Self {
         Self::Failed(msg.to_string())
+    }
+
+    /// A bad parameter, named as the pipeline file names it (dotted for nested tables).
+    pub fn bad_parameter(parameter: impl Into<String>, message: impl Into<String>) -> Self {
+        Self::BadParameter(ParamError::new(parameter, message))
+    }
+
+    /// An I/O failure with context.
+    pub fn io(context: impl std::fmt::Display, e: impl std::fmt::Display) -> Self {
+        Self::Io(format!("{context}: {e}"))
     }
 }
 
@@ -236,10 +256,10 @@ impl<'a> StageContext<'a> {
     /// node and is removed once its artifact is published.
     pub fn scratch_dir(&self) -> Result<&Path, StageError> {
         std::fs::create_dir_all(&self.scratch).map_err(|e| {
-            StageError::failed(format!(
-                "creating scratch dir {}: {e}",
-                self.scratch.display()
-            ))
+            StageError::io(
+                format!("creating scratch dir {}", self.scratch.display()),
+                e,
+            )
         })?;
         Ok(&self.scratch)
     }

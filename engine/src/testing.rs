@@ -7,7 +7,9 @@
 //! - `test.sum`: the elementwise sum of every gathered input.
 //!
 //! Each takes `delay_ms` (sleep before writing, for crash tests) and `fail` (fail on purpose);
-//! `test.source` also takes `fail_first` (fail that many attempts, then succeed: for retries).
+//! `test.source` also takes `fail_first` (fail that many attempts with a transient I/O error,
+//! then succeed: for retries) and `panic` (panic on purpose). `fail` is a deterministic stage
+//! failure, which is never retried.
 //!
 //! [`run_text`] and friends run pipeline text in-process, for tests of the engine and of the
 //! applications built on it.
@@ -155,9 +157,13 @@ pub struct SourceConfig {
     /// Fail on purpose.
     #[serde(default)]
     pub fail: bool,
-    /// Fail the first this-many attempts (counted in the node's scratch directory), then succeed.
+    /// Fail the first this-many attempts (counted in the node's scratch directory) with a
+    /// transient I/O error, then succeed.
     #[serde(default)]
     pub fail_first: u32,
+    /// Panic on purpose.
+    #[serde(default)]
+    pub panic: bool,
 }
 fn four() -> usize {
     4
@@ -187,6 +193,9 @@ impl Stage for Source {
         if c.fail {
             return Err(StageError::failed("failing on purpose (fail = true)"));
         }
+        if c.panic {
+            panic!("panicking on purpose (panic = true)");
+        }
         if c.fail_first > 0 {
             let counter = ctx.scratch_dir()?.join("attempts");
             let n: u32 = std::fs::read_to_string(&counter)
@@ -197,8 +206,8 @@ impl Stage for Source {
             std::fs::write(&counter, n.to_string())
                 .map_err(|e| StageError::failed(format!("writing {}: {e}", counter.display())))?;
             if n <= c.fail_first {
-                return Err(StageError::failed(format!(
-                    "failing attempt {n} of the first {} on purpose",
+                return Err(StageError::Io(format!(
+                    "failing attempt {n} of the first {} on purpose (a simulated transient I/O error)",
                     c.fail_first
                 )));
             }

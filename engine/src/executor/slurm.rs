@@ -69,7 +69,7 @@ use parse::{JobId, JobState};
 use submit::{RunDir, ScriptParts};
 
 use crate::cache::Cache;
-use crate::exec::{Engine, ProgressSink};
+use crate::exec::{Engine, NodeError, ProgressSink};
 use crate::key::Key;
 use crate::plan::{NodeIdx, Plan};
 use crate::schedule::{Completion, Executor, Job};
@@ -391,7 +391,9 @@ impl Executor for SlurmExecutor {
                     tracing::warn!(stage = %plan.stages[stage].name, "sbatch failed: {e}");
                     self.done.extend(chunk.iter().map(|j| Completion {
                         node: j.node,
-                        result: Err(format!("sbatch failed: {e}")),
+                        result: Err(NodeError::Submit {
+                            message: format!("sbatch failed: {e}"),
+                        }),
                     }));
                 }
             }

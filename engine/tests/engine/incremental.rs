@@ -194,4 +194,33 @@ fn retries_rerun_a_failed_node() {
     );
     assert_eq!(r.nodes[0].status, Status::Failed);
     assert_eq!(r.nodes[0].attempts, 3);
+    assert_eq!(r.nodes[0].failure.as_ref().map(|f| f.kind()), Some("io"));
+}
+
+#[test]
+fn deterministic_failures_are_not_retried() {
+    for (params, kind) in [("fail = true", "stage"), ("panic = true", "panic")] {
+        let tmp = tempfile::tempdir().unwrap();
+        let r = run(
+            &format!(
+                "[stages.broken]\nkind = \"test.source\"\nparams = {{ {params} }}\nretries = 3\n"
+            ),
+            tmp.path(),
+            1,
+        );
+        let n = &r.nodes[0];
+        assert_eq!(n.status, Status::Failed, "{params}");
+        assert_eq!(
+            n.attempts, 1,
+            "{params}: a deterministic failure is tried once"
+        );
+        let failure = n.failure.as_ref().expect("typed failure");
+        assert_eq!(failure.kind(), kind, "{params}");
+        assert!(!failure.is_transient());
+        assert!(
+            n.error.as_deref().unwrap().contains("on purpose"),
+            "{:?}",
+            n.error
+        );
+    }
 }

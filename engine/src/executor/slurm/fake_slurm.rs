@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use super::{SlurmCommands, SlurmConfig, SlurmExecutor};
 use crate::cache::Cache;
-use crate::exec::{Engine, NoProgress, ProgressSink, Status, execute_node};
+use crate::exec::{Engine, NoProgress, NodeError, ProgressSink, Status, execute_node};
 use crate::plan::Plan;
 use crate::registry::Registry;
 use crate::schedule::{Executor, Job};
@@ -154,11 +154,14 @@ fn tasks_end_by_exit_file_by_queue_state_or_by_being_cancelled() {
     let err = c[0].result.clone().unwrap_err();
     assert_eq!(
         err,
-        format!(
-            "slurm job 42_0 (sdt-src) TIMEOUT; log {}",
-            dir.join("logs/42_0.out").display()
-        )
+        NodeError::LostJob {
+            message: format!(
+                "slurm job 42_0 (sdt-src) TIMEOUT; log {}",
+                dir.join("logs/42_0.out").display()
+            )
+        }
     );
+    assert!(err.is_transient(), "a job killed for time may be retried");
     assert_eq!(
         read(bin.join("squeue.args")).lines().next().unwrap(),
         "--noheader --array --states=all --format=%i|%T --jobs=42,43",
@@ -184,12 +187,14 @@ fn tasks_end_by_exit_file_by_queue_state_or_by_being_cancelled() {
         c[0].result
             .clone()
             .unwrap_err()
+            .to_string()
             .starts_with("slurm job 42_1 (sdt-src) FAILED (exit code 3); log ")
     );
     assert!(
         c[0].result
             .clone()
             .unwrap_err()
+            .to_string()
             .ends_with("42_1.out: error: node src[params=1]: boom")
     );
 
@@ -275,7 +280,7 @@ fn tasks_that_leave_the_queue_unseen_fail_after_the_grace_and_ctrl_c_cancels_all
         "waited out the filesystem grace"
     );
     assert_eq!(c[0].node, 0);
-    let err = c[0].result.clone().unwrap_err();
+    let err = c[0].result.clone().unwrap_err().to_string();
     assert!(err.starts_with("slurm job 42_0 (sdt-a) left the queue (final state unknown: no accounting) without a published artifact or exit file; log "), "{err}");
 
     // Ctrl-C: scancel every job with unfinished tasks; a task seen running fails as cancelled.
@@ -288,6 +293,7 @@ fn tasks_that_leave_the_queue_unseen_fail_after_the_grace_and_ctrl_c_cancels_all
         c[0].result
             .clone()
             .unwrap_err()
+            .to_string()
             .starts_with("slurm job 43_0 (sdt-b) CANCELLED; log ")
     );
     assert_eq!(ex.in_flight(), 0);

@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use super::parse::{self, JobState, QueueEntry};
 use super::{IDS_PER_CALL, SlurmExecutor, TaskRef, commands};
-use crate::exec::{Outcome, Status};
+use crate::exec::{NodeError, Outcome, Status};
 use crate::schedule::Completion;
 
 impl SlurmExecutor {
@@ -38,7 +38,7 @@ impl SlurmExecutor {
     }
 
     /// Reports task `t` as ended: `Ok` if its artifact is published.
-    pub(super) fn finish(&mut self, t: TaskRef, result: Result<Outcome, String>) {
+    pub(super) fn finish(&mut self, t: TaskRef, result: Result<Outcome, NodeError>) {
         let task = self.tasks.remove(&t).expect("finishing a tracked task");
         self.progress.finished(&task.id);
         self.done.push(Completion {
@@ -69,23 +69,32 @@ impl SlurmExecutor {
         })
     }
 
-    fn failure(&self, t: TaskRef, state: &str, exit: Option<i32>) -> String {
+    /// Why task `t` failed: the typed cause `sdt exec-node` logged (a stage failure, a bad
+    /// parameter, …), or else a lost job; either way with the job, its state and its log.
+    fn failure(&self, t: TaskRef, state: &str, exit: Option<i32>) -> NodeError {
         let log = self.log_of(t);
-        let last = tail(&log, 8 * 1024)
+        let text = tail(&log, 8 * 1024);
+        let exit = exit
+            .map(|c| format!(" (exit code {c})"))
+            .unwrap_or_default();
+        let context = format!(
+            "slurm job {} (sdt-{}) {state}{exit}; log {}",
+            self.task_name(t),
+            self.arrays[t.0].stage,
+            log.display()
+        );
+        if let Some(e) = NodeError::from_log(&text) {
+            return e.with_context(&context);
+        }
+        let last = text
             .lines()
             .map(str::trim)
             .rfind(|l| !l.is_empty())
             .map(|l| format!(": {}", truncate(l, 400)))
             .unwrap_or_default();
-        let exit = exit
-            .map(|c| format!(" (exit code {c})"))
-            .unwrap_or_default();
-        format!(
-            "slurm job {} (sdt-{}) {state}{exit}; log {}{last}",
-            self.task_name(t),
-            self.arrays[t.0].stage,
-            log.display()
-        )
+        NodeError::LostJob {
+            message: format!("{context}{last}"),
+        }
     }
 
     /// A task that ended without a usable exit file and artifact: fails it, drops it (not
