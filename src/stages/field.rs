@@ -78,7 +78,7 @@
 //! | `iteration` | `uint32 [report]` | iterations done at each progress report (every `report_every`, and the last) |
 //! | `loss`, `psnr` | `float64 [report]` | loss and PSNR (dB, peak = the training projection peak) of that iteration's batch |
 //!
-//! Attributes: `model` (`"default"` or `"paper"`), `layout` ([`sdt_field::Layout`]),
+//! Attributes: `model` (`"default"` or `"paper"`), `layout` ([`sdt_field::TrainedModel::layout_json`]),
 //! `sequence_ids` (latent-row order), `sequences` (`[{ id, node, digest }]`: the `project`
 //! artifacts trained on), `peak`, `iterations`, `seed`, `train_config` (with the seed used),
 //! `metrics` (`{ loss, train_psnr }` of the last batch).

@@ -128,7 +128,7 @@ impl Stage for Train {
             .array("psnr", &["report"], Array1::from(psnr).view().into_dyn())?;
         ctx.output
             .attr("model", cfg.model)?
-            .attr("layout", &model.layout)?
+            .attr("layout", model.layout_json())?
             .attr("sequence_ids", &model.sequence_ids)?
             .attr("sequences", &sources)?
             .attr("peak", model.peak)?

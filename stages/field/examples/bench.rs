@@ -255,9 +255,10 @@ fn main() {
                 if let Ok(path) = std::env::var("MODEL_OUT") {
                     std::fs::write(path, model.to_bytes().unwrap()).unwrap();
                 }
-                if let (Ok(n), Layout::Paper(l)) =
-                    (std::env::var("RENDER_SAMPLES"), &mut model.layout)
-                {
+                if let (Ok(n), Some(l)) = (
+                    std::env::var("RENDER_SAMPLES"),
+                    model.layout_mut::<sdt_field::paper::PaperLayout>(),
+                ) {
                     l.config.render_samples = n.parse().unwrap();
                 }
                 // Held-out sequence from ONE view (0°), and the training sequences at held-out angles.

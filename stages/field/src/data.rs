@@ -195,3 +195,8 @@ impl TrainingSet {
         f64::from(peak)
     }
 }
+
+/// Euclidean distance between two points.
+pub(crate) fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>().sqrt()
+}

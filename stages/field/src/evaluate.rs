@@ -15,9 +15,10 @@ use sdt_xray::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::finetune::{FinetuneRecord, FinetuneResult, fitted_weights, view_scores};
-use crate::fit::{Bound, render_views, render_volume, truth_views};
-use crate::model::device;
+use crate::data::distance;
+use crate::finetune::{FinetuneRecord, FinetuneResult, view_scores};
+use crate::fitted::bind;
+use crate::problem::truth_views;
 use crate::{Baseline, EvaluateConfig, FieldError, ModelKind, Sequence, TrainedModel, figures};
 
 /// One held-out case: a sequence's ground truth and its fine-tuning result.
@@ -217,30 +218,6 @@ fn range_of<'a>(it: impl Iterator<Item = &'a f32>) -> f64 {
     } else {
         (f64::from(hi) - f64::from(lo)).max(f64::MIN_POSITIVE)
     }
-}
-
-/// Unique directions among `angles`: θ mod π for parallel beams, θ mod 2π for cone beams.
-pub fn unique_directions(geometry: &Geometry, views: &[usize]) -> usize {
-    let period = if matches!(geometry, Geometry::Parallel(_)) {
-        std::f64::consts::PI
-    } else {
-        std::f64::consts::TAU
-    };
-    let mut d: Vec<i64> = views
-        .iter()
-        .map(|&v| {
-            let a = geometry.angles()[v].rem_euclid(period);
-            let k = (a * 1e6).round() as i64;
-            if k == (period * 1e6).round() as i64 {
-                0
-            } else {
-                k
-            }
-        })
-        .collect();
-    d.sort_unstable();
-    d.dedup();
-    d.len()
 }
 
 fn restrict(geometry: &Geometry, views: &[usize]) -> Geometry {
@@ -469,8 +446,7 @@ pub fn evaluate(
     cases: &[EvalCase],
 ) -> Result<Evaluation, FieldError> {
     cfg.validate()?;
-    let device = device();
-    let bound = Bound::new(&model.layout);
+    let bound = bind(model)?;
     let mut metrics = vec![];
     let mut figs = vec![];
     let mut outputs = vec![];
@@ -503,7 +479,7 @@ pub fn evaluate(
                 h.len()
             )));
         }
-        let weights = fitted_weights(model, case.fit)?;
+        let field = bound.fitted(case.fit)?;
         let ppeak = range_of(seq.projections.iter());
         let vpeak = range_of(case.volumes.iter());
         let table: Vec<usize> = cfg
@@ -527,13 +503,8 @@ pub fn evaluate(
         ];
         let mut angle_scores = vec![(0.0, 0.0); table.len()];
         for t in 0..nt {
-            vols.slice_mut(s![t, .., .., ..]).assign(&render_volume(
-                &bound,
-                &weights,
-                0,
-                seq.times[t],
-                &device,
-            )?);
+            vols.slice_mut(s![t, .., .., ..])
+                .assign(&field.volume(seq.times[t])?);
             let fitted = &case.fit.views[t];
             let held = heldout_for(
                 seq,
@@ -545,7 +516,7 @@ pub fn evaluate(
             let mut all: Vec<usize> = held.iter().chain(fitted).chain(&table).copied().collect();
             all.sort_unstable();
             all.dedup();
-            let pred = render_views(&bound, &weights, seq, 0, t, &all, &device)?;
+            let pred = field.views(seq, t, &all)?;
             let truth = truth_views(seq, t, &all);
             let sel = |vs: &[usize]| -> Vec<usize> {
                 vs.iter()
@@ -695,10 +666,11 @@ pub fn evaluate(
                 &angular,
             )?);
         }
-        let inclusions = crate::fitted_inclusions(model, case.fit)?
+        let inclusions = field
+            .inclusions()
             .into_iter()
             .map(|inc| {
-                let dist = |r: &crate::Region| crate::physics::distance(r.centre, inc.centre);
+                let dist = |r: &crate::Region| distance(r.centre, inc.centre);
                 let nearest = (0..seq.regions.len())
                     .min_by(|&a, &b| dist(&seq.regions[a]).total_cmp(&dist(&seq.regions[b])));
                 InclusionMetrics {
@@ -716,7 +688,7 @@ pub fn evaluate(
                 .fit
                 .views
                 .iter()
-                .map(|v| unique_directions(&seq.geometry, v))
+                .map(|v| crate::unique_directions(&seq.geometry, v))
                 .collect(),
             fitted_views: case.fit.views.clone(),
             heldout_views: held_views,

@@ -2,18 +2,14 @@
 
 use std::time::Instant;
 
-use burn::module::{Module, Param};
-use burn::prelude::*;
+use burn::module::Module;
 use serde::{Deserialize, Serialize};
 
-use crate::fit::{
-    Bound, LossWeights, Problem, detect_inclusions, iteration_loss, optimisers, render_views, step,
-    truth_views,
-};
-use crate::model::{Layout, Weights, device, load_module, record_bytes};
-use crate::paper::PaperLatents;
-use crate::physics::PhysicsLatents;
-use crate::{FieldError, FinetuneConfig, ResidualMode, Sequence, TrainedModel};
+use crate::fit::{OptimState, iteration_loss, step};
+use crate::model::{FieldModel, Inclusion, Objective, Weights, device, load_module, record_bytes};
+use crate::problem::{Problem, truth_views};
+use crate::registry::{ModelFn, with_model};
+use crate::{FieldError, FinetuneConfig, Sequence, TrainedModel};
 
 /// One point of the fine-tuning progression.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -62,70 +58,20 @@ impl FinetuneResult {
     }
 }
 
-/// The mean of the training latent rows, as a one-row latent module (the fit's start).
-fn mean_latents(weights: &Weights) -> Weights {
-    fn mean_row<const D: usize>(p: &Param<Tensor<D>>) -> Param<Tensor<D>> {
-        crate::model::param(p.val().mean_dim(0).detach(), p.id.val())
-    }
-    match weights {
-        Weights::Paper(n, l) => Weights::Paper(
-            n.clone().no_grad(),
-            PaperLatents {
-                shape: mean_row(&l.shape),
-                appearance: mean_row(&l.appearance),
-            },
-        ),
-        Weights::Default(n, l) => Weights::Default(
-            n.clone().no_grad(),
-            PhysicsLatents {
-                shape: mean_row(&l.shape),
-                appearance: mean_row(&l.appearance),
-                residual: mean_row(&l.residual),
-                // A new sequence's inclusions start off: detection places them.
-                inclusion: crate::model::param(
-                    l.inclusion.val().narrow(0, 0, 1).zeros_like().detach(),
-                    l.inclusion.id.val(),
-                ),
-            },
-        ),
-    }
-}
-
-/// Whether fine-tuning `sequence` on `views` (per frame) fits the residual latent under `mode`.
-pub fn fits_residual(mode: ResidualMode, sequence: &Sequence, views: &[Vec<usize>]) -> bool {
-    match mode {
-        ResidualMode::Fit => true,
-        ResidualMode::Freeze => false,
-        ResidualMode::Auto => views
-            .iter()
-            .filter(|v| !v.is_empty())
-            .all(|v| crate::unique_directions(&sequence.geometry, v) >= 2),
-    }
-}
-
-/// The layout and starting weights of a fit whose residual is held at zero: the residual
-/// disabled in the layout (so its projections are never computed) and one zero cell per time
-/// node in the latents.
-fn without_residual(layout: &Layout, weights: Weights) -> (Layout, Weights) {
-    match (layout, weights) {
-        (Layout::Default(l), Weights::Default(n, lat)) => {
-            let [rows, nodes, _] = lat.residual.val().dims();
-            let zero = Tensor::<3>::zeros([rows, nodes, 1], &lat.residual.val().device());
-            let off = lat.inclusion.val().zeros_like();
-            let lat = PhysicsLatents {
-                residual: crate::model::param(zero, lat.residual.id.val()),
-                inclusion: crate::model::param(off, lat.inclusion.id.val()),
-                ..lat
-            };
-            let l = crate::physics::PhysicsLayout {
-                residual_cells: None,
-                inclusions: 0,
-                ..*l
-            };
-            (Layout::Default(l), Weights::Default(n, lat))
-        }
-        (layout, w) => (layout.clone(), w),
-    }
+/// The network of `model` (frozen) with the fitted latents of `fit`.
+pub(crate) fn fitted_weights<'a, M: FieldModel>(
+    model: &'a TrainedModel,
+    fit: &FinetuneResult,
+) -> Result<(&'a M, Weights<M>), FieldError> {
+    let t = model.trained::<M>()?;
+    let start = t.model.fit_start(&t.weights.latents);
+    Ok((
+        &t.model,
+        Weights {
+            net: t.weights.net.clone().no_grad(),
+            latents: load_module(start, &fit.latents)?,
+        },
+    ))
 }
 
 /// The latent codes that training learned for training sequence `index`, as a fine-tuning result
@@ -148,21 +94,14 @@ pub fn training_latents(
                 sequence.id
             ))
         })?;
-    fn row<const D: usize>(p: &Param<Tensor<D>>, i: usize) -> Param<Tensor<D>> {
-        crate::model::param(p.val().narrow(0, i, 1).detach(), p.id.val())
+    struct Row<'a>(&'a TrainedModel, usize);
+    impl ModelFn for Row<'_> {
+        type Output = Result<Vec<u8>, FieldError>;
+        fn call<M: FieldModel>(self) -> Self::Output {
+            let t = self.0.trained::<M>()?;
+            record_bytes(t.model.latent_row(&t.weights.latents, self.1))
+        }
     }
-    let latents = match &model.weights {
-        Weights::Paper(_, l) => record_bytes(PaperLatents {
-            shape: row(&l.shape, index),
-            appearance: row(&l.appearance, index),
-        })?,
-        Weights::Default(_, l) => record_bytes(PhysicsLatents {
-            shape: row(&l.shape, index),
-            appearance: row(&l.appearance, index),
-            residual: row(&l.residual, index),
-            inclusion: row(&l.inclusion, index),
-        })?,
-    };
     Ok(FinetuneResult {
         sequence_id: sequence.id.clone(),
         views: (0..sequence.num_frames())
@@ -170,40 +109,9 @@ pub fn training_latents(
             .collect(),
         progression: vec![],
         peak: f64::NAN,
-        latents,
+        latents: with_model(model.kind(), Row(model, index))?,
         elapsed_s: 0.0,
     })
-}
-
-/// The weights of `model` with the fitted latents of `fit` in place of the training latents.
-///
-/// # Errors
-/// [`FieldError::Checkpoint`] if the latents do not belong to this model.
-pub fn fitted_weights(model: &TrainedModel, fit: &FinetuneResult) -> Result<Weights, FieldError> {
-    Ok(match (mean_latents(&model.weights), &model.layout) {
-        (Weights::Paper(n, l), Layout::Paper(_)) => {
-            Weights::Paper(n, load_module(l, &fit.latents)?)
-        }
-        (Weights::Default(n, l), Layout::Default(_)) => {
-            Weights::Default(n, load_module(l, &fit.latents)?)
-        }
-        _ => {
-            return Err(FieldError::Checkpoint(
-                "latents of another model kind".into(),
-            ));
-        }
-    })
-}
-
-/// An inclusion of the default model: a ball whose density replaces the fluid's.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Inclusion {
-    /// Centre `[x, y, z]` (domain units).
-    pub centre: [f64; 3],
-    /// Radius (domain units).
-    pub radius: f64,
-    /// Attenuation inside.
-    pub density: f64,
 }
 
 /// The inclusions switched on in a fit of the default model (none for the paper model).
@@ -214,24 +122,15 @@ pub fn fitted_inclusions(
     model: &TrainedModel,
     fit: &FinetuneResult,
 ) -> Result<Vec<Inclusion>, FieldError> {
-    let (Layout::Default(layout), Weights::Default(_, lat)) =
-        (&model.layout, fitted_weights(model, fit)?)
-    else {
-        return Ok(vec![]);
-    };
-    let (values, [_, k_max, cols]) = crate::physics::inclusion_values(&lat);
-    Ok((0..k_max)
-        .map(|k| &values[k * cols..(k + 1) * cols])
-        .filter(|p| layout.inclusions > 0 && p[5] != 0.0)
-        .map(|p| {
-            let (centre, radius, density) = layout.inclusion_ball(p);
-            Inclusion {
-                centre,
-                radius,
-                density,
-            }
-        })
-        .collect())
+    struct Inclusions<'a>(&'a TrainedModel, &'a FinetuneResult);
+    impl ModelFn for Inclusions<'_> {
+        type Output = Result<Vec<Inclusion>, FieldError>;
+        fn call<M: FieldModel>(self) -> Self::Output {
+            let (m, w) = fitted_weights::<M>(self.0, self.1)?;
+            Ok(m.inclusions(&w.latents))
+        }
+    }
+    with_model(model.kind(), Inclusions(model, fit))
 }
 
 /// Mean PSNR and SSIM of rendered against true views.
@@ -282,6 +181,43 @@ pub fn finetune_with(
 ) -> Result<FinetuneResult, FieldError> {
     cfg.validate()?;
     sequence.validate()?;
+    with_model(
+        model.kind(),
+        Run {
+            cfg,
+            model,
+            sequence,
+            progress,
+            cancelled,
+        },
+    )
+}
+
+/// One fine-tuning, for a model type chosen by [`with_model`].
+struct Run<'a> {
+    cfg: &'a FinetuneConfig,
+    model: &'a TrainedModel,
+    sequence: &'a Sequence,
+    progress: &'a mut dyn FnMut(&FinetuneRecord),
+    cancelled: &'a dyn Fn() -> bool,
+}
+
+impl ModelFn for Run<'_> {
+    type Output = Result<FinetuneResult, FieldError>;
+    fn call<M: FieldModel>(self) -> Self::Output {
+        run::<M>(self)
+    }
+}
+
+fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
+    let Run {
+        cfg,
+        model,
+        sequence,
+        progress,
+        cancelled,
+    } = r;
+    let trained = model.trained::<M>()?;
     let device = device();
     let views: Vec<Vec<usize>> = (0..sequence.num_frames())
         .map(|t| {
@@ -297,29 +233,25 @@ pub fn finetune_with(
         views: vec![views.clone()],
         peak: model.peak,
     };
-    let mut weights = mean_latents(&model.weights);
-    let fit_residual =
-        matches!(model.layout, Layout::Paper(_)) || fits_residual(cfg.residual, sequence, &views);
-    let (layout, w) = if fit_residual {
-        (model.layout.clone(), weights)
+    let start = trained.model.fit_start(&trained.weights.latents);
+    let (layout, latents) = trained.model.finetune_layout(cfg, sequence, &views, start);
+    let mut weights = Weights::<M> {
+        net: trained.weights.net.clone().no_grad(),
+        latents,
+    };
+    let ops = layout.bind();
+    let schedule = M::schedule(&model.config);
+    let lr = if cfg.lr > 0.0 {
+        cfg.lr
     } else {
-        without_residual(&model.layout, weights)
+        schedule.lr_latent
     };
-    weights = w;
-    let bound = Bound::new(&layout);
-    let tc = &model.config;
-    let (batch, lr) = match &model.layout {
-        Layout::Paper(_) => (tc.paper.images_per_batch, tc.paper.lr_latent),
-        Layout::Default(_) => (tc.physics.frames_per_batch, tc.physics.lr_latent),
+    let objective = Objective {
+        config: &model.config,
+        latent_penalty: cfg.latent_penalty,
+        batch: schedule.batch,
     };
-    let lr = if cfg.lr > 0.0 { cfg.lr } else { lr };
-    let lw = LossWeights {
-        mse: tc.mse_weight,
-        ssim: tc.ssim_weight,
-        residual: tc.physics.residual_weight,
-        latent: cfg.latent_penalty,
-    };
-    let (mut on, mut ol) = optimisers();
+    let mut optim = OptimState::new();
     // The progression's peak: the data range of the fitted views' ground truth.
     let truth: Vec<ndarray::Array3<f32>> = (0..sequence.num_frames())
         .map(|t| truth_views(sequence, t, &views[t]))
@@ -332,13 +264,13 @@ pub fn finetune_with(
         });
     let peak = (f64::from(hi) - f64::from(lo)).max(f64::MIN_POSITIVE);
     let clock = Instant::now();
-    let score = |w: &Weights| -> Result<(f64, f64), FieldError> {
+    let score = |w: &Weights<M>| -> Result<(f64, f64), FieldError> {
         let (mut p, mut s, mut n) = (0.0, 0.0, 0.0);
         for t in 0..sequence.num_frames() {
             if views[t].is_empty() {
                 continue;
             }
-            let pred = render_views(&bound, w, sequence, 0, t, &views[t], &device)?;
+            let pred = layout.render_views(&ops, w, sequence, 0, t, &views[t], &device)?;
             let (a, b) = view_scores(&truth[t], &pred, peak)?;
             p += a;
             s += b;
@@ -355,21 +287,18 @@ pub fn finetune_with(
         elapsed_s: 0.0,
     });
     progress(&progression[0]);
-    // Inclusions are placed once the smooth latents have had a quarter of the iterations.
-    let detect_at = match &layout {
-        Layout::Default(l) if l.inclusions > 0 => Some(cfg.iterations / 4),
-        _ => None,
-    };
+    let detect_at = layout.detect_at(cfg.iterations);
     for it in 0..cfg.iterations {
         if cancelled() {
             return Err(FieldError::Cancelled { iteration: it });
         }
         if detect_at == Some(it) {
-            weights = detect_inclusions(&bound, weights, &problem, &device)?;
+            weights = layout.detect(&ops, weights, &problem, &device)?;
         }
-        let (loss, _) =
-            iteration_loss(&bound, &weights, &problem, batch, lw, cfg.seed, it, &device)?;
-        let lv = f64::from(loss.clone().into_scalar::<f32>());
+        let loss = iteration_loss(
+            &layout, &ops, &weights, &problem, &objective, cfg.seed, it, &device,
+        )?;
+        let lv = f64::from(loss.total.clone().into_scalar::<f32>());
         if !lv.is_finite() {
             return Err(FieldError::NonFiniteLoss {
                 iteration: it,
@@ -377,7 +306,7 @@ pub fn finetune_with(
                 last_good: 0,
             });
         }
-        weights = step(weights, loss, &mut on, &mut ol, 0.0, lr, true);
+        weights = step(weights, loss.total, &mut optim, 0.0, lr, true);
         let done = it + 1;
         if done.is_multiple_of(cfg.record_every) || done == cfg.iterations {
             let (p, s) = score(&weights)?;
@@ -391,23 +320,7 @@ pub fn finetune_with(
             progression.push(r);
         }
     }
-    let latents = match weights {
-        Weights::Paper(_, l) => record_bytes(l)?,
-        Weights::Default(_, l) if !fit_residual => {
-            // Back to the model's residual size, all zeros.
-            let full = match &model.weights {
-                Weights::Default(_, t) => t.residual.val().dims()[2],
-                Weights::Paper(..) => 1,
-            };
-            let [rows, nodes, _] = l.residual.val().dims();
-            let zero = Tensor::<3>::zeros([rows, nodes, full], &device);
-            record_bytes(PhysicsLatents {
-                residual: crate::model::param(zero, l.residual.id.val()),
-                ..l
-            })?
-        }
-        Weights::Default(_, l) => record_bytes(l)?,
-    };
+    let latents = record_bytes(trained.model.stored_latents(&layout, weights.latents))?;
     Ok(FinetuneResult {
         sequence_id: sequence.id.clone(),
         views,

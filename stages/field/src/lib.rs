@@ -75,6 +75,21 @@
 //! ```
 //!
 //! ## Design
+//! - One model trait. Both models implement one crate-internal trait, `FieldModel`
+//!   (`src/model.rs`): a layout (sizes and constants, serialised in the model header) with a
+//!   network and latent codes (burn modules), which builds its operators, computes the loss of
+//!   a batch, renders views and volumes, and has hooks for what only some models have (the
+//!   default model's single-direction freeze of the residual and its inclusion detection).
+//!   Training and fine-tuning are written once, generic over `M: FieldModel`: they hold the
+//!   model's concrete burn modules, which autodiff, the optimisers and the record
+//!   (de)serialisation need by type (burn's `Module` is not object-safe), and cost nothing at
+//!   run time. [`TrainedModel`] keeps its model behind a small object-safe wrapper (the
+//!   pattern of the engine's `Stage`/`DynStage`), and evaluation, which only renders, goes
+//!   through object-safe `dyn` traits too, so it is compiled once. The config name
+//!   (`model = "default" | "paper"`, [`ModelKind`]) is mapped to the type in one place,
+//!   `registry::with_model`; a new model is one file implementing the trait, a `ModelKind`
+//!   variant and one arm there. The modules form no cycle: the models depend on the trait,
+//!   the registry on the models, the algorithms on the registry.
 //! - Projection is a burn custom op ([`project_op`]) whose backward pass is the exact adjoint of
 //!   the `sdt-xray` operator, so gradients are those of the physics, not of a soft renderer.
 //! - Every parameter has a fixed id and every random choice comes from a seeded ChaCha stream
@@ -85,26 +100,32 @@
 //!   `evaluate` stages report bad pipeline files.
 mod config;
 mod data;
+mod directions;
 mod error;
 mod evaluate;
 pub mod figures;
 mod finetune;
 mod fit;
+mod fitted;
 pub mod loss;
-pub mod model;
+mod model;
 pub mod operator;
 pub mod paper;
 pub mod physics;
+mod problem;
 pub mod project_op;
+mod registry;
 pub mod time_axis;
 mod train;
+mod trained;
 pub use config::*;
 pub use data::*;
+pub use directions::{fits_residual, unique_directions};
 pub use error::{FieldError, ParamError};
 pub use evaluate::*;
 pub use finetune::{
-    FinetuneRecord, FinetuneResult, Inclusion, finetune, finetune_with, fits_residual,
-    fitted_inclusions, fitted_weights, training_latents,
+    FinetuneRecord, FinetuneResult, finetune, finetune_with, fitted_inclusions, training_latents,
 };
-pub use model::{Layout, TrainedModel, Weights, device};
+pub use model::{Inclusion, device};
 pub use train::{TrainProgress, train, train_with};
+pub use trained::TrainedModel;

@@ -1,24 +1,24 @@
-//! A trained model: configuration, layout, network and training latents, as bytes.
+//! What a field model is: the [`FieldModel`] trait that training, fine-tuning and evaluation are
+//! written against, and the helpers its implementations share.
 //!
-//! Byte format (little endian): the magic `SDTFIELD`, a format version `u32`, then three
-//! length-prefixed (`u64`) blocks: a JSON header, the network's burn record (burnpack), the latent
-//! codes' burn record. Checkpoints append the two optimizers' burn records.
+//! A model is its *layout* (sizes and constants, serialised in the model's header), a shared
+//! network and per-sequence latent codes (both burn modules, serialised as burn records), and
+//! the operators it renders with (built from the layout for each fit, never serialised). The
+//! implementations are [`crate::paper::PaperLayout`] (`model = "paper"`) and
+//! [`crate::physics::PhysicsLayout`] (`model = "default"`); [`crate::registry`] maps the name
+//! to the type. See the crate's `## Design` section for why the loops are generic.
 
 use burn::module::Module;
-use burn::optim::ModuleOptimizer;
 use burn::prelude::*;
 use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
-use rand::SeedableRng;
+use ndarray::Array3;
 use rand_chacha::ChaCha8Rng;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::paper::{PaperLatents, PaperLayout, PaperNet};
-use crate::physics::{PhysicsLatents, PhysicsLayout, PhysicsNet};
-use crate::{FieldError, TrainConfig};
-
-const MAGIC: &[u8; 8] = b"SDTFIELD";
-const VERSION: u32 = 1;
+use crate::problem::Problem;
+use crate::{FieldError, FinetuneConfig, ModelKind, Sequence, TrainConfig, TrainingSet};
 
 /// The device the crate computes on: burn's Flex CPU backend with autodiff (or CUDA device 0
 /// with the `cuda` feature and `SDT_FIELD_DEVICE=cuda`).
@@ -30,229 +30,171 @@ pub fn device() -> Device {
     Device::flex().autodiff()
 }
 
-/// The layout of either model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "model", rename_all = "lowercase")]
-pub enum Layout {
-    /// Paper-parity MLP.
-    Paper(PaperLayout),
-    /// Physics-informed field.
-    Default(PhysicsLayout),
+/// An inclusion of the default model: a ball whose density replaces the fluid's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Inclusion {
+    /// Centre `[x, y, z]` (domain units).
+    pub centre: [f64; 3],
+    /// Radius (domain units).
+    pub radius: f64,
+    /// Attenuation inside.
+    pub density: f64,
 }
 
-/// Network and latents of either model.
+/// Batch size and learning rates of a model's optimisation (from its section of the training
+/// configuration; fine-tuning uses the same batch and, by default, the latent rate).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Schedule {
+    pub batch: usize,
+    pub lr_network: f64,
+    pub lr_latent: f64,
+}
+
+/// What a loss is computed with: the model's training configuration (its loss weights and its
+/// own section), the `|z|²/2` penalty of fine-tuning (0 in training) and the batch size.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Objective<'a> {
+    pub config: &'a TrainConfig,
+    pub latent_penalty: f64,
+    pub batch: usize,
+}
+
+/// The loss of one batch and its data term (mean squared error of the normalised projections,
+/// reported as PSNR).
+pub(crate) struct Loss {
+    pub total: Tensor<1>,
+    pub mse: Tensor<1>,
+}
+
+/// Network and latent codes of a model.
 #[derive(Debug, Clone)]
-#[allow(clippy::large_enum_variant)] // one per model, moved rarely
-pub enum Weights {
-    /// Paper-parity MLP.
-    Paper(PaperNet, PaperLatents),
-    /// Physics-informed field.
-    Default(PhysicsNet, PhysicsLatents),
+pub(crate) struct Weights<M: FieldModel> {
+    pub net: M::Net,
+    pub latents: M::Latents,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub(crate) struct Header {
-    pub config: TrainConfig,
-    pub layout: Layout,
-    pub sequence_ids: Vec<String>,
-    pub peak: f64,
-    pub iteration: usize,
-    pub fingerprint: u64,
-}
+/// A field model: everything training, fine-tuning and evaluation need to know of one.
+///
+/// Implemented by a model's layout. Every method is deterministic given its inputs (random
+/// choices come from the `rng` it is handed), so that the same configuration and seed give the
+/// same bytes. Hooks with a default (`finetune_layout`, `stored_latents`, `detect_at`,
+/// `detect`, `inclusions`) are for models with parts that only some fits may use.
+#[allow(clippy::too_many_arguments)]
+pub(crate) trait FieldModel:
+    Clone + PartialEq + std::fmt::Debug + Serialize + DeserializeOwned + Send + Sync + 'static
+{
+    /// The configuration name (`model = "…"`), also the tag of the serialised layout.
+    const KIND: ModelKind;
+    /// The shared network (frozen at fine-tuning).
+    type Net: Module + Sync;
+    /// The latent codes, one row per sequence.
+    type Latents: Module + Sync;
+    /// Operators and caches built from the layout for a fit or an evaluation.
+    type Ops: Send + Sync;
 
-/// A trained field: the engine stores [`TrainedModel::to_bytes`] as an artifact.
-#[derive(Debug, Clone)]
-pub struct TrainedModel {
-    /// The training configuration.
-    pub config: TrainConfig,
-    /// The model's sizes and constants.
-    pub layout: Layout,
-    /// Ids of the training sequences, in latent-row order.
-    pub sequence_ids: Vec<String>,
-    /// Projection peak used to normalise the losses.
-    pub peak: f64,
-    /// Iterations done.
-    pub iteration: usize,
-    /// Network and training latents.
-    pub weights: Weights,
-    pub(crate) fingerprint: u64,
-}
+    /// The layout for training on `set` under `cfg`; `peak` is the largest usable projection.
+    fn new(cfg: &TrainConfig, set: &TrainingSet, peak: f64) -> Self;
 
-fn push_block(out: &mut Vec<u8>, b: &[u8]) {
-    out.extend_from_slice(&(b.len() as u64).to_le_bytes());
-    out.extend_from_slice(b);
-}
+    /// Batch size and learning rates under the training configuration `cfg`.
+    fn schedule(cfg: &TrainConfig) -> Schedule;
 
-fn take_block<'a>(bytes: &mut &'a [u8]) -> Result<&'a [u8], FieldError> {
-    let err = || FieldError::Checkpoint("truncated model bytes".into());
-    if bytes.len() < 8 {
-        return Err(err());
-    }
-    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) as usize;
-    if bytes.len() < 8 + n {
-        return Err(err());
-    }
-    let b = &bytes[8..8 + n];
-    *bytes = &bytes[8 + n..];
-    Ok(b)
-}
+    /// Fresh weights for `rows` latent rows (network first, then latents, from one `rng`).
+    fn init(&self, rows: usize, rng: &mut ChaCha8Rng, device: &Device) -> Weights<Self>;
 
-pub(crate) fn record_bytes<M: Module>(m: M) -> Result<Vec<u8>, FieldError> {
-    let b = m
-        .into_record()
-        .into_bytes()
-        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
-    Ok(b.to_vec())
-}
+    /// The operators of this layout.
+    fn bind(&self) -> Self::Ops;
 
-pub(crate) fn load_module<M: Module>(m: M, bytes: &[u8]) -> Result<M, FieldError> {
-    let rec = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
-        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
-    m.try_load_record(rec)
-        .map_err(|e| FieldError::Checkpoint(e.to_string()))
-}
-
-/// The optimizer states saved with a checkpoint.
-pub(crate) struct OptimState {
-    pub net: ModuleOptimizer,
-    pub lat: ModuleOptimizer,
-}
-
-impl Layout {
-    /// Fresh weights of this layout for `n` latent rows (the modules records are loaded into).
-    pub(crate) fn skeleton(&self, n: usize, device: &Device) -> Weights {
-        self.fresh(n, &mut ChaCha8Rng::seed_from_u64(0), device)
-    }
-
-    /// Freshly initialised weights for `n` latent rows.
-    pub(crate) fn fresh(&self, n: usize, rng: &mut ChaCha8Rng, device: &Device) -> Weights {
-        let mut rng = rng;
-        match self {
-            Layout::Paper(l) => Weights::Paper(
-                l.init_net(&mut rng, device),
-                l.init_latents(n, &mut rng, device),
-            ),
-            Layout::Default(l) => Weights::Default(
-                l.init_net(&mut rng, device),
-                l.init_latents(n, &mut rng, device),
-            ),
-        }
-    }
-}
-
-impl Weights {
-    pub(crate) fn bytes(&self) -> Result<(Vec<u8>, Vec<u8>), FieldError> {
-        Ok(match self {
-            Weights::Paper(n, l) => (record_bytes(n.clone())?, record_bytes(l.clone())?),
-            Weights::Default(n, l) => (record_bytes(n.clone())?, record_bytes(l.clone())?),
-        })
-    }
-    pub(crate) fn load(self, net: &[u8], lat: &[u8]) -> Result<Self, FieldError> {
-        Ok(match self {
-            Weights::Paper(n, l) => Weights::Paper(load_module(n, net)?, load_module(l, lat)?),
-            Weights::Default(n, l) => Weights::Default(load_module(n, net)?, load_module(l, lat)?),
-        })
-    }
-}
-
-impl TrainedModel {
-    fn header(&self) -> Header {
-        Header {
-            config: self.config.clone(),
-            layout: self.layout.clone(),
-            sequence_ids: self.sequence_ids.clone(),
-            peak: self.peak,
-            iteration: self.iteration,
-            fingerprint: self.fingerprint,
-        }
-    }
-
-    pub(crate) fn encode(&self, optim: Option<&OptimState>) -> Result<Vec<u8>, FieldError> {
-        let mut out = Vec::new();
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&VERSION.to_le_bytes());
-        let header = serde_json::to_vec(&self.header())
-            .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
-        push_block(&mut out, &header);
-        let (n, l) = self.weights.bytes()?;
-        push_block(&mut out, &n);
-        push_block(&mut out, &l);
-        if let Some(o) = optim {
-            let ck = |e: burn::store::RecordError| FieldError::Checkpoint(e.to_string());
-            push_block(&mut out, &o.net.into_bytes().map_err(ck)?);
-            push_block(&mut out, &o.lat.into_bytes().map_err(ck)?);
-        }
-        Ok(out)
-    }
-
-    pub(crate) fn decode(
-        bytes: &[u8],
-        optim: Option<OptimState>,
-    ) -> Result<(Self, Option<OptimState>), FieldError> {
-        if bytes.len() < 12 || &bytes[..8] != MAGIC {
-            return Err(FieldError::Checkpoint(
-                "not an sdt-field model (bad magic)".into(),
-            ));
-        }
-        let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if version != VERSION {
-            return Err(FieldError::Checkpoint(format!(
-                "model format version {version}, expected {VERSION}"
-            )));
-        }
-        let mut rest = &bytes[12..];
-        let header: Header = serde_json::from_slice(take_block(&mut rest)?)
-            .map_err(|e| FieldError::Checkpoint(format!("header: {e}")))?;
-        let net = take_block(&mut rest)?;
-        let lat = take_block(&mut rest)?;
-        let weights = header
-            .layout
-            .skeleton(header.sequence_ids.len(), &device())
-            .load(net, lat)?;
-        let optim = match optim {
-            Some(o) if !rest.is_empty() => {
-                let ck = |e: burn::store::RecordError| FieldError::Checkpoint(e.to_string());
-                let n = take_block(&mut rest)?;
-                let l = take_block(&mut rest)?;
-                Some(OptimState {
-                    net: o
-                        .net
-                        .from_bytes(Bytes::from_bytes_vec(n.to_vec()))
-                        .map_err(ck)?,
-                    lat: o
-                        .lat
-                        .from_bytes(Bytes::from_bytes_vec(l.to_vec()))
-                        .map_err(ck)?,
-                })
-            }
-            _ => None,
-        };
-        let model = TrainedModel {
-            config: header.config,
-            layout: header.layout,
-            sequence_ids: header.sequence_ids,
-            peak: header.peak,
-            iteration: header.iteration,
-            weights,
-            fingerprint: header.fingerprint,
-        };
-        Ok((model, optim))
-    }
-
-    /// Serialise (burn records of the network and latents, plus a JSON header).
+    /// The loss of one batch of `problem` (at most `objective.batch` items, drawn from `rng`,
+    /// which is seeded by the fit's seed and the iteration).
     ///
     /// # Errors
-    /// [`FieldError::Checkpoint`] if a record cannot be written.
-    pub fn to_bytes(&self) -> Result<Vec<u8>, FieldError> {
-        self.encode(None)
-    }
+    /// Data the operators cannot be built for.
+    fn loss(
+        &self,
+        ops: &Self::Ops,
+        weights: &Weights<Self>,
+        problem: &Problem,
+        objective: &Objective,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Result<Loss, FieldError>;
 
-    /// Load a model written by [`TrainedModel::to_bytes`] (or a checkpoint).
+    /// Views `views` of frame `frame` of `seq` rendered with latent row `latent`,
+    /// `[views, nv, nu]` in projection units.
     ///
     /// # Errors
-    /// [`FieldError::Checkpoint`] for bytes that are not a model of this format.
-    pub fn from_bytes(bytes: &[u8]) -> Result<Self, FieldError> {
-        Ok(Self::decode(bytes, None)?.0)
+    /// Data the operators cannot be built for.
+    fn render_views(
+        &self,
+        ops: &Self::Ops,
+        weights: &Weights<Self>,
+        seq: &Sequence,
+        latent: usize,
+        frame: usize,
+        views: &[usize],
+        device: &Device,
+    ) -> Result<Array3<f32>, FieldError>;
+
+    /// The volume `[z, y, x]` (attenuation) of latent row `latent` at time `time`.
+    ///
+    /// # Errors
+    /// A tensor that cannot be read back.
+    fn volume(
+        &self,
+        ops: &Self::Ops,
+        weights: &Weights<Self>,
+        latent: usize,
+        time: f64,
+        device: &Device,
+    ) -> Result<Array3<f32>, FieldError>;
+
+    /// Row `row` of `latents`, as a one-row latent module.
+    fn latent_row(&self, latents: &Self::Latents, row: usize) -> Self::Latents;
+
+    /// The one-row latents a new sequence's fit starts from (e.g. the mean of the training
+    /// rows); also the module fitted latents are loaded into.
+    fn fit_start(&self, training: &Self::Latents) -> Self::Latents;
+
+    /// The layout and starting latents a fine-tuning of `seq` on `views` (per frame) runs with:
+    /// a model may leave out parts that these views cannot determine.
+    fn finetune_layout(
+        &self,
+        _cfg: &FinetuneConfig,
+        _seq: &Sequence,
+        _views: &[Vec<usize>],
+        start: Self::Latents,
+    ) -> (Self, Self::Latents) {
+        (self.clone(), start)
+    }
+
+    /// Latents fitted under `fitted` (from [`FieldModel::finetune_layout`]) in this layout's
+    /// shapes, as stored in a fine-tuning result.
+    fn stored_latents(&self, _fitted: &Self, latents: Self::Latents) -> Self::Latents {
+        latents
+    }
+
+    /// The iteration (of `iterations`) at which [`FieldModel::detect`] runs, if ever.
+    fn detect_at(&self, _iterations: usize) -> Option<usize> {
+        None
+    }
+
+    /// Place parts of the latents from the misfit of the current weights (once per fit).
+    ///
+    /// # Errors
+    /// As [`FieldModel::render_views`].
+    fn detect(
+        &self,
+        _ops: &Self::Ops,
+        weights: Weights<Self>,
+        _problem: &Problem,
+        _device: &Device,
+    ) -> Result<Weights<Self>, FieldError> {
+        Ok(weights)
+    }
+
+    /// The inclusions switched on in one-row latents.
+    fn inclusions(&self, _latents: &Self::Latents) -> Vec<Inclusion> {
+        vec![]
     }
 }
 
@@ -262,4 +204,29 @@ pub(crate) fn param<const D: usize>(t: Tensor<D>, id: u64) -> burn::module::Para
     let mut p = burn::module::Param::from_tensor(t);
     p.id = burn::module::ParamId::from(id);
     p
+}
+
+/// The burn record of a module, as bytes.
+pub(crate) fn record_bytes<M: Module>(m: M) -> Result<Vec<u8>, FieldError> {
+    let b = m
+        .into_record()
+        .into_bytes()
+        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
+    Ok(b.to_vec())
+}
+
+/// `m` with the record `bytes` loaded.
+pub(crate) fn load_module<M: Module>(m: M, bytes: &[u8]) -> Result<M, FieldError> {
+    let rec = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
+        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
+    m.try_load_record(rec)
+        .map_err(|e| FieldError::Checkpoint(e.to_string()))
+}
+
+/// A tensor's values on the host.
+pub(crate) fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, FieldError> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| FieldError::Data(format!("{e:?}")))
 }

@@ -10,13 +10,17 @@
 use burn::module::Param;
 use burn::prelude::*;
 use burn::tensor::activation::{relu, softplus};
+use ndarray::Array3;
 use rand::{Rng, RngExt};
+use rand_chacha::ChaCha8Rng;
 use sdt_xray::{Geometry, VolumeGrid};
 use serde::{Deserialize, Serialize};
 
-use crate::PaperConfig;
-use crate::model::param;
+use crate::loss::{SsimFilter, image_loss};
+use crate::model::{FieldModel, Loss, Objective, Schedule, Weights, param, to_vec};
+use crate::problem::{Problem, pick};
 use crate::time_axis::TimeAxis;
+use crate::{FieldError, ModelKind, PaperConfig, Sequence, TrainConfig, TrainingSet};
 
 /// A dense layer `y = x W + b`.
 #[derive(Module, Debug)]
@@ -268,5 +272,201 @@ impl PaperLayout {
             device,
         );
         (mu * steps).sum_dim(1).reshape([batch.rays])
+    }
+}
+
+/// The mean of the rows of a latent parameter, as a one-row parameter with the same id.
+fn mean_row<const D: usize>(p: &Param<Tensor<D>>) -> Param<Tensor<D>> {
+    param(p.val().mean_dim(0).detach(), p.id.val())
+}
+
+/// Row `i` of a latent parameter, as a one-row parameter with the same id.
+fn row<const D: usize>(p: &Param<Tensor<D>>, i: usize) -> Param<Tensor<D>> {
+    param(p.val().narrow(0, i, 1).detach(), p.id.val())
+}
+
+impl FieldModel for PaperLayout {
+    const KIND: ModelKind = ModelKind::Paper;
+    type Net = PaperNet;
+    type Latents = PaperLatents;
+    type Ops = ();
+
+    fn new(cfg: &TrainConfig, set: &TrainingSet, peak: f64) -> Self {
+        let s0 = &set.sequences[0];
+        PaperLayout {
+            config: cfg.paper.clone(),
+            grid: s0.grid,
+            time: TimeAxis::covering(set, 0),
+            mu_scale: peak / (2.0 * s0.radius),
+        }
+    }
+
+    fn schedule(cfg: &TrainConfig) -> Schedule {
+        Schedule {
+            batch: cfg.paper.images_per_batch,
+            lr_network: cfg.paper.lr_network,
+            lr_latent: cfg.paper.lr_latent,
+        }
+    }
+
+    fn init(&self, rows: usize, mut rng: &mut ChaCha8Rng, device: &Device) -> Weights<Self> {
+        Weights {
+            net: self.init_net(&mut rng, device),
+            latents: self.init_latents(rows, &mut rng, device),
+        }
+    }
+
+    fn bind(&self) {}
+
+    /// A batch of `objective.batch` images, one random square patch of each.
+    fn loss(
+        &self,
+        _ops: &(),
+        weights: &Weights<Self>,
+        problem: &Problem,
+        objective: &Objective,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Result<Loss, FieldError> {
+        let images = pick(&problem.images(), objective.batch, rng);
+        let det = problem.sequences[0].geometry.detector();
+        let (pv, pu) = (self.config.patch.min(det.nv), self.config.patch.min(det.nu));
+        let mut pixels = vec![];
+        let mut owners = vec![];
+        let mut target = vec![];
+        for &(i, t, view) in &images {
+            let seq = problem.sequences[i];
+            let v0 = rng.random_range(0..=det.nv - pv);
+            let u0 = rng.random_range(0..=det.nu - pu);
+            for iv in v0..v0 + pv {
+                for iu in u0..u0 + pu {
+                    pixels.push(PixelRay {
+                        latent: i,
+                        time: seq.times[t],
+                        view,
+                        iv,
+                        iu,
+                    });
+                    owners.push(i);
+                    target.push(
+                        (f64::from(seq.projections[[t, view, iv, iu]]) / problem.peak) as f32,
+                    );
+                }
+            }
+        }
+        let mut jitter = || rng.random::<f64>();
+        let batch = self.sample_rays(
+            &pixels,
+            |k| &problem.sequences[owners[k]].geometry,
+            Some(&mut jitter),
+        );
+        let (net, lat) = (&weights.net, &weights.latents);
+        let pred = self.render(net, lat, &batch, device) / (problem.peak as f32);
+        let b = images.len();
+        let pred = pred.reshape([b, pv, pu]);
+        let target = Tensor::<3>::from_data(TensorData::new(target, [b, pv, pu]), device);
+        let mse = (pred.clone() - target.clone()).square().mean();
+        let cfg = objective.config;
+        let ssim_w = if pv >= 11 && pu >= 11 {
+            cfg.ssim_weight
+        } else {
+            0.0
+        };
+        let mut total = image_loss(
+            pred,
+            target,
+            &SsimFilter::new(pv, pu, device),
+            cfg.mse_weight,
+            ssim_w,
+        );
+        if objective.latent_penalty > 0.0 {
+            let pen = lat.shape.val().square().sum() + lat.appearance.val().square().sum();
+            total = total + pen * (0.5 * objective.latent_penalty);
+        }
+        Ok(Loss { total, mse })
+    }
+
+    fn render_views(
+        &self,
+        _ops: &(),
+        weights: &Weights<Self>,
+        seq: &Sequence,
+        latent: usize,
+        frame: usize,
+        views: &[usize],
+        device: &Device,
+    ) -> Result<Array3<f32>, FieldError> {
+        let det = seq.geometry.detector();
+        let (nv, nu) = (det.nv, det.nu);
+        let mut out = Vec::with_capacity(views.len() * nv * nu);
+        let pixels: Vec<PixelRay> = views
+            .iter()
+            .flat_map(|&view| {
+                (0..nv * nu).map(move |p| PixelRay {
+                    latent,
+                    time: seq.times[frame],
+                    view,
+                    iv: p / nu,
+                    iu: p % nu,
+                })
+            })
+            .collect();
+        for chunk in pixels.chunks(2048) {
+            let batch = self.sample_rays(chunk, |_| &seq.geometry, None);
+            out.extend(to_vec(self.render(
+                &weights.net,
+                &weights.latents,
+                &batch,
+                device,
+            ))?);
+        }
+        Array3::from_shape_vec((views.len(), nv, nu), out)
+            .map_err(|e| FieldError::Data(e.to_string()))
+    }
+
+    fn volume(
+        &self,
+        _ops: &(),
+        weights: &Weights<Self>,
+        latent: usize,
+        time: f64,
+        device: &Device,
+    ) -> Result<Array3<f32>, FieldError> {
+        let g = self.grid;
+        let e = self.encoding_len();
+        let mut out = Vec::with_capacity(g.len());
+        let n = g.len();
+        let chunk = 16384;
+        let mut start = 0;
+        while start < n {
+            let end = (start + chunk).min(n);
+            let mut enc = Vec::with_capacity((end - start) * e);
+            for v in start..end {
+                self.encode_point(g.voxel_centre(v), time, &mut enc);
+            }
+            let m = end - start;
+            let enc = Tensor::<2>::from_data(TensorData::new(enc, [m, e]), device);
+            let owners =
+                Tensor::<1, Int>::from_data(TensorData::new(vec![latent as i64; m], [m]), device);
+            let mu = self.density(&weights.net, &weights.latents, enc, owners);
+            out.extend(to_vec(mu.reshape([m]))?);
+            start = end;
+        }
+        Array3::from_shape_vec((g.nz, g.ny, g.nx), out).map_err(|e| FieldError::Data(e.to_string()))
+    }
+
+    fn latent_row(&self, latents: &PaperLatents, i: usize) -> PaperLatents {
+        PaperLatents {
+            shape: row(&latents.shape, i),
+            appearance: row(&latents.appearance, i),
+        }
+    }
+
+    /// The mean of the training codes.
+    fn fit_start(&self, training: &PaperLatents) -> PaperLatents {
+        PaperLatents {
+            shape: mean_row(&training.shape),
+            appearance: mean_row(&training.appearance),
+        }
     }
 }

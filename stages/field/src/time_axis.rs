@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::TrainingSet;
+
 /// Evenly spaced time nodes over `[t_min, t_max]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TimeAxis {
@@ -15,6 +17,28 @@ pub struct TimeAxis {
 }
 
 impl TimeAxis {
+    /// `nodes` nodes (0: one per distinct frame time, at most 256) over the frame times of
+    /// `set`.
+    pub(crate) fn covering(set: &TrainingSet, nodes: usize) -> Self {
+        let mut times: Vec<f64> = set
+            .sequences
+            .iter()
+            .flat_map(|s| s.times.iter().copied())
+            .collect();
+        times.sort_by(f64::total_cmp);
+        times.dedup();
+        let n = if nodes == 0 {
+            times.len().min(256)
+        } else {
+            nodes
+        };
+        TimeAxis {
+            t_min: times[0],
+            t_max: *times.last().expect("non-empty"),
+            nodes: n.max(1),
+        }
+    }
+
     /// `(i0, i1, w)` with the value at `t` equal to `(1 − w)·f[i0] + w·f[i1]`.
     pub fn weights(&self, t: f64) -> (usize, usize, f64) {
         if self.nodes <= 1 || self.t_max <= self.t_min {

@@ -8,14 +8,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::fit::{
-    Bound, LossWeights, Problem, detect_inclusions, iteration_loss, optimisers, step,
-};
-use crate::model::{Layout, OptimState, TrainedModel, device};
-use crate::paper::PaperLayout;
-use crate::physics::PhysicsLayout;
-use crate::time_axis::TimeAxis;
-use crate::{FieldError, ModelKind, TrainConfig, TrainingSet};
+use crate::fit::{OptimState, iteration_loss, step};
+use crate::model::{FieldModel, Objective, device};
+use crate::problem::Problem;
+use crate::registry::{ModelFn, with_model};
+use crate::trained::{Header, Trained, TrainedModel, decode, encode};
+use crate::{FieldError, TrainConfig, TrainingSet};
 
 /// A progress report, sent every `report_every` iterations and at the end.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -65,26 +63,6 @@ fn fingerprint(cfg: &TrainConfig, set: &TrainingSet) -> u64 {
     h
 }
 
-fn time_axis(set: &TrainingSet, nodes: usize) -> TimeAxis {
-    let mut times: Vec<f64> = set
-        .sequences
-        .iter()
-        .flat_map(|s| s.times.iter().copied())
-        .collect();
-    times.sort_by(f64::total_cmp);
-    times.dedup();
-    let n = if nodes == 0 {
-        times.len().min(256)
-    } else {
-        nodes
-    };
-    TimeAxis {
-        t_min: times[0],
-        t_max: *times.last().expect("non-empty"),
-        nodes: n.max(1),
-    }
-}
-
 fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), FieldError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
@@ -131,66 +109,79 @@ pub fn train_with(
 ) -> Result<TrainedModel, FieldError> {
     cfg.validate()?;
     set.validate()?;
-    let device = device();
     let peak = set.projection_peak();
     if peak.is_nan() || peak <= 0.0 {
         return Err(FieldError::Data("all usable projections are zero".into()));
     }
+    with_model(
+        cfg.model,
+        Run {
+            cfg,
+            set,
+            scratch,
+            progress,
+            cancelled,
+            peak,
+        },
+    )
+}
+
+/// One training run, for a model type chosen by [`with_model`].
+struct Run<'a> {
+    cfg: &'a TrainConfig,
+    set: &'a TrainingSet,
+    scratch: Option<&'a Path>,
+    progress: &'a mut dyn FnMut(&TrainProgress),
+    cancelled: &'a dyn Fn() -> bool,
+    peak: f64,
+}
+
+impl ModelFn for Run<'_> {
+    type Output = Result<TrainedModel, FieldError>;
+    fn call<M: FieldModel>(self) -> Self::Output {
+        run::<M>(self)
+    }
+}
+
+fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
+    let Run {
+        cfg,
+        set,
+        scratch,
+        progress,
+        cancelled,
+        peak,
+    } = r;
+    let device = device();
     let fp = fingerprint(cfg, set);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let n = set.sequences.len();
-    let (layout, batch, lr_net, lr_lat) = match cfg.model {
-        ModelKind::Paper => {
-            let time = time_axis(set, 0);
-            let g = set.sequences[0].grid;
-            let r = set.sequences[0].radius;
-            let l = PaperLayout {
-                config: cfg.paper.clone(),
-                grid: g,
-                time,
-                mu_scale: peak / (2.0 * r),
-            };
-            (
-                Layout::Paper(l),
-                cfg.paper.images_per_batch,
-                cfg.paper.lr_network,
-                cfg.paper.lr_latent,
-            )
-        }
-        ModelKind::Default => {
-            let time = time_axis(set, cfg.physics.time_nodes);
-            let l = PhysicsLayout::new(&cfg.physics, &set.sequences, peak, time);
-            (
-                Layout::Default(l),
-                cfg.physics.frames_per_batch,
-                cfg.physics.lr_network,
-                cfg.physics.lr_latent,
-            )
-        }
-    };
-    let weights = layout.fresh(n, &mut rng, &device);
-    let mut model = TrainedModel {
+    let model = M::new(cfg, set, peak);
+    let schedule = M::schedule(cfg);
+    let weights = model.init(set.sequences.len(), &mut rng, &device);
+    let mut header = Header {
         config: cfg.clone(),
-        layout,
         sequence_ids: set.sequences.iter().map(|s| s.id.clone()).collect(),
         peak,
         iteration: 0,
-        weights,
         fingerprint: fp,
     };
-    let (on, ol) = optimisers();
-    let mut optim = OptimState { net: on, lat: ol };
-    if let Some(dir) = scratch {
-        let path = dir.join(CHECKPOINT);
-        if let Ok(bytes) = std::fs::read(&path) {
-            let (o1, o2) = optimisers();
-            match TrainedModel::decode(&bytes, Some(OptimState { net: o1, lat: o2 })) {
-                Ok((m, Some(o))) if m.fingerprint == fp && m.iteration <= cfg.iterations => {
-                    model = m;
-                    optim = o;
-                }
-                _ => {} // A checkpoint of another run (or unreadable): start afresh.
+    let mut trained = Trained { model, weights };
+    let mut optim = OptimState::new();
+    if let Some(dir) = scratch
+        && let Ok(bytes) = std::fs::read(dir.join(CHECKPOINT))
+    {
+        // A checkpoint of another run (or unreadable) is ignored: training starts afresh.
+        let resumed = decode(&bytes).and_then(|d| {
+            let same = d.header.fingerprint == fp && d.header.iteration <= cfg.iterations;
+            match (same, d.optim(OptimState::new())?) {
+                (true, Some(o)) => Ok(Some((d.header.iteration, d.load::<M>()?, o))),
+                _ => Ok(None),
             }
+        });
+        if let Ok(Some((iteration, t, o))) = resumed {
+            header.iteration = iteration;
+            trained = t;
+            optim = o;
         }
     }
     let problem = Problem {
@@ -202,20 +193,16 @@ pub fn train_with(
             .collect(),
         peak,
     };
-    let bound = Bound::new(&model.layout);
-    let weights = LossWeights {
-        mse: cfg.mse_weight,
-        ssim: cfg.ssim_weight,
-        residual: cfg.physics.residual_weight,
-        latent: 0.0,
+    let ops = trained.model.bind();
+    let objective = Objective {
+        config: cfg,
+        latent_penalty: 0.0,
+        batch: schedule.batch,
     };
-    let start = model.iteration;
-    // Inclusions are placed once the smooth fields have had a quarter of the iterations (a run
-    // resumed past that point has them in its checkpoint).
-    let detect_at = match &model.layout {
-        Layout::Default(l) if l.inclusions > 0 => Some(cfg.iterations / 4),
-        _ => None,
-    };
+    let start = header.iteration;
+    // Some models place parts once the smooth fields have settled (a run resumed past that
+    // point has them in its checkpoint).
+    let detect_at = trained.model.detect_at(cfg.iterations);
     let clock = Instant::now();
     let mut last_good = start;
     let mut report = TrainProgress {
@@ -231,24 +218,26 @@ pub fn train_with(
             if let Some(dir) = scratch
                 && it > last_good
             {
-                write_atomic(dir, CHECKPOINT, &model.encode(Some(&optim))?)?;
+                write_atomic(dir, CHECKPOINT, &encode(&header, &trained, Some(&optim))?)?;
             }
             return Err(FieldError::Cancelled { iteration: it });
         }
         if detect_at == Some(it) {
-            model.weights = detect_inclusions(&bound, model.weights, &problem, &device)?;
+            trained.weights = trained
+                .model
+                .detect(&ops, trained.weights, &problem, &device)?;
         }
-        let (loss, mse) = iteration_loss(
-            &bound,
-            &model.weights,
+        let loss = iteration_loss(
+            &trained.model,
+            &ops,
+            &trained.weights,
             &problem,
-            batch,
-            weights,
+            &objective,
             cfg.seed,
             it,
             &device,
         )?;
-        let lv = f64::from(loss.clone().into_scalar::<f32>());
+        let lv = f64::from(loss.total.clone().into_scalar::<f32>());
         if !lv.is_finite() {
             return Err(FieldError::NonFiniteLoss {
                 iteration: it,
@@ -256,19 +245,18 @@ pub fn train_with(
                 last_good,
             });
         }
-        let mv = f64::from(mse.into_scalar::<f32>());
+        let mv = f64::from(loss.mse.into_scalar::<f32>());
         let decay = cfg.lr_decay.powf(it as f64 / cfg.iterations as f64);
-        model.weights = step(
-            model.weights,
-            loss,
-            &mut optim.net,
-            &mut optim.lat,
-            lr_net * decay,
-            lr_lat * decay,
+        trained.weights = step(
+            trained.weights,
+            loss.total,
+            &mut optim,
+            schedule.lr_network * decay,
+            schedule.lr_latent * decay,
             false,
         );
-        model.iteration = it + 1;
-        let done = model.iteration;
+        header.iteration = it + 1;
+        let done = header.iteration;
         if done.is_multiple_of(cfg.report_every) || done == cfg.iterations {
             let el = clock.elapsed().as_secs_f64();
             report = TrainProgress {
@@ -284,15 +272,15 @@ pub fn train_with(
         if let Some(dir) = scratch
             && (done.is_multiple_of(cfg.checkpoint_every) || done == cfg.iterations)
         {
-            write_atomic(dir, CHECKPOINT, &model.encode(Some(&optim))?)?;
+            write_atomic(dir, CHECKPOINT, &encode(&header, &trained, Some(&optim))?)?;
             last_good = done;
         }
     }
-    if report.iteration != model.iteration {
+    if report.iteration != header.iteration {
         progress(&TrainProgress {
-            iteration: model.iteration,
+            iteration: header.iteration,
             ..report
         });
     }
-    Ok(model)
+    Ok(TrainedModel::new(header, trained))
 }

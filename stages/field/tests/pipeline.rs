@@ -222,6 +222,17 @@ fn paper_model_trains_and_finetunes() {
     };
     let ev = evaluate_one(&cfg, &model, &held, &truth, &fit);
     assert_eq!(ev.metrics.model, ModelKind::Paper);
+    // The bytes name their model: they load back as a paper model, bit for bit.
+    let bytes = model.to_bytes().unwrap();
+    let back = TrainedModel::from_bytes(&bytes).unwrap();
+    assert_eq!(back.kind(), ModelKind::Paper);
+    assert_eq!(back.layout_json()["model"], "paper");
+    assert_eq!(
+        back.layout::<paper::PaperLayout>().unwrap().config.width,
+        32
+    );
+    assert!(back.layout::<physics::PhysicsLayout>().is_none());
+    assert_eq!(back.to_bytes().unwrap(), bytes);
     assert!(ev.metrics.cases[0].volume.mean.psnr.is_finite());
 }
 
@@ -253,6 +264,9 @@ fn training_is_deterministic_and_models_round_trip_through_bytes() {
         a
     );
     let m = TrainedModel::from_bytes(&a).unwrap();
+    assert_eq!(m.kind(), ModelKind::Default);
+    assert_eq!(m.layout_json()["model"], "default");
+    assert!(m.layout::<physics::PhysicsLayout>().is_some());
     assert_eq!(m.iteration, 20);
     assert_eq!(m.sequence_ids, vec!["s0", "s1"]);
     assert_eq!(m.to_bytes().unwrap(), a);

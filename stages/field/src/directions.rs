@@ -1,0 +1,46 @@
+//! View directions: which views carry the same information.
+//!
+//! In a parallel beam the views at θ and θ + 180° are the same line integrals mirrored, so a
+//! direction is θ mod π; a cone beam's views at θ and θ + 180° differ (the rays diverge from
+//! different sides), so its direction is θ mod 2π.
+
+use sdt_xray::Geometry;
+
+use crate::{ResidualMode, Sequence};
+
+/// The direction of view `view` of `geometry`, in µrad modulo the geometry's period (π for
+/// parallel beams, 2π for cone beams).
+fn direction(geometry: &Geometry, view: usize) -> i64 {
+    let period = if matches!(geometry, Geometry::Parallel(_)) {
+        std::f64::consts::PI
+    } else {
+        std::f64::consts::TAU
+    };
+    let a = geometry.angles()[view].rem_euclid(period);
+    let k = (a * 1e6).round() as i64;
+    if k == (period * 1e6).round() as i64 {
+        0
+    } else {
+        k
+    }
+}
+
+/// Unique directions among `angles`: θ mod π for parallel beams, θ mod 2π for cone beams.
+pub fn unique_directions(geometry: &Geometry, views: &[usize]) -> usize {
+    let mut d: Vec<i64> = views.iter().map(|&v| direction(geometry, v)).collect();
+    d.sort_unstable();
+    d.dedup();
+    d.len()
+}
+
+/// Whether fine-tuning `sequence` on `views` (per frame) fits the residual latent under `mode`.
+pub fn fits_residual(mode: ResidualMode, sequence: &Sequence, views: &[Vec<usize>]) -> bool {
+    match mode {
+        ResidualMode::Fit => true,
+        ResidualMode::Freeze => false,
+        ResidualMode::Auto => views
+            .iter()
+            .filter(|v| !v.is_empty())
+            .all(|v| unique_directions(&sequence.geometry, v) >= 2),
+    }
+}

@@ -1,0 +1,267 @@
+//! The physics field as a [`FieldModel`].
+
+use burn::module::Param;
+use burn::prelude::*;
+use ndarray::Array3;
+use rand_chacha::ChaCha8Rng;
+
+use super::detect;
+use super::layout::{PhysicsLatents, PhysicsLayout, PhysicsNet};
+use super::render::{self, FrameRequest, PhysicsOps, inclusion_values};
+use crate::data::Sequence;
+use crate::directions::fits_residual;
+use crate::loss::{SsimFilter, image_loss};
+use crate::model::{FieldModel, Inclusion, Loss, Objective, Schedule, Weights, param, to_vec};
+use crate::problem::{Problem, pick};
+use crate::time_axis::TimeAxis;
+use crate::{FieldError, FinetuneConfig, ModelKind, TrainConfig, TrainingSet};
+
+/// The mean of the rows of a latent parameter, as a one-row parameter with the same id.
+fn mean_row<const D: usize>(p: &Param<Tensor<D>>) -> Param<Tensor<D>> {
+    param(p.val().mean_dim(0).detach(), p.id.val())
+}
+
+/// Row `i` of a latent parameter, as a one-row parameter with the same id.
+fn row<const D: usize>(p: &Param<Tensor<D>>, i: usize) -> Param<Tensor<D>> {
+    param(p.val().narrow(0, i, 1).detach(), p.id.val())
+}
+
+impl FieldModel for PhysicsLayout {
+    const KIND: ModelKind = ModelKind::Default;
+    type Net = PhysicsNet;
+    type Latents = PhysicsLatents;
+    type Ops = PhysicsOps;
+
+    fn new(cfg: &TrainConfig, set: &TrainingSet, peak: f64) -> Self {
+        let time = TimeAxis::covering(set, cfg.physics.time_nodes);
+        PhysicsLayout::new(&cfg.physics, &set.sequences, peak, time)
+    }
+
+    fn schedule(cfg: &TrainConfig) -> Schedule {
+        Schedule {
+            batch: cfg.physics.frames_per_batch,
+            lr_network: cfg.physics.lr_network,
+            lr_latent: cfg.physics.lr_latent,
+        }
+    }
+
+    fn init(&self, rows: usize, mut rng: &mut ChaCha8Rng, device: &Device) -> Weights<Self> {
+        Weights {
+            net: self.init_net(&mut rng, device),
+            latents: self.init_latents(rows, &mut rng, device),
+        }
+    }
+
+    fn bind(&self) -> PhysicsOps {
+        PhysicsOps::new(*self)
+    }
+
+    /// A batch of `objective.batch` frames, each with all its views.
+    fn loss(
+        &self,
+        ops: &PhysicsOps,
+        weights: &Weights<Self>,
+        problem: &Problem,
+        objective: &Objective,
+        rng: &mut ChaCha8Rng,
+        device: &Device,
+    ) -> Result<Loss, FieldError> {
+        let frames = pick(&problem.frames(), objective.batch, rng);
+        let mut requests = vec![];
+        let mut target = vec![];
+        for &(i, t) in &frames {
+            let seq = problem.sequences[i];
+            let views = &problem.views[i][t];
+            let mut vo = vec![];
+            for &v in views {
+                vo.push(ops.view(&seq.geometry, v)?);
+                target.extend(
+                    seq.image(t, v)
+                        .iter()
+                        .map(|&p| (f64::from(p) / problem.peak) as f32),
+                );
+            }
+            requests.push(FrameRequest {
+                latent: i,
+                time: seq.times[t],
+                views: vo,
+            });
+        }
+        let (net, lat) = (&weights.net, &weights.latents);
+        let det = problem.sequences[0].geometry.detector();
+        let (nv, nu) = (det.nv, det.nu);
+        let rows = target.len() / (nv * nu);
+        let pred = render::render(ops, net, lat, &requests, device) / (problem.peak as f32);
+        let pred = pred.reshape([rows, nv, nu]);
+        let target = Tensor::<3>::from_data(TensorData::new(target, [rows, nv, nu]), device);
+        let mse = (pred.clone() - target.clone()).square().mean();
+        let cfg = objective.config;
+        let ssim_w = if nv >= 11 && nu >= 11 {
+            cfg.ssim_weight
+        } else {
+            0.0
+        };
+        let mut total = image_loss(
+            pred,
+            target,
+            &SsimFilter::new(nv, nu, device),
+            cfg.mse_weight,
+            ssim_w,
+        );
+        let residual_weight = cfg.physics.residual_weight;
+        if residual_weight > 0.0 && self.residual_cells.is_some() {
+            total = total + render::residual_penalty(lat) * residual_weight;
+        }
+        if objective.latent_penalty > 0.0 {
+            let pen = lat.shape.val().square().mean() + lat.appearance.val().square().mean();
+            total = total + pen * (0.5 * objective.latent_penalty);
+        }
+        Ok(Loss { total, mse })
+    }
+
+    fn render_views(
+        &self,
+        ops: &PhysicsOps,
+        weights: &Weights<Self>,
+        seq: &Sequence,
+        latent: usize,
+        frame: usize,
+        views: &[usize],
+        device: &Device,
+    ) -> Result<Array3<f32>, FieldError> {
+        let det = seq.geometry.detector();
+        let vo = views
+            .iter()
+            .map(|&v| ops.view(&seq.geometry, v))
+            .collect::<Result<Vec<_>, _>>()?;
+        let req = [FrameRequest {
+            latent,
+            time: seq.times[frame],
+            views: vo,
+        }];
+        let data = to_vec(render::render(
+            ops,
+            &weights.net,
+            &weights.latents,
+            &req,
+            device,
+        ))?;
+        Array3::from_shape_vec((views.len(), det.nv, det.nu), data)
+            .map_err(|e| FieldError::Data(e.to_string()))
+    }
+
+    fn volume(
+        &self,
+        ops: &PhysicsOps,
+        weights: &Weights<Self>,
+        latent: usize,
+        time: f64,
+        device: &Device,
+    ) -> Result<Array3<f32>, FieldError> {
+        render::volume(ops, &weights.net, &weights.latents, latent, time, device)
+    }
+
+    fn latent_row(&self, latents: &PhysicsLatents, i: usize) -> PhysicsLatents {
+        PhysicsLatents {
+            shape: row(&latents.shape, i),
+            appearance: row(&latents.appearance, i),
+            residual: row(&latents.residual, i),
+            inclusion: row(&latents.inclusion, i),
+        }
+    }
+
+    /// The mean of the training codes, with the inclusions off (detection places a new
+    /// sequence's).
+    fn fit_start(&self, training: &PhysicsLatents) -> PhysicsLatents {
+        PhysicsLatents {
+            shape: mean_row(&training.shape),
+            appearance: mean_row(&training.appearance),
+            residual: mean_row(&training.residual),
+            inclusion: param(
+                training
+                    .inclusion
+                    .val()
+                    .narrow(0, 0, 1)
+                    .zeros_like()
+                    .detach(),
+                training.inclusion.id.val(),
+            ),
+        }
+    }
+
+    /// Unless the residual is fitted (see [`crate::ResidualMode`]): the residual disabled in the
+    /// layout (so its projections are never computed) with one zero cell per time node in the
+    /// latents, and the inclusions off.
+    fn finetune_layout(
+        &self,
+        cfg: &FinetuneConfig,
+        seq: &Sequence,
+        views: &[Vec<usize>],
+        start: PhysicsLatents,
+    ) -> (Self, PhysicsLatents) {
+        if fits_residual(cfg.residual, seq, views) {
+            return (*self, start);
+        }
+        let [rows, nodes, _] = start.residual.val().dims();
+        let zero = Tensor::<3>::zeros([rows, nodes, 1], &start.residual.val().device());
+        let off = start.inclusion.val().zeros_like();
+        let latents = PhysicsLatents {
+            residual: param(zero, start.residual.id.val()),
+            inclusion: param(off, start.inclusion.id.val()),
+            ..start
+        };
+        let layout = PhysicsLayout {
+            residual_cells: None,
+            inclusions: 0,
+            ..*self
+        };
+        (layout, latents)
+    }
+
+    /// A fit without a residual stores a zero residual of this layout's size.
+    fn stored_latents(&self, fitted: &Self, latents: PhysicsLatents) -> PhysicsLatents {
+        if fitted.residual_cells.is_some() {
+            return latents;
+        }
+        let [rows, nodes, _] = latents.residual.val().dims();
+        let zero = Tensor::<3>::zeros(
+            [rows, nodes, self.residual_len()],
+            &latents.residual.val().device(),
+        );
+        PhysicsLatents {
+            residual: param(zero, latents.residual.id.val()),
+            ..latents
+        }
+    }
+
+    /// A quarter of the way through, once the smooth fields have settled.
+    fn detect_at(&self, iterations: usize) -> Option<usize> {
+        (self.inclusions > 0).then_some(iterations / 4)
+    }
+
+    fn detect(
+        &self,
+        ops: &PhysicsOps,
+        weights: Weights<Self>,
+        problem: &Problem,
+        device: &Device,
+    ) -> Result<Weights<Self>, FieldError> {
+        detect::detect_inclusions(self, ops, weights, problem, device)
+    }
+
+    fn inclusions(&self, latents: &PhysicsLatents) -> Vec<Inclusion> {
+        let (values, [_, k_max, cols]) = inclusion_values(latents);
+        (0..k_max)
+            .map(|k| &values[k * cols..(k + 1) * cols])
+            .filter(|p| self.inclusions > 0 && p[5] != 0.0)
+            .map(|p| {
+                let (centre, radius, density) = self.inclusion_ball(p);
+                Inclusion {
+                    centre,
+                    radius,
+                    density,
+                }
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,196 @@
+//! Sizes and constants of the physics field, its network and its latent codes.
+
+use burn::module::Param;
+use burn::prelude::*;
+use rand::{Rng, RngExt};
+use sdt_xray::VolumeGrid;
+use serde::{Deserialize, Serialize};
+
+use crate::PhysicsConfig;
+use crate::data::Sequence;
+use crate::model::param;
+use crate::time_axis::TimeAxis;
+
+/// The shared (frozen at fine-tuning) parameters.
+#[derive(Module, Debug)]
+pub struct PhysicsNet {
+    /// Base logit field `[time node, z·r]`.
+    pub base: Param<Tensor<2>>,
+    /// Appearance decoder weights `[appearance_latent, 2]`.
+    pub app_w: Param<Tensor<2>>,
+    /// Appearance decoder bias `[2]`.
+    pub app_b: Param<Tensor<1>>,
+    /// `ln β`, `[1]`.
+    pub log_sharpness: Param<Tensor<1>>,
+}
+
+/// Per-sequence latent codes.
+#[derive(Module, Debug)]
+pub struct PhysicsLatents {
+    /// Shape latent `[sequence, time node, z·r]`.
+    pub shape: Param<Tensor<3>>,
+    /// Appearance latent `[sequence, appearance_latent]`.
+    pub appearance: Param<Tensor<2>>,
+    /// Residual latent `[sequence, time node, cells]` (one unused cell when disabled).
+    pub residual: Param<Tensor<3>>,
+    /// Inclusion latent `[sequence, max(inclusions, 1), 6]`: centre `(x, y, z)` in voxels from
+    /// the box centre, radius in voxels, density in units of the scale `m`, and an on/off flag
+    /// (set by detection, never by gradients).
+    pub inclusion: Param<Tensor<3>>,
+}
+
+/// Columns of an inclusion latent.
+pub const INCLUSION_COLUMNS: usize = 6;
+/// Edge width of an inclusion's soft indicator, in voxels: its spread (π/√3·0.15 = 0.27 voxel)
+/// matches the partial-volume ramp of a voxel (1/√12 = 0.29). With 0.25 the fitted balls came
+/// out 0.07 voxel small and the region PSNR 2–4 dB lower (BENCHMARKS.md, `## field`).
+pub const INCLUSION_EDGE: f64 = 0.15;
+/// How far past its surface an inclusion acts, in voxels (33 edge widths: the soft indicator is
+/// below 1e-14 there, and a ball moves a fraction of a voxel per step).
+pub const INCLUSION_REACH: f64 = 5.0;
+
+/// Sizes and constants of a physics field (serialised with the model).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PhysicsLayout {
+    /// The volume grid.
+    pub grid: VolumeGrid,
+    /// Radial nodes.
+    pub nr: usize,
+    /// Radius of the profile (outer node).
+    pub radius: f64,
+    /// Time nodes.
+    pub time: TimeAxis,
+    /// Residual grid cells `[z, y, x]`, or `None`.
+    pub residual_cells: Option<[usize; 3]>,
+    /// Attenuation scale `m`.
+    pub mu_scale: f64,
+    /// Appearance latent size.
+    pub appearance_latent: usize,
+    /// Cone-beam ray-marching step fraction.
+    pub step_fraction: f64,
+    /// Inclusions per sequence (0: none).
+    #[serde(default)]
+    pub inclusions: usize,
+}
+
+impl PhysicsLayout {
+    /// Values per profile.
+    pub fn profile_len(&self) -> usize {
+        self.grid.nz * self.nr
+    }
+    /// Values per residual grid (1 when disabled).
+    pub fn residual_len(&self) -> usize {
+        self.residual_cells.map_or(1, |c| c.iter().product())
+    }
+}
+
+fn uniform(rng: &mut impl Rng, n: usize, scale: f32) -> Vec<f32> {
+    (0..n)
+        .map(|_| (rng.random::<f32>() * 2.0 - 1.0) * scale)
+        .collect()
+}
+
+/// Inverse of softplus.
+fn softplus_inv(y: f64) -> f64 {
+    (y.exp() - 1.0).ln()
+}
+
+impl PhysicsLayout {
+    /// A layout for `sequences` (sharing one grid).
+    pub fn new(cfg: &PhysicsConfig, sequences: &[Sequence], peak: f64, time: TimeAxis) -> Self {
+        let s0 = &sequences[0];
+        let grid = s0.grid;
+        let nr = if cfg.radial_nodes == 0 {
+            grid.nx / 2 + 1
+        } else {
+            cfg.radial_nodes
+        };
+        let residual_cells = (cfg.residual_stride > 0).then(|| {
+            let c = |n: usize| n.div_ceil(cfg.residual_stride).max(2);
+            [c(grid.nz), c(grid.ny), c(grid.nx)]
+        });
+        // A cylinder of attenuation m projects to at most 2·R·m: scale so the peak is reached.
+        let mu_scale = (peak / (2.0 * s0.radius)).max(1e-12);
+        Self {
+            grid,
+            nr,
+            radius: s0.radius,
+            time,
+            residual_cells,
+            mu_scale,
+            appearance_latent: cfg.appearance_latent,
+            step_fraction: cfg.step_fraction,
+            inclusions: cfg.inclusions,
+        }
+    }
+
+    /// A fresh network: zero base field (heavy fraction ½), fluids at ½ and ½ + ½ of the scale.
+    pub fn init_net(&self, rng: &mut impl Rng, device: &Device) -> PhysicsNet {
+        let da = self.appearance_latent;
+        let base = Tensor::<2>::zeros([self.time.nodes, self.profile_len()], device);
+        let app_w = Tensor::from_data(TensorData::new(uniform(rng, da * 2, 0.01), [da, 2]), device);
+        let b = softplus_inv(0.5) as f32;
+        let app_b = Tensor::from_data(TensorData::new(vec![b, b], [2]), device);
+        PhysicsNet {
+            base: param(base, 1),
+            app_w: param(app_w, 2),
+            app_b: param(app_b, 3),
+            log_sharpness: param(
+                Tensor::from_data(TensorData::new(vec![0.0f32], [1]), device),
+                4,
+            ),
+        }
+    }
+
+    /// Fresh latents for `n` sequences: zero shape and residual, small random appearance.
+    pub fn init_latents(&self, n: usize, rng: &mut impl Rng, device: &Device) -> PhysicsLatents {
+        let da = self.appearance_latent;
+        PhysicsLatents {
+            shape: param(
+                Tensor::zeros([n, self.time.nodes, self.profile_len()], device),
+                1001,
+            ),
+            appearance: param(
+                Tensor::from_data(TensorData::new(uniform(rng, n * da, 0.01), [n, da]), device),
+                1002,
+            ),
+            residual: param(
+                Tensor::zeros([n, self.time.nodes, self.residual_len()], device),
+                1003,
+            ),
+            inclusion: param(self.inclusions_off(n, device), 1004),
+        }
+    }
+
+    /// Inclusion latents for `n` rows, all off.
+    pub(crate) fn inclusions_off(&self, n: usize, device: &Device) -> Tensor<3> {
+        Tensor::zeros([n, self.inclusions.max(1), INCLUSION_COLUMNS], device)
+    }
+
+    /// Physical centre, radius and density of inclusion latent values `p` (one row of 6).
+    pub(crate) fn inclusion_ball(&self, p: &[f32]) -> ([f64; 3], f64, f64) {
+        let g = &self.grid;
+        (
+            [
+                f64::from(p[0]) * g.dx,
+                f64::from(p[1]) * g.dy,
+                g.z_mid() + f64::from(p[2]) * g.dz,
+            ],
+            f64::from(p[3]).abs() * g.dx,
+            f64::from(p[4]) * self.mu_scale,
+        )
+    }
+
+    /// Inclusion latent values of a ball (centre, radius, density), switched on.
+    pub(crate) fn inclusion_params(&self, centre: [f64; 3], radius: f64, density: f64) -> [f32; 6] {
+        let g = &self.grid;
+        [
+            (centre[0] / g.dx) as f32,
+            (centre[1] / g.dy) as f32,
+            ((centre[2] - g.z_mid()) / g.dz) as f32,
+            (radius / g.dx) as f32,
+            (density / self.mu_scale) as f32,
+            1.0,
+        ]
+    }
+}
