@@ -108,10 +108,12 @@
 //! `"training"`, `volume` the ground truth's `{ node, digest }`), `model`, `evaluate_config`,
 //! `metrics`: per group (`held_out`, `training`) a `mean` and
 //! per sequence `projection_psnr`/`projection_ssim` (held-out samples), `fitted_psnr`,
-//! `volume_psnr`/`volume_ssim` (mean over frames; peak = max − min of the ground truth),
-//! `region_psnr`, the `angular` table and the `baselines` (`volume_psnr`, `volume_ssim`,
-//! `projection_psnr` of held-out views reprojected), and for training sequences `test_view_psnr`
-//! and `test_time_psnr`.
+//! `volume_psnr`/`volume_ssim` (mean over frames, inside the support: the cylinder of radius R,
+//! full height; peak = max − min of the ground truth), `volume_psnr_box`/`volume_ssim_box` (the
+//! same over the whole box), `region_psnr`, the `angular` table and the `baselines`
+//! (`volume_psnr`, `volume_ssim`, `volume_psnr_box`, `volume_ssim_box`, `projection_psnr` of
+//! held-out views reprojected; `*_support` methods are constrained to the support), and for
+//! training sequences `test_view_psnr` and `test_time_psnr`.
 //!
 //! ## Design
 //! Artifacts hold no wall times (they would break bit-identical reruns): the timings of the

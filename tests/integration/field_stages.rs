@@ -242,7 +242,7 @@ fn field_stages_are_deterministic_cached_and_report_what_the_artifacts_hold() {
                 / 3.0;
         }
         let group = if k == 0 { "held_out" } else { "training" };
-        let reported = metrics[group]["sequences"][id]["volume_psnr"]
+        let reported = metrics[group]["sequences"][id]["volume_psnr_box"]
             .as_f64()
             .unwrap();
         assert!(

@@ -178,6 +178,8 @@ fn case_summary(m: &CaseMetrics, frames_of: &dyn Fn(u8) -> Vec<usize>, training:
             json!({
                 "volume_psnr": b.volume.mean.psnr,
                 "volume_ssim": b.volume.mean.ssim,
+                "volume_psnr_box": b.volume.mean_box.psnr,
+                "volume_ssim_box": b.volume.mean_box.ssim,
                 "projection_psnr": b.volume.heldout_psnr,
             }),
         );
@@ -188,6 +190,8 @@ fn case_summary(m: &CaseMetrics, frames_of: &dyn Fn(u8) -> Vec<usize>, training:
         "fitted_psnr": m.fitted.psnr,
         "volume_psnr": m.volume.mean.psnr,
         "volume_ssim": m.volume.mean.ssim,
+        "volume_psnr_box": m.volume.mean_box.psnr,
+        "volume_ssim_box": m.volume.mean_box.ssim,
         "region_psnr": m.volume.region_psnr,
         "angular": m.angular.iter().map(|a| json!({
             "angle_deg": a.angle_deg, "psnr": a.scores.psnr, "ssim": a.scores.ssim,

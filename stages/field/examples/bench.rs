@@ -116,6 +116,8 @@ fn summary(ev: &Evaluation) -> serde_json::Value {
                 "fitted_view_psnr": c.fitted.psnr,
                 "volume_psnr": c.volume.mean.psnr,
                 "volume_ssim": c.volume.mean.ssim,
+                "volume_psnr_box": c.volume.mean_box.psnr,
+                "volume_ssim_box": c.volume.mean_box.ssim,
                 "volume_psnr_fitted_frames": c.volume.fitted_frames.psnr,
                 "region_psnr": c.volume.region_psnr,
                 "inclusions": c.inclusions.iter().map(|i| json!({"centre": i.inclusion.centre, "radius": i.inclusion.radius, "density": i.inclusion.density, "centre_error": i.centre_error, "radius_error": i.radius_error})).collect::<Vec<_>>(),
@@ -124,6 +126,7 @@ fn summary(ev: &Evaluation) -> serde_json::Value {
                 "fronts_last": c.descriptors.last().map(|d| json!({"truth": d.truth_fronts, "recon": d.reconstruction_fronts})),
                 "baselines": c.baselines.iter().map(|b| json!({
                     "method": b.method, "volume_psnr": b.volume.mean.psnr, "volume_ssim": b.volume.mean.ssim,
+                    "volume_psnr_box": b.volume.mean_box.psnr,
                     "region_psnr": b.volume.region_psnr, "heldout_view_psnr": b.volume.heldout_psnr, "seconds": b.seconds
                 })).collect::<Vec<_>>(),
             })

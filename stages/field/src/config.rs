@@ -367,15 +367,27 @@ impl FinetuneConfig {
 }
 
 /// A classical reconstruction run beside the fields (all from `sdt-xray`, on the fitted views).
+///
+/// The `*_support` variants know the support (the material cylinder of radius `R`, full
+/// height; everything outside is air), as the fields do: FBP/FDK is zeroed outside it after
+/// reconstruction, SIRT and CGLS are constrained to it inside their iterations (they solve for
+/// the voxels inside only, through the projector restricted to them). The Abel inversion is
+/// axisymmetric up to `R` by construction.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[serde(rename_all = "snake_case")]
 pub enum Baseline {
     /// Filtered back-projection (parallel beam) or FDK (cone beam), Ram–Lak filter.
     Fbp,
+    /// [`Baseline::Fbp`], zero outside the support.
+    FbpSupport,
     /// Conjugate gradients on the normal equations, 3D voxels through the projector.
     Cgls,
+    /// [`Baseline::Cgls`] on the voxels of the support only.
+    CglsSupport,
     /// Simultaneous iterative reconstruction, 3D voxels, non-negative.
     Sirt,
+    /// [`Baseline::Sirt`] on the voxels of the support only.
+    SirtSupport,
     /// Abel inversion (regularised least squares on the exact Abel matrix, averaged over the
     /// fitted views; parallel beam only, skipped for cone beams).
     Abel,
@@ -388,7 +400,8 @@ pub struct EvaluateConfig {
     /// Angles (degrees) of the angular table; each row uses the nearest view. Default
     /// `[0, 90, 180, 270, 360]`.
     pub angles_deg: Vec<f64>,
-    /// Classical baselines. Default `["fbp", "sirt", "cgls", "abel"]`.
+    /// Classical baselines. Default `["fbp", "fbp_support", "sirt", "sirt_support", "cgls",
+    /// "cgls_support", "abel"]`.
     pub baselines: Vec<Baseline>,
     /// Most held-out views rendered per frame (evenly subsampled; the angular table's views are
     /// always included). Default 72, range 1..=100_000.
@@ -416,8 +429,11 @@ impl Default for EvaluateConfig {
             angles_deg: vec![0.0, 90.0, 180.0, 270.0, 360.0],
             baselines: vec![
                 Baseline::Fbp,
+                Baseline::FbpSupport,
                 Baseline::Sirt,
+                Baseline::SirtSupport,
                 Baseline::Cgls,
+                Baseline::CglsSupport,
                 Baseline::Abel,
             ],
             max_views: 72,

@@ -33,6 +33,13 @@ pub fn unique_directions(geometry: &Geometry, views: &[usize]) -> usize {
     d.len()
 }
 
+/// Whether view `view` looks along one of the directions of `views` (itself, or its mirror at
+/// θ ± 180° in a parallel beam).
+pub(crate) fn shares_direction(geometry: &Geometry, view: usize, views: &[usize]) -> bool {
+    let d = direction(geometry, view);
+    views.iter().any(|&v| direction(geometry, v) == d)
+}
+
 /// Whether fine-tuning `sequence` on `views` (per frame) fits the residual latent under `mode`.
 pub fn fits_residual(mode: ResidualMode, sequence: &Sequence, views: &[Vec<usize>]) -> bool {
     match mode {

@@ -1,12 +1,27 @@
 //! `evaluate`: held-out views, the angular table, the fine-tuning progression, volumes against
 //! ground truth, regions around perturbations, mixing descriptors, and classical baselines on
 //! the same views.
+//!
+//! ## Protocol
+//! - Held-out views are the views whose *direction* was not fitted in that frame: in a parallel
+//!   beam the view at θ + 180° is the mirror of the one at θ (the same line integrals), so the
+//!   mirrors of fitted views are never scored as held out; a cone beam has no such rule.
+//!   [`CaseMetrics::heldout_directions`] counts the distinct directions held out, and the
+//!   angular table marks rows whose direction was fitted ([`AngleRow::fitted_direction`]).
+//! - Volume metrics are scored inside the support ([`Support`]: the cylinder of radius `R`,
+//!   full height), where the material is; the whole box, whose air outside the cylinder a
+//!   support-aware method gets right for free, is kept beside them (`*_box`). Every volume
+//!   PSNR/SSIM has the peak [`CaseMetrics::volume_peak`] (max − min of the ground-truth
+//!   volumes, whole box); SSIM inside the support is the SSIM map averaged over the support's
+//!   window centres ([`Support::ssim`]).
+//! - The classical baselines are scored the same way, plain and with the support
+//!   ([`Baseline`]'s `*_support` variants).
 
 use std::time::Instant;
 
 use ndarray::{Array3, Array4, ArrayView3, ArrayView4, Axis, s};
 use sdt_metrics::{
-    MixingDescriptors, azimuthal_average, ball_mask, masked_psnr, mixing_descriptors, psnr, ssim_3d,
+    MixingDescriptors, azimuthal_average, ball_mask, masked_psnr, mixing_descriptors, psnr,
 };
 use sdt_volume::LiftedSequence;
 use sdt_xray::{
@@ -16,10 +31,14 @@ use sdt_xray::{
 use serde::{Deserialize, Serialize};
 
 use crate::data::distance;
+use crate::directions::shares_direction;
 use crate::finetune::{FinetuneRecord, FinetuneResult, view_scores};
 use crate::fitted::bind;
 use crate::problem::truth_views;
-use crate::{Baseline, EvaluateConfig, FieldError, ModelKind, Sequence, TrainedModel, figures};
+use crate::{
+    Baseline, EvaluateConfig, FieldError, ModelKind, Region, Sequence, Support, TrainedModel,
+    figures, unique_directions,
+};
 
 /// One held-out case: a sequence's ground truth and its fine-tuning result.
 #[derive(Debug, Clone, Copy)]
@@ -31,7 +50,8 @@ pub struct EvalCase<'a> {
     /// The fine-tuned latents of this sequence.
     pub fit: &'a FinetuneResult,
     /// The views to score as held out, per frame (`None`: every view not fitted in that frame).
-    /// At most `max_views` of them are rendered per frame.
+    /// Views looking along a fitted direction of their frame (a fitted view's mirror in a
+    /// parallel beam) are left out; at most `max_views` of the rest are rendered per frame.
     pub heldout: Option<&'a [Vec<usize>]>,
 }
 
@@ -55,24 +75,37 @@ pub struct AngleRow {
     pub view_angle_deg: f64,
     /// Whether that view was fitted in some frame.
     pub fitted: bool,
+    /// Whether its direction was fitted in some frame (the view or, in a parallel beam, its
+    /// mirror at θ ± 180°): such a row is not a held-out direction.
+    pub fitted_direction: bool,
     /// Mean over frames.
     pub scores: Scores,
 }
 
-/// Volume metrics of one reconstruction.
+/// Volume metrics of one reconstruction: inside the support (the headline numbers) and over
+/// the whole box (`*_box`), all with peak = the case's `volume_peak`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct VolumeMetrics {
-    /// PSNR per frame (dB, peak = the case's `volume_peak`); NaN for a frame not reconstructed
-    /// (a baseline in a frame without fitted views).
+    /// PSNR per frame inside the support (dB); NaN for a frame not reconstructed (a baseline in
+    /// a frame without fitted views), ∞ where the support voxels are exact.
     pub psnr_per_frame: Vec<f64>,
-    /// 3D SSIM per frame (NaN likewise, and for grids under 11 voxels a side).
+    /// 3D SSIM per frame inside the support ([`Support::ssim`]; NaN likewise, and for grids
+    /// under 11 voxels a side).
     pub ssim_per_frame: Vec<f64>,
-    /// Means over the reconstructed frames.
+    /// Means over the reconstructed frames, inside the support.
     pub mean: Scores,
     /// Means over the frames with fitted views, the frames every baseline reconstructs (for a
     /// baseline the same as `mean`; for a field, `mean` also counts the frames it predicts
-    /// without a view of them, e.g. a split's held-out times).
+    /// without a view of them, e.g. a split's held-out times), inside the support.
     pub fitted_frames: Scores,
+    /// PSNR per frame over the whole box.
+    pub psnr_per_frame_box: Vec<f64>,
+    /// 3D SSIM per frame over the whole box (mean of the SSIM map over its valid region).
+    pub ssim_per_frame_box: Vec<f64>,
+    /// `mean` over the whole box.
+    pub mean_box: Scores,
+    /// `fitted_frames` over the whole box.
+    pub fitted_frames_box: Scores,
     /// PSNR inside each perturbation region (mean over the reconstructed frames), same peak.
     pub region_psnr: Vec<f64>,
     /// Mean PSNR of held-out views reprojected from this volume (baselines only; NaN otherwise).
@@ -127,12 +160,19 @@ pub struct CaseMetrics {
     pub fitted_views: Vec<Vec<usize>>,
     /// Unique view directions fitted per frame (θ and θ + 180° count once in parallel beam).
     pub unique_fit_directions: Vec<usize>,
-    /// Views rendered as held-out per frame.
+    /// Views rendered as held-out per frame (none along a fitted direction of that frame).
     pub heldout_views: Vec<Vec<usize>>,
+    /// Distinct directions among the held-out views, per frame (θ and θ + 180° count once in
+    /// parallel beam).
+    pub heldout_directions: Vec<usize>,
     /// Peak of every projection PSNR/SSIM: max − min of the sequence's ground-truth projections.
     pub projection_peak: f64,
-    /// Peak of every volume PSNR/SSIM: max − min of the ground-truth volumes.
+    /// Peak of every volume PSNR/SSIM, inside the support and over the box: max − min of the
+    /// ground-truth volumes over the whole box.
     pub volume_peak: f64,
+    /// Voxels inside the support (radius `R`, full height), where the headline volume metrics
+    /// are scored.
+    pub support_voxels: usize,
     /// Held-out views: the mean over frames with held-out views of each frame's mean.
     pub heldout: Scores,
     /// Held-out views per frame (NaN in a frame without any).
@@ -270,19 +310,51 @@ fn descriptors(
     ))
 }
 
+/// Per-frame scores over `frames` (the others NaN) and their means over `frames` and `fitted`.
+struct FrameScores {
+    psnr: Vec<f64>,
+    ssim: Vec<f64>,
+}
+
+impl FrameScores {
+    fn new(nt: usize) -> Self {
+        Self {
+            psnr: vec![f64::NAN; nt],
+            ssim: vec![f64::NAN; nt],
+        }
+    }
+    /// `(mean over frames, mean over fitted frames)`, NaN for an empty set.
+    fn means(&self, frames: &[usize], fitted: &[usize]) -> (Scores, Scores) {
+        let mean = |v: &[f64], over: &[usize]| {
+            if over.is_empty() {
+                f64::NAN
+            } else {
+                over.iter().map(|&t| v[t]).sum::<f64>() / over.len() as f64
+            }
+        };
+        let at = |over: &[usize]| Scores {
+            psnr: mean(&self.psnr, over),
+            ssim: mean(&self.ssim, over),
+        };
+        (at(frames), at(fitted))
+    }
+}
+
 /// Volume metrics over the frames `frames` (the others are NaN).
+#[allow(clippy::too_many_arguments)]
 fn volume_metrics(
     truth: ArrayView4<f32>,
     recon: &Array4<f32>,
     frames: &[usize],
     fitted: &[usize],
-    seq: &Sequence,
-    cfg: &EvaluateConfig,
+    regions: &[Region],
+    support: &Support,
+    region_scale: f64,
     peak: f64,
 ) -> Result<VolumeMetrics, FieldError> {
-    let g = seq.grid;
-    let masks: Vec<_> = seq
-        .regions
+    let shape = [truth.dim().1, truth.dim().2, truth.dim().3];
+    let g = support.grid();
+    let masks: Vec<_> = regions
         .iter()
         .map(|r| {
             let c = [
@@ -290,70 +362,56 @@ fn volume_metrics(
                 (r.centre[1] - g.y_centre(0)) / g.dy,
                 (r.centre[0] - g.x_centre(0)) / g.dx,
             ];
-            let rad = r.radius * cfg.region_scale;
-            ball_mask(g.shape(), c, [rad / g.dz, rad / g.dy, rad / g.dx])
+            let rad = r.radius * region_scale;
+            ball_mask(shape, c, [rad / g.dz, rad / g.dy, rad / g.dx])
         })
         .collect::<Result<_, _>>()?;
     let nt = truth.dim().0;
-    let (mut ps, mut ss) = (vec![f64::NAN; nt], vec![f64::NAN; nt]);
+    let (mut inside, mut whole) = (FrameScores::new(nt), FrameScores::new(nt));
     let mut region = vec![0.0; masks.len()];
     let n = frames.len() as f64;
     for &t in frames {
         let (a, b) = (truth.index_axis(Axis(0), t), recon.index_axis(Axis(0), t));
-        ps[t] = psnr(a.into_dyn(), b.into_dyn(), peak)?;
-        ss[t] = if g.nx >= 11 && g.ny >= 11 && g.nz >= 11 {
-            ssim_3d(a, b, peak)?
-        } else {
-            f64::NAN
-        };
+        inside.psnr[t] = support.psnr(a, b, peak)?;
+        whole.psnr[t] = psnr(a.into_dyn(), b.into_dyn(), peak)?;
+        (inside.ssim[t], whole.ssim[t]) = support.ssim(a, b, peak)?;
         for (k, m) in masks.iter().enumerate() {
             region[k] += masked_psnr(a.into_dyn(), b.into_dyn(), m.view().into_dyn(), peak)? / n;
         }
     }
-    let mean = |v: &[f64]| frames.iter().map(|&t| v[t]).sum::<f64>() / n;
-    let fitted_mean =
-        |v: &[f64]| fitted.iter().map(|&t| v[t]).sum::<f64>() / fitted.len().max(1) as f64;
+    let (mean, fitted_frames) = inside.means(frames, fitted);
+    let (mean_box, fitted_frames_box) = whole.means(frames, fitted);
     Ok(VolumeMetrics {
-        mean: Scores {
-            psnr: mean(&ps),
-            ssim: mean(&ss),
-        },
-        fitted_frames: Scores {
-            psnr: if fitted.is_empty() {
-                f64::NAN
-            } else {
-                fitted_mean(&ps)
-            },
-            ssim: if fitted.is_empty() {
-                f64::NAN
-            } else {
-                fitted_mean(&ss)
-            },
-        },
-        psnr_per_frame: ps,
-        ssim_per_frame: ss,
+        psnr_per_frame: inside.psnr,
+        ssim_per_frame: inside.ssim,
+        mean,
+        fitted_frames,
+        psnr_per_frame_box: whole.psnr,
+        ssim_per_frame_box: whole.ssim,
+        mean_box,
+        fitted_frames_box,
         region_psnr: region,
         heldout_psnr: f64::NAN,
     })
 }
 
+/// The reconstruction of frame `t` of `seq` from `views` by `method` (`None` where the method
+/// does not apply: Abel in a cone beam).
 fn baseline_volume(
     method: Baseline,
     seq: &Sequence,
     t: usize,
     views: &[usize],
     cfg: &EvaluateConfig,
+    support: &Support,
 ) -> Result<Option<Array3<f32>>, FieldError> {
     let g = seq.grid;
     let geo = restrict(&seq.geometry, views).resolved(&g);
     let b: Vec<f32> = truth_views(seq, t, views).iter().copied().collect();
-    let flat = match (method, &geo) {
-        (Baseline::Fbp, Geometry::Parallel(p)) => fbp(&g, p, &b, Filter::RamLak).map_err(xerr)?,
-        (Baseline::Fbp, Geometry::Cone(c)) => fdk(&g, c, &b, Filter::RamLak).map_err(xerr)?,
-        (Baseline::Sirt, _) => {
-            let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
+    let iterative = |a: &dyn LinearOperator| match method {
+        Baseline::Sirt | Baseline::SirtSupport => {
             sirt(
-                &a,
+                a,
                 &b,
                 None,
                 IterOptions {
@@ -363,9 +421,25 @@ fn baseline_volume(
             )
             .0
         }
-        (Baseline::Cgls, _) => {
+        _ => cgls(a, &b, cfg.baseline_iterations).0,
+    };
+    let flat = match (method, &geo) {
+        (Baseline::Fbp | Baseline::FbpSupport, _) => {
+            let mut x = match &geo {
+                Geometry::Parallel(p) => fbp(&g, p, &b, Filter::RamLak).map_err(xerr)?,
+                Geometry::Cone(c) => fdk(&g, c, &b, Filter::RamLak).map_err(xerr)?,
+            };
+            if method == Baseline::FbpSupport {
+                support.apply(&mut x);
+            }
+            x
+        }
+        (Baseline::Sirt | Baseline::Cgls, _) => {
+            iterative(&VolumeProjector::new(g, &geo).map_err(xerr)?)
+        }
+        (Baseline::SirtSupport | Baseline::CglsSupport, _) => {
             let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
-            cgls(&a, &b, cfg.baseline_iterations).0
+            iterative(&support.restrict(&a))
         }
         (Baseline::Abel, Geometry::Parallel(p)) => {
             let nr = g.nx / 2 + 1;
@@ -395,24 +469,21 @@ fn baseline_volume(
     ))
 }
 
-/// The held-out views rendered in one frame: at most `max` of `candidates` (default: the views
-/// not fitted), evenly subsampled, plus the angular table's views among the candidates.
+/// The held-out views rendered in one frame: at most `max` of `candidates` (default: every
+/// view) whose direction was not fitted (neither the view nor, in a parallel beam, its mirror),
+/// evenly subsampled, plus the angular table's views among them.
 fn heldout_for(
-    seq: &Sequence,
+    geometry: &Geometry,
     fitted: &[usize],
     candidates: Option<&[usize]>,
     table: &[usize],
     max: usize,
 ) -> Vec<usize> {
+    let n = geometry.num_views();
+    let held = |v: &usize| *v < n && !shares_direction(geometry, *v, fitted);
     let rest: Vec<usize> = match candidates {
-        Some(c) => c
-            .iter()
-            .copied()
-            .filter(|v| !fitted.contains(v) && *v < seq.geometry.num_views())
-            .collect(),
-        None => (0..seq.geometry.num_views())
-            .filter(|v| !fitted.contains(v))
-            .collect(),
+        Some(c) => c.iter().copied().filter(held).collect(),
+        None => (0..n).filter(held).collect(),
     };
     let mut pick: Vec<usize> = if rest.len() <= max {
         rest.clone()
@@ -480,6 +551,7 @@ pub fn evaluate(
             )));
         }
         let field = bound.fitted(case.fit)?;
+        let support = Support::new(&g, seq.radius);
         let ppeak = range_of(seq.projections.iter());
         let vpeak = range_of(case.volumes.iter());
         let table: Vec<usize> = cfg
@@ -507,7 +579,7 @@ pub fn evaluate(
                 .assign(&field.volume(seq.times[t])?);
             let fitted = &case.fit.views[t];
             let held = heldout_for(
-                seq,
+                &seq.geometry,
                 fitted,
                 case.heldout.map(|h| h[t].as_slice()),
                 &table,
@@ -568,8 +640,9 @@ pub fn evaluate(
             &vols,
             &all_frames,
             &fitted_frames,
-            seq,
-            cfg,
+            &seq.regions,
+            &support,
+            cfg.region_scale,
             vpeak,
         )?;
         let mut desc = vec![];
@@ -606,7 +679,7 @@ pub fn evaluate(
             let mut ok = true;
             let mut held_p = 0.0;
             for &t in &fitted_frames {
-                match baseline_volume(method, seq, t, &case.fit.views[t], cfg)? {
+                match baseline_volume(method, seq, t, &case.fit.views[t], cfg, &support)? {
                     Some(v) => bv.slice_mut(s![t, .., .., ..]).assign(&v),
                     None => ok = false,
                 }
@@ -632,8 +705,9 @@ pub fn evaluate(
                 &bv,
                 &fitted_frames,
                 &fitted_frames,
-                seq,
-                cfg,
+                &seq.regions,
+                &support,
+                cfg.region_scale,
                 vpeak,
             )?;
             vm.heldout_psnr = held_p;
@@ -653,6 +727,7 @@ pub fn evaluate(
                 view: v,
                 view_angle_deg: seq.geometry.angles()[v].to_degrees(),
                 fitted: fitted_any.contains(&v),
+                fitted_direction: shares_direction(&seq.geometry, v, &fitted_any),
                 scores: Scores { psnr: p, ssim: s },
             })
             .collect::<Vec<_>>();
@@ -688,12 +763,17 @@ pub fn evaluate(
                 .fit
                 .views
                 .iter()
-                .map(|v| crate::unique_directions(&seq.geometry, v))
+                .map(|v| unique_directions(&seq.geometry, v))
                 .collect(),
             fitted_views: case.fit.views.clone(),
+            heldout_directions: held_views
+                .iter()
+                .map(|v| unique_directions(&seq.geometry, v))
+                .collect(),
             heldout_views: held_views,
             projection_peak: ppeak,
             volume_peak: vpeak,
+            support_voxels: support.voxels(),
             heldout: Scores {
                 psnr: hp / nh,
                 ssim: hs / nh,
@@ -799,4 +879,130 @@ fn case_figures(
         ),
     ));
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sdt_xray::{ConeBeam, Detector, ParallelBeam, VolumeGrid, even_angles};
+
+    fn parallel(views: usize) -> Geometry {
+        let grid = VolumeGrid::covering(1.0, 2.0, 8, 8, 8);
+        Geometry::Parallel(ParallelBeam {
+            angles: even_angles(views),
+            detector: Detector::matching(&grid),
+        })
+    }
+
+    #[test]
+    fn mirrors_of_fitted_views_are_never_held_out_in_a_parallel_beam() {
+        // 8 views over 360° (45° apart), the 0° view fitted: 180° is its mirror.
+        let g = parallel(8);
+        let held = heldout_for(&g, &[0], None, &[], 100);
+        assert_eq!(held, vec![1, 2, 3, 5, 6, 7]);
+        assert_eq!(
+            unique_directions(&g, &held),
+            3,
+            "45°/225°, 90°/270°, 135°/315°"
+        );
+        // The angular table's 180° row is not added back, nor is a requested mirror.
+        let table = [nearest_view(&g, 180.0), nearest_view(&g, 90.0)];
+        assert_eq!(table, [4, 2]);
+        assert_eq!(
+            heldout_for(&g, &[0], None, &table, 1),
+            vec![1, 2],
+            "one subsampled view plus the 90° table view"
+        );
+        assert_eq!(heldout_for(&g, &[0], Some(&[4, 5, 0]), &[], 100), vec![5]);
+        // Two fitted directions (0° and 90°) leave two held-out directions of six views... and
+        // 72 views with 8 fitted every 45° leave 64 views but only 32 directions.
+        assert_eq!(heldout_for(&g, &[0, 2], None, &[], 100), vec![1, 3, 5, 7]);
+        let g72 = parallel(72);
+        let fitted: Vec<usize> = (0..8).map(|k| 9 * k).collect();
+        let held = heldout_for(&g72, &fitted, None, &[], 1000);
+        assert_eq!(held.len(), 64);
+        assert_eq!(unique_directions(&g72, &held), 32);
+        assert!(held.iter().all(|&v| v % 9 != 0));
+    }
+
+    #[test]
+    fn a_cone_beam_has_no_mirror_rule() {
+        let grid = VolumeGrid::covering(1.0, 2.0, 8, 8, 8);
+        let g = Geometry::Cone(ConeBeam {
+            angles: even_angles(8),
+            detector: Detector::matching(&grid),
+            source_distance: 6.0,
+            detector_distance: 3.0,
+        });
+        let held = heldout_for(&g, &[0], None, &[], 100);
+        assert_eq!(held, vec![1, 2, 3, 4, 5, 6, 7]);
+        assert_eq!(unique_directions(&g, &held), 7);
+    }
+
+    #[test]
+    fn a_volume_exact_in_the_support_scores_infinite_inside_and_low_over_the_box() {
+        // 40³: the SSIM windows that fit in the box reach past the cylinder's edge.
+        let n = 40;
+        let grid = VolumeGrid::covering(1.0, 2.0, n, n, n);
+        let support = Support::new(&grid, 1.0);
+        let mask = support.mask();
+        let truth = Array4::from_shape_fn((2, n, n, n), |(t, k, j, i)| {
+            if mask[[k, j, i]] {
+                0.5 + (k as f32 / n as f32) + 0.3 * t as f32
+            } else {
+                0.0
+            }
+        });
+        // Exact inside, a haze of 0.5 outside.
+        let recon = Array4::from_shape_fn(truth.dim(), |(t, k, j, i)| {
+            if mask[[k, j, i]] {
+                truth[[t, k, j, i]]
+            } else {
+                0.5
+            }
+        });
+        let peak = range_of(truth.iter());
+        let m = volume_metrics(
+            truth.view(),
+            &recon,
+            &[0, 1],
+            &[0],
+            &[],
+            &support,
+            1.5,
+            peak,
+        )
+        .unwrap();
+        assert_eq!(m.psnr_per_frame, vec![f64::INFINITY; 2]);
+        assert_eq!(m.mean.psnr, f64::INFINITY);
+        // Box: MSE = 0.25 × (outside fraction ≈ 1 − π/4), peak ≈ 1.8.
+        let outside = (grid.len() - support.voxels()) as f64 / grid.len() as f64;
+        let expect = 10.0 * (peak * peak / (0.25 * outside)).log10();
+        for p in &m.psnr_per_frame_box {
+            assert!((p - expect).abs() < 1e-3, "{p} vs {expect}");
+        }
+        assert!(m.mean_box.psnr < 20.0, "{}", m.mean_box.psnr);
+        assert_eq!(m.fitted_frames_box.psnr, m.psnr_per_frame_box[0]);
+        // SSIM: every support window centre sees exact values inside, the haze outside lowers
+        // the box mean.
+        assert!(m.ssim_per_frame_box[0] < m.ssim_per_frame[0]);
+        // The other way round (air exact, material wrong) the support scores lower than the box.
+        let wrong_inside = Array4::from_shape_fn(truth.dim(), |(t, k, j, i)| {
+            truth[[t, k, j, i]] + if mask[[k, j, i]] { 0.1 } else { 0.0 }
+        });
+        let w = volume_metrics(
+            truth.view(),
+            &wrong_inside,
+            &[0, 1],
+            &[0, 1],
+            &[],
+            &support,
+            1.5,
+            peak,
+        )
+        .unwrap();
+        let inside = 10.0 * (peak * peak / 0.01).log10();
+        assert!((w.mean.psnr - inside).abs() < 1e-3, "{}", w.mean.psnr);
+        assert!(w.mean_box.psnr > w.mean.psnr + 0.5);
+    }
 }

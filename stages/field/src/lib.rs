@@ -10,9 +10,11 @@
 //!   `num_views` usable views per frame, recording PSNR/SSIM against iterations (the default
 //!   model's 3D residual and inclusions only where every fitted frame has ≥ 2 view directions:
 //!   one direction cannot place anything along its rays, see [`ResidualMode`]);
-//! - [`evaluate`] renders each case's held-out views and volumes and reports projection, volume,
-//!   region, angular and mixing-descriptor metrics beside classical `sdt-xray` baselines
-//!   (FBP/FDK, SIRT, CGLS, Abel) on the same views, plus PNG figures.
+//! - [`evaluate`] renders each case's held-out views (never a fitted view's mirror) and volumes
+//!   and reports projection, volume (inside the material's [`Support`], and over the whole
+//!   box), region, angular and mixing-descriptor metrics beside classical `sdt-xray` baselines
+//!   (FBP/FDK, SIRT, CGLS, Abel; plain and constrained to the support) on the same views, plus
+//!   PNG figures.
 //!
 //! Two models ([`ModelKind`]): `"default"`, sdt's physics-informed field (an axisymmetric
 //! two-material profile modulated by the latent codes, plus a coarse 3D residual and compact dense
@@ -70,7 +72,9 @@
 //!     &[EvalCase { sequence: &held, volumes: truth.view(), fit: &fit, heldout: None }],
 //! ).unwrap();
 //! let case = &ev.metrics.cases[0];
-//! assert_eq!(case.heldout_views[0], vec![1, 2, 3]);
+//! // View 2 (180°) mirrors the fitted 0° view, and 90°/270° are one direction.
+//! assert_eq!(case.heldout_views[0], vec![1, 3]);
+//! assert_eq!(case.heldout_directions[0], 1);
 //! assert!(case.volume.mean.psnr.is_finite() && case.baselines[0].volume.mean.psnr.is_finite());
 //! ```
 //!
@@ -115,6 +119,7 @@ pub mod physics;
 mod problem;
 pub mod project_op;
 mod registry;
+mod support;
 pub mod time_axis;
 mod train;
 mod trained;
@@ -127,5 +132,6 @@ pub use finetune::{
     FinetuneRecord, FinetuneResult, finetune, finetune_with, fitted_inclusions, training_latents,
 };
 pub use model::{Inclusion, device};
+pub use support::Support;
 pub use train::{TrainProgress, train, train_with};
 pub use trained::TrainedModel;

@@ -93,23 +93,36 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
             - truth.iter().copied().fold(f32::MAX, f32::min),
     );
     assert!((m.volume_peak - vpeak).abs() < 1e-9);
+    // The support: voxel centres within R = 1 of the axis, every height.
+    let g = held.grid;
+    let inside = ndarray::Array3::from_shape_fn(g.shape(), |(_, j, i)| {
+        g.x_centre(i).powi(2) + g.y_centre(j).powi(2) <= 1.0
+    });
+    assert_eq!(m.support_voxels, inside.iter().filter(|&&b| b).count());
     for t in 0..3 {
         let a = truth.index_axis(Axis(0), t);
         let b = out.volumes.index_axis(Axis(0), t);
         let p = sdt_metrics::psnr(a.into_dyn(), b.into_dyn(), vpeak).unwrap();
         assert!(
-            (p - m.volume.psnr_per_frame[t]).abs() < 1e-9,
+            (p - m.volume.psnr_per_frame_box[t]).abs() < 1e-9,
             "{p} vs {}",
-            m.volume.psnr_per_frame[t]
+            m.volume.psnr_per_frame_box[t]
         );
         let s3 = sdt_metrics::ssim_3d(a, b, vpeak).unwrap();
-        assert!((s3 - m.volume.ssim_per_frame[t]).abs() < 1e-9);
+        assert!((s3 - m.volume.ssim_per_frame_box[t]).abs() < 1e-9);
+        let ps =
+            sdt_metrics::masked_psnr(a.into_dyn(), b.into_dyn(), inside.view().into_dyn(), vpeak)
+                .unwrap();
+        assert!((ps - m.volume.psnr_per_frame[t]).abs() < 1e-9);
+        // At 16³ every SSIM window centre that fits in the box is inside the cylinder.
+        assert_eq!(m.volume.ssim_per_frame[t], m.volume.ssim_per_frame_box[t]);
     }
     let ppeak = m.projection_peak;
     let mut sum = 0.0;
     for t in 0..3 {
         let views = &m.heldout_views[t];
-        assert!(!views.contains(&0) && views.len() == 7);
+        // 8 views 45° apart, 0° fitted: its mirror at 180° (view 4) is not held out.
+        assert_eq!(views, &vec![1, 2, 3, 5, 6, 7]);
         let mut pt = 0.0;
         for (k, &v) in views.iter().enumerate() {
             pt += sdt_metrics::psnr(
@@ -129,11 +142,18 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
     );
     // Parallel beam over 360° with 8 views: one fitted view is one direction; 0° and 180° share one.
     assert_eq!(m.unique_fit_directions, vec![1, 1, 1]);
+    assert_eq!(m.heldout_directions, vec![3, 3, 3]);
     assert_eq!(unique_directions(&held.geometry, &[0, 2, 4, 6]), 2);
     assert_eq!(m.angular.len(), 5);
     assert_eq!(m.angular[0].view, 0);
     assert_eq!(m.angular[4].view, 0, "360° is the 0° view");
     assert!(m.angular[0].fitted);
+    assert_eq!(m.angular[2].view, 4);
+    assert!(
+        !m.angular[2].fitted && m.angular[2].fitted_direction,
+        "180° mirrors 0°"
+    );
+    assert!(!m.angular[1].fitted_direction && !m.angular[3].fitted_direction);
     assert_eq!(m.region_count(), 1);
     // Baselines ran on the same single view and are reported.
     let methods: Vec<_> = m.baselines.iter().map(|b| b.method).collect();
@@ -141,11 +161,30 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
         methods,
         vec![
             Baseline::Fbp,
+            Baseline::FbpSupport,
             Baseline::Sirt,
+            Baseline::SirtSupport,
             Baseline::Cgls,
+            Baseline::CglsSupport,
             Baseline::Abel
         ]
     );
+    // The support variants put nothing outside the cylinder; the plain ones do.
+    let outside = |b: Baseline| {
+        let (_, v) = out.baselines.iter().find(|(x, _)| *x == b).unwrap();
+        v.indexed_iter()
+            .filter(|((_, k, j, i), _)| !inside[[*k, *j, *i]])
+            .map(|(_, x)| x.abs())
+            .fold(0.0f32, f32::max)
+    };
+    for (plain, constrained) in [
+        (Baseline::Fbp, Baseline::FbpSupport),
+        (Baseline::Sirt, Baseline::SirtSupport),
+        (Baseline::Cgls, Baseline::CglsSupport),
+    ] {
+        assert_eq!(outside(constrained), 0.0, "{constrained:?}");
+        assert!(outside(plain) > 0.0, "{plain:?}");
+    }
     // The Abel inversion of an (almost) symmetric scene from one view beats 3D CGLS from one view.
     let vol = |b: Baseline| {
         m.baselines
