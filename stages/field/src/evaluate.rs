@@ -439,7 +439,7 @@ fn baseline_volume(
         }
         (Baseline::SirtSupport | Baseline::CglsSupport, _) => {
             let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
-            iterative(&support.restrict(&a))
+            iterative(&support.restrict(&a)?)
         }
         (Baseline::Abel, Geometry::Parallel(p)) => {
             let nr = g.nx / 2 + 1;

@@ -89,13 +89,20 @@ impl Support {
     /// (and inside, when no window centre is a support voxel).
     ///
     /// # Errors
-    /// Shapes that differ, or an invalid peak.
+    /// Shapes that differ from each other or from the mask's, or an invalid peak.
     pub fn ssim(
         &self,
         truth: ArrayView3<f32>,
         recon: ArrayView3<f32>,
         peak: f64,
     ) -> Result<(f64, f64), FieldError> {
+        if truth.shape() != self.mask.shape() {
+            return Err(FieldError::Data(format!(
+                "volume of shape {:?} on a support of shape {:?}",
+                truth.shape(),
+                self.mask.shape()
+            )));
+        }
         let cfg = SsimConfig::new(peak);
         if truth.shape().iter().any(|&n| n < cfg.window) {
             return Ok((f64::NAN, f64::NAN));
@@ -128,13 +135,25 @@ impl Support {
         }
     }
 
-    /// `a` restricted to the support: `x ↦ A(M x)`, with adjoint `y ↦ M Aᵀ y` (`M` the 0/1
-    /// mask), so that an iterative solver run on it never puts anything outside the support.
-    pub fn restrict<'a>(&'a self, a: &'a dyn LinearOperator) -> impl LinearOperator + 'a {
-        Restricted {
-            a,
-            keep: self.mask.as_slice().unwrap_or(&[]),
+    /// `a` (whose domain is this grid's voxels) restricted to the support: `x ↦ A(M x)`, with
+    /// adjoint `y ↦ M Aᵀ y` (`M` the 0/1 mask), so that an iterative solver run on it never
+    /// puts anything outside the support.
+    ///
+    /// # Errors
+    /// An operator whose domain is not this grid's voxels.
+    pub fn restrict<'a>(
+        &'a self,
+        a: &'a dyn LinearOperator,
+    ) -> Result<impl LinearOperator + 'a, FieldError> {
+        let keep = self.mask.as_slice().unwrap_or(&[]);
+        if a.domain_len() != keep.len() {
+            return Err(FieldError::Data(format!(
+                "an operator on {} values restricted to a support of {} voxels",
+                a.domain_len(),
+                keep.len()
+            )));
         }
+        Ok(Restricted { a, keep })
     }
 }
 
@@ -259,7 +278,9 @@ mod tests {
             detector: Detector::matching(&grid),
         });
         let a = VolumeProjector::new(grid, &geometry).unwrap();
-        let r = s.restrict(&a);
+        let r = s.restrict(&a).unwrap();
+        let small = VolumeGrid::covering(1.0, 2.0, 8, 8, 8);
+        assert!(Support::new(&small, 1.0).restrict(&a).is_err());
         let x: Vec<f32> = (0..grid.len())
             .map(|i| ((i * 37 % 11) as f32) - 5.0)
             .collect();
