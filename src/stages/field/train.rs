@@ -128,7 +128,7 @@ impl Stage for Train {
                 .as_str()
                 .unwrap_or_default()
                 .to_string(),
-            layout: to_json("layout", &model.layout)?,
+            layout: model.layout_json(),
             sequence_ids: model.sequence_ids.clone(),
             sequences: sources,
             peak: model.peak,
