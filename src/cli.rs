@@ -526,16 +526,19 @@ fn run_pipeline(args: RunArgs, registry: &Registry, quiet: bool) -> Result<(i32,
             "nodes": report.nodes,
         });
         println!("{}", serde_json::to_string_pretty(&v).expect("json"));
-    } else if !quiet {
-        eprintln!(
-            "run {run_id}: {} ran, {} cached, {} failed, {} skipped in {:.2} s (cache {})",
-            report.ran,
-            report.cached,
-            report.failed,
-            report.skipped,
-            report.seconds,
-            cache.root().display()
-        );
+    } else {
+        if !quiet {
+            eprintln!(
+                "run {run_id}: {} ran, {} cached, {} failed, {} skipped in {:.2} s (cache {})",
+                report.ran,
+                report.cached,
+                report.failed,
+                report.skipped,
+                report.seconds,
+                cache.root().display()
+            );
+        }
+        // Every failure is printed, with `-q` too: a script's log must say why.
         for r in report.nodes.iter().filter(|r| r.status == Status::Failed) {
             eprintln!(
                 "  failed: {} ({}): {}",
@@ -543,6 +546,14 @@ fn run_pipeline(args: RunArgs, registry: &Registry, quiet: bool) -> Result<(i32,
                 r.kind,
                 r.error.as_deref().unwrap_or("?")
             );
+            if let Some(crate::exec::NodeError::BadParameter { parameter, message }) = &r.failure
+                && let Some(n) = plan.node_by_id(&r.id)
+            {
+                eprintln!(
+                    "{}",
+                    plan.parameter_diagnostic(n, parameter, message).render()
+                );
+            }
         }
     }
     let code = if report.cancelled {

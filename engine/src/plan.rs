@@ -139,6 +139,34 @@ impl Plan {
             by_id,
         })
     }
+    /// A diagnostic that points at parameter `parameter` (dotted) of node `n` in the pipeline
+    /// file — in `params`, or at the sweep value that set it — for a parameter that a stage
+    /// rejected while running ([`crate::exec::NodeError::BadParameter`]).
+    pub fn parameter_diagnostic(&self, n: NodeIdx, parameter: &str, message: &str) -> SpecError {
+        let s = &*self.spec;
+        let ps = self.stage_of(n);
+        let st = s
+            .stages
+            .iter()
+            .find(|st| st.name.value == ps.name)
+            .expect("planned stages come from the spec");
+        let param_axes: Vec<usize> = ps
+            .axes
+            .iter()
+            .copied()
+            .filter(|&a| {
+                let axis = &self.axes[a];
+                (axis.inline && axis.name == ps.name)
+                    || st.foreach.iter().any(|f| f.value == axis.name)
+            })
+            .collect();
+        let e = crate::stage::ConfigError {
+            path: crate::stage::dotted_path(parameter),
+            message: message.to_string(),
+        };
+        expand::param_error(s, st, &self.axes, &param_axes, &self.nodes[n].coords, &e, 0)
+    }
+
     /// The node with this id.
     pub fn node_by_id(&self, id: &str) -> Option<NodeIdx> {
         self.by_id.get(id).copied()

@@ -112,7 +112,7 @@ pub(super) fn expand(
     })
 }
 
-fn param_error(
+pub(super) fn param_error(
     s: &PipelineSpec,
     st: &crate::spec::StageSpec,
     axes: &[Axis],

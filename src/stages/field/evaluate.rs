@@ -229,7 +229,7 @@ impl Stage for Evaluate {
     type Config = EvaluateConfig;
     const KIND: &'static str = "evaluate";
     const OUTPUTS: &'static [ArtifactType] = &[schema::evaluation::TYPE];
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const METRICS: bool = true;
     const SUMMARY: &'static str =
         "scores the field on held-out views and ground-truth volumes, beside classical baselines";

@@ -78,6 +78,17 @@ impl Stage for Finetune {
         let model = read_model(model_artifact)?;
         let split = Split::read(ctx.input("split")?)?;
         let projections = by_sequence_id("projections", ctx.inputs("projections"))?;
+        let allowed = split.attrs.finetune_views.len();
+        if c.num_views > allowed {
+            return Err(StageError::bad_parameter(
+                "num_views",
+                format!(
+                    "num_views = {} asks for more views than the split (node `{}`) allows (`finetune_views` = {allowed}): \
+                     set `finetune_views = {}` in the split, or `num_views <= {allowed}` here",
+                    c.num_views, split.node, c.num_views
+                ),
+            ));
+        }
         let held = split.indices(true);
         if held.is_empty() {
             return Err(StageError::failed(format!(
