@@ -5,7 +5,7 @@ use sdt_engine::Registry;
 use crate::stages;
 
 /// The standard kinds (the engine's built-in `sweep` and every sdt stage kind), plus the
-/// engine's test kinds when [`sdt_engine::registry::TEST_KINDS_ENV`] is `1`.
+/// engine's test kinds when [`sdt_engine::testing::TEST_KINDS_ENV`] is `1`.
 pub fn standard() -> Registry {
     let mut r = Registry::new();
     r.register(stages::simulate::Simulate);
@@ -15,5 +15,6 @@ pub fn standard() -> Registry {
     r.register(stages::split::Split);
     r.register(stages::import::Import);
     stages::field::register(&mut r);
-    r.with_test_kinds_from_env()
+    sdt_engine::testing::register_from_env(&mut r);
+    r
 }

@@ -6,9 +6,6 @@ use std::sync::Arc;
 
 use crate::stage::{DynStage, Stage};
 
-/// The environment variable that enables the engine's test-only stage kinds (`test.*`).
-pub const TEST_KINDS_ENV: &str = "SDT_TEST_KINDS";
-
 /// A set of stage kinds by name.
 #[derive(Clone)]
 pub struct Registry {
@@ -47,15 +44,6 @@ impl Registry {
     #[must_use]
     pub fn with<S: Stage>(mut self, stage: S) -> Self {
         self.register(stage);
-        self
-    }
-
-    /// Adds the engine's test kinds ([`crate::testing`]) when [`TEST_KINDS_ENV`] is `1`.
-    #[must_use]
-    pub fn with_test_kinds_from_env(mut self) -> Self {
-        if std::env::var(TEST_KINDS_ENV).is_ok_and(|v| v == "1") {
-            crate::testing::register(&mut self);
-        }
         self
     }
 

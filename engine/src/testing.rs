@@ -105,6 +105,17 @@ pub fn array_bytes(
 /// The artifact type of every test kind: an array `x [i]` of `f64`.
 pub const NUMBERS: ArtifactType = ArtifactType::new("test.numbers");
 
+/// The environment variable that enables the engine's test-only stage kinds (`test.*`) in an
+/// application's registry ([`register_from_env`]).
+pub const TEST_KINDS_ENV: &str = "SDT_TEST_KINDS";
+
+/// Registers the test kinds when [`TEST_KINDS_ENV`] is `1`.
+pub fn register_from_env(r: &mut Registry) {
+    if std::env::var(TEST_KINDS_ENV).is_ok_and(|v| v == "1") {
+        register(r);
+    }
+}
+
 /// Registers the test kinds.
 pub fn register(r: &mut Registry) {
     r.register(Source);

@@ -13,3 +13,4 @@ mod fuzz_corpus;
 mod golden;
 mod release;
 mod slurm;
+mod structure;
