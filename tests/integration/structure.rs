@@ -9,9 +9,12 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// `## NAME` section → (array rows, attribute rows), each row's cells.
-fn doc_tables(text: &str) -> BTreeMap<String, (Vec<Vec<String>>, Vec<Vec<String>>)> {
-    let mut out: BTreeMap<String, (Vec<Vec<String>>, Vec<Vec<String>>)> = BTreeMap::new();
+/// A table's rows, each row's cells.
+type Rows = Vec<Vec<String>>;
+
+/// `## NAME` section → (array rows, attribute rows).
+fn doc_tables(text: &str) -> BTreeMap<String, (Rows, Rows)> {
+    let mut out: BTreeMap<String, (Rows, Rows)> = BTreeMap::new();
     let mut section: Option<String> = None;
     let mut table: Option<&'static str> = None;
     for line in text.lines() {
