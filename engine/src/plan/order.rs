@@ -1,8 +1,6 @@
 //! Pass 2, order: the stage graph, rejected with the cycle named if it is not a DAG, in a
 //! topological order that keeps file order wherever dependencies allow.
 
-use petgraph::graph::DiGraph;
-
 use super::err;
 use crate::spec::{PipelineSpec, SpecError};
 
@@ -14,23 +12,26 @@ pub(super) struct Ordered {
 
 /// Orders the stages, or names a cycle.
 pub(super) fn order(s: &PipelineSpec) -> Result<Ordered, SpecError> {
-    let mut g = DiGraph::<usize, ()>::new();
-    let idx: Vec<_> = (0..s.stages.len()).map(|i| g.add_node(i)).collect();
-    let pos = |name: &str| {
-        s.stages
-            .iter()
-            .position(|st| st.name.value == name)
-            .expect("checked above")
-    };
+    let n = s.stages.len();
+    // Stage → the stages that take its output, deduplicated.
+    let mut out: Vec<Vec<usize>> = vec![Vec::new(); n];
     for (i, st) in s.stages.iter().enumerate() {
         for inp in &st.inputs {
-            g.update_edge(idx[pos(&inp.stage.value)], idx[i], ());
+            let up = position(s, &inp.stage.value);
+            if !out[up].contains(&i) {
+                out[up].push(i);
+            }
         }
     }
-    let order: Vec<usize> = match petgraph::algo::toposort(&g, None) {
-        Ok(_) => stable_order(&g, s.stages.len()),
-        Err(cycle) => {
-            let start = g[cycle.node_id()];
+    let order = stable_order(&out);
+    let order: Vec<usize> = match (order.len() == n).then_some(order) {
+        Some(order) => order,
+        None => {
+            // Some stage is on a cycle: the last, in file order, from which one leads back.
+            let start = (0..n)
+                .rev()
+                .find(|&i| find_cycle(s, i).len() > 1)
+                .expect("a graph without a topological order has a cycle");
             let path = find_cycle(s, start);
             let st = &s.stages[path[0]];
             let next = &s.stages[path[1 % path.len()]].name.value;
@@ -65,21 +66,22 @@ pub(super) fn position(s: &PipelineSpec, name: &str) -> usize {
 }
 
 /// A topological order that keeps file order wherever dependencies allow (Kahn's algorithm,
-/// always taking the earliest-declared ready stage).
-fn stable_order(g: &DiGraph<usize, ()>, n: usize) -> Vec<usize> {
+/// always taking the earliest-declared ready stage). Shorter than the graph when it has a cycle.
+fn stable_order(out: &[Vec<usize>]) -> Vec<usize> {
     use std::cmp::Reverse;
+    let n = out.len();
     let mut indeg = vec![0usize; n];
-    for e in g.edge_indices() {
-        let (_, b) = g.edge_endpoints(e).expect("edge");
-        indeg[g[b]] += 1;
+    for targets in out {
+        for &b in targets {
+            indeg[b] += 1;
+        }
     }
     let mut heap: std::collections::BinaryHeap<Reverse<usize>> =
         (0..n).filter(|&i| indeg[i] == 0).map(Reverse).collect();
     let mut order = Vec::with_capacity(n);
     while let Some(Reverse(i)) = heap.pop() {
         order.push(i);
-        for nb in g.neighbors(petgraph::graph::NodeIndex::new(i)) {
-            let j = g[nb];
+        for &j in &out[i] {
             indeg[j] -= 1;
             if indeg[j] == 0 {
                 heap.push(Reverse(j));
