@@ -15,7 +15,9 @@
 //! `sphere`), `LEVELS` (default `16,32`), `CORRECTION` (a finer resolution, default none),
 //! `LOSS` (`deviance`, `huber:C`, `cauchy:C`), `MASK` (`1`/`0`), `LIBRARY` (`1`: the paper
 //! grid minus the case itself, for the start and the nearest-sequence baseline), `BASELINES`
-//! (`1`: also forecast with the baselines' parameters), `JSON` (a file for every number).
+//! (`1`: also forecast with the baselines' parameters), `DATA_NR_KNOWN` (`0`: the data's
+//! resolution is not given to the inference, which then extrapolates to the continuum),
+//! `JSON` (a file for every number).
 
 use std::time::Instant;
 
@@ -56,6 +58,7 @@ struct Options {
     config: InferConfig,
     library: bool,
     baselines: bool,
+    data_nr_known: bool,
     json: Option<String>,
 }
 
@@ -95,6 +98,7 @@ fn options() -> Options {
         config,
         library: env("LIBRARY", 0u8) == 1,
         baselines: env("BASELINES", 0u8) == 1,
+        data_nr_known: env("DATA_NR_KNOWN", 1u8) == 1,
         json: std::env::var("JSON").ok(),
     }
 }
@@ -211,8 +215,12 @@ fn make_case(truth: &PhysParams, o: &Options, id: u64) -> Case {
     };
     let observation =
         Observation::first_frames(sim.times.clone(), proj, observed_frames, &views).expect("obs");
+    let mut flow = FlowSetup::from_sim_params(&sp).expect("setup");
+    if !o.data_nr_known {
+        flow.data_nr = None;
+    }
     let setup = KnownSetup {
-        flow: FlowSetup::from_sim_params(&sp).expect("setup"),
+        flow,
         acquisition: Acquisition {
             lift: lift_params,
             project,
@@ -260,10 +268,11 @@ fn main() {
     let o = options();
     let cases: Vec<PhysParams> = cases(&o.cases).into_iter().take(o.n).collect();
     println!(
-        "# recovery: {} cases ({}), data nr {}, {}³ volumes, {} frames (first {} observed), {} view(s), I0 {:e}, {}, levels {:?}, correction {:?}, loss {:?}, mask {}",
+        "# recovery: {} cases ({}), data nr {} (known: {}), {}³ volumes, {} frames (first {} observed), {} view(s), I0 {:e}, {}, levels {:?}, correction {:?}, loss {:?}, mask {}",
         cases.len(),
         o.cases,
         o.data_nr,
+        o.data_nr_known,
         o.size,
         o.frames,
         o.frames - (0.2 * o.frames as f64).ceil() as usize,

@@ -344,6 +344,8 @@ pub struct Inference {
 
 type Key = (usize, usize, [u64; 3]);
 type Prediction = Option<Arc<Array3<f32>>>;
+/// The predictions at a coordinate's two finite-difference points.
+type Pair = (Arc<Array3<f32>>, Arc<Array3<f32>>);
 
 struct Fitter<'a> {
     setup: &'a KnownSetup,
@@ -406,9 +408,9 @@ impl<'a> Fitter<'a> {
                 let m = predict(p, delta, f, stats, nv, nu);
                 let (mut obj, mut dev) = (0.0, 0.0);
                 for view in &self.data.frames[f].views {
-                    for i in 0..nv * nu {
-                        if view.keep[i] {
-                            let d = stats.deviance(f64::from(view.y[i]), m[i]);
+                    for ((&keep, &y), &m) in view.keep.iter().zip(&view.y).zip(&m) {
+                        if keep {
+                            let d = stats.deviance(f64::from(y), m);
                             obj += loss.rho(d);
                             dev += d;
                         }
@@ -497,7 +499,7 @@ impl<'a> Fitter<'a> {
         let (nv, nu) = (self.data.nv, self.data.nu);
         let (stats, loss) = (self.data.stats, self.config.loss);
         // Pairs (plus, minus) per coordinate; a failed neighbour leaves that column zero.
-        let pairs: Vec<Option<(Arc<Array3<f32>>, Arc<Array3<f32>>)>> = (0..3)
+        let pairs: Vec<Option<Pair>> = (0..3)
             .map(|j| match (&preds[1 + 2 * j], &preds[2 + 2 * j]) {
                 (Some(a), Some(b)) => Some((a.clone(), b.clone())),
                 _ => None,
@@ -550,11 +552,11 @@ impl<'a> Fitter<'a> {
         };
         for (obj, _, g, h) in &parts {
             q.f += 0.5 * obj;
-            for a in 0..3 {
-                q.gradient[a] += g[a];
+            for (qa, a) in q.gradient.iter_mut().zip(g) {
+                *qa += a;
             }
-            for a in 0..9 {
-                q.hessian[a] += h[a];
+            for (qa, a) in q.hessian.iter_mut().zip(h) {
+                *qa += a;
             }
         }
         let corrected = delta.is_some();

@@ -260,6 +260,24 @@ pub(crate) fn linear_fit(
     })
 }
 
+/// The linear-theory baseline alone (what [`crate::infer`] reports as `linear`): A from the
+/// contrast, the amplitude of every observed frame, and the cosh fit; `None` when the contrast
+/// or the fit is not usable (e.g. no frame above and below the interface).
+///
+/// # Errors
+/// A bad setup or configuration, or a malformed observation.
+pub fn linear_baseline(
+    setup: &KnownSetup,
+    observation: &crate::Observation,
+    config: &crate::InferConfig,
+) -> Result<Option<LinearFit>, crate::InferError> {
+    config.validate()?;
+    setup.validate()?;
+    let stats = crate::misfit::Stats::new(&setup.acquisition.project, config.nominal_sigma);
+    let data = ObservedData::new(observation, setup, stats, config.symmetry_mask.as_ref())?;
+    Ok(linear_fit(&data, setup, &config.bounds))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -291,22 +309,4 @@ mod tests {
             "{a0} {s}"
         );
     }
-}
-
-/// The linear-theory baseline alone (what [`crate::infer`] reports as `linear`): A from the
-/// contrast, the amplitude of every observed frame, and the cosh fit; `None` when the contrast
-/// or the fit is not usable (e.g. no frame above and below the interface).
-///
-/// # Errors
-/// A bad setup or configuration, or a malformed observation.
-pub fn linear_baseline(
-    setup: &KnownSetup,
-    observation: &crate::Observation,
-    config: &crate::InferConfig,
-) -> Result<Option<LinearFit>, crate::InferError> {
-    config.validate()?;
-    setup.validate()?;
-    let stats = crate::misfit::Stats::new(&setup.acquisition.project, config.nominal_sigma);
-    let data = ObservedData::new(observation, setup, stats, config.symmetry_mask.as_ref())?;
-    Ok(linear_fit(&data, setup, &config.bounds))
 }

@@ -11,10 +11,11 @@ use serde::{Deserialize, Serialize};
 use crate::error::InferError;
 
 /// The loss applied to each pixel's deviance `d` (a squared, noise-normalised residual).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Loss {
     /// `ρ(d) = d`: the likelihood itself.
+    #[default]
     Deviance,
     /// Huber on the deviance residual `r = ±√d`: `d` for `√d ≤ c`, `2c√d − c²` beyond.
     Huber {
@@ -26,12 +27,6 @@ pub enum Loss {
         /// Scale in standard deviations, > 0.
         c: f64,
     },
-}
-
-impl Default for Loss {
-    fn default() -> Self {
-        Self::Deviance
-    }
 }
 
 impl Loss {
@@ -196,7 +191,7 @@ impl Stats {
     }
 
     /// The line integral of a record.
-    pub fn to_line_integral(&self, r: f32) -> f64 {
+    pub fn line_integral(self, r: f32) -> f64 {
         let r = f64::from(r);
         match self.output {
             Output::LineIntegral => r,

@@ -170,7 +170,7 @@ impl ObservedData {
                 let image = obs.projections.slice(ndarray::s![t, view, .., ..]);
                 let record: Vec<f32> = image.iter().copied().collect();
                 let line_integrals: Vec<f64> =
-                    record.iter().map(|&r| stats.to_line_integral(r)).collect();
+                    record.iter().map(|&r| stats.line_integral(r)).collect();
                 let y: Vec<f32> = record.iter().map(|&r| stats.observed(r)).collect();
                 let keep = match mask {
                     Some(m) if mirror_ok => {
