@@ -95,26 +95,37 @@
 //! of the misfit, whose Jacobian of the expected counts comes from forward differences (three
 //! simulations per iteration, run in parallel) — derivative-free as far as the solver is
 //! concerned; Nelder–Mead is available too. Coordinates are (A, ln g, ln k·a0). Simulations are
-//! cached by parameters and resolution within a fit. Few frames would not save much: a run
-//! costs what its last frame time costs, so the ladder spends its budget on resolution, and an
-//! optional finer *correction* resolution is used only a few times: its prediction at the
-//! current optimum corrects the last level's additively (output space mapping), and the last
-//! level is refined again.
+//! cached by parameters and resolution within a fit. Fewer frames would not save much: a run
+//! costs what its last frame time costs, so the budget goes to resolution instead.
+//!
+//! **Resolution.** The solver's growth depends on its resolution (numerical diffusion thickens
+//! the interface and slows the growth: fitted at 32 cells across the radius to data made at 64,
+//! g comes out ~10% high and k·a0 ~15% low). The error is close to first order in the cell
+//! size, so the optima of the last two levels are extrapolated (Richardson, order 1 by default)
+//! to the data's resolution when the setup knows it ([`FlowSetup::data_nr`], a resolution option
+//! of synthetic data) and to the continuum otherwise. Optionally a finer *correction*
+//! resolution is used a few times: its prediction at the current estimate corrects the last
+//! level's additively (output space mapping) and the last level is refined again. The forecast
+//! is simulated at the correction resolution, else at the data's when extrapolating to it,
+//! else at the last level.
 //!
 //! **Intervals.** The covariance is the inverse Fisher matrix (central differences at the
 //! estimate) times the dispersion max(1, deviance/(n − 3)), which absorbs model error the
-//! noise model does not know about. Resolution error is systematic, so the shift of the
-//! estimate over the last change of resolution is added in quadrature as a systematic standard
-//! deviation ([`Inference::systematic`]); intervals are the estimate ± 1.96 of the total, in
-//! the coordinates (so g and k·a0 get multiplicative intervals).
+//! noise model does not know about. Resolution error is systematic and dwarfs photon noise, so
+//! a systematic standard deviation is added in quadrature ([`Inference::systematic`]): half the
+//! shift of the last extrapolation or correction (or the whole shift over the last change of
+//! resolution when neither ran). Intervals are the estimate ± 1.96 of the total, in the
+//! coordinates (so g and k·a0 get multiplicative intervals).
 //!
 //! **No leakage.** The observation carries every frame and view plus the mask `observed`; a
 //! private gate reads the masked-in images only, so replacing the others by noise leaves the
 //! estimate bit-identical (tested). **Determinism.** No randomness; every parallel sum is split
 //! per frame and added in frame order, and `sdt-hydro` is bit-identical for any thread count.
 
+mod config;
 mod error;
 mod fit;
+mod fitter;
 mod forecast;
 mod forward;
 mod linear;
@@ -122,13 +133,12 @@ mod misfit;
 mod observation;
 mod optim;
 mod params;
+mod result;
 mod setup;
 
+pub use config::{InferConfig, LibraryEntry, Refine, StartConfig};
 pub use error::InferError;
-pub use fit::{
-    Evaluation, InferConfig, Inference, Interval, LevelKind, LevelResult, LibraryEntry,
-    NearestMatch, Phase, Refine, StartConfig, infer,
-};
+pub use fit::infer;
 pub use forecast::{Forecast, forecast, projection_psnr, support_mask, support_psnr};
 pub use forward::{
     MAX_GRID_FRAMES, SimFrames, TimeGrid, lift_frames, line_integrals, simulate_frames,
@@ -141,4 +151,5 @@ pub use optim::{
     solve_spd,
 };
 pub use params::{Bounds, PARAMETER_NAMES, PhysParams};
+pub use result::{Evaluation, Inference, Interval, LevelKind, LevelResult, NearestMatch, Phase};
 pub use setup::{Acquisition, Fidelity, FlowSetup, KnownSetup};

@@ -116,8 +116,8 @@ fn nelder_mead_minimises_a_shifted_quadratic_in_three_dimensions() {
         f,
     )
     .unwrap();
-    for i in 0..3 {
-        assert!((m.x[i] - target[i]).abs() < 1e-5, "{m:?}");
+    for (x, t) in m.x.iter().zip(target) {
+        assert!((x - t).abs() < 1e-5, "{m:?}");
     }
     // Infeasible points (+∞) are simply worse.
     let g = |x: &[f64]| {
