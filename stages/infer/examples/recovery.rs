@@ -260,6 +260,20 @@ fn scores(case: &Case, f: &Forecast) -> (f64, f64) {
     (proj, vol / case.held_out.len() as f64)
 }
 
+/// CPU seconds used by this process so far (all threads; Linux `/proc/self/stat`, 100 ticks
+/// a second), NaN elsewhere: a cost measure that other jobs on a shared machine do not inflate.
+fn cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            let rest = s.rsplit_once(')')?.1.to_string();
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+            Some(ticks / 100.0)
+        })
+        .unwrap_or(f64::NAN)
+}
+
 fn rel(a: f64, b: f64) -> f64 {
     (a - b) / b
 }
@@ -318,9 +332,10 @@ fn main() {
         } else {
             Vec::new()
         };
-        let start = Instant::now();
+        let (start, cpu0) = (Instant::now(), cpu_seconds());
         let fit = infer(&case.setup, &case.observation, &o.config, &library).expect("infer");
         let seconds = start.elapsed().as_secs_f64();
+        let cpu = cpu_seconds() - cpu0;
         let (pp, vp) = scores(&case, &fit.forecast);
         let covered = [
             fit.atwood.contains(truth.atwood),
@@ -344,7 +359,7 @@ fn main() {
         let lin_psnr = base_scores(lin);
         let l = lin.unwrap_or(PhysParams::new(f64::NAN, f64::NAN, f64::NAN));
         println!(
-            "{:5.3} {:5.3} {:6.4} | {:7.4} {:7.4} {:7.5} | {:+6.3} {:+6.1} {:+6.1} | {}{}{} {:4} {:6.1} | {:5.1} {:5.1} | {:+5.3} {:+6.1} {:+6.1} | {:5.1} {:5.1}",
+            "{:5.3} {:5.3} {:6.4} | {:7.4} {:7.4} {:7.5} | {:+6.3} {:+6.1} {:+6.1} | {}{}{} {:4} {:6.1} {:6.1} | {:5.1} {:5.1} | {:+5.3} {:+6.1} {:+6.1} | {:5.1} {:5.1}",
             truth.atwood,
             truth.g,
             truth.ka0,
@@ -359,6 +374,7 @@ fn main() {
             u8::from(covered[2]),
             fit.simulations,
             seconds,
+            cpu,
             pp,
             vp,
             l.atwood - truth.atwood,
@@ -370,7 +386,7 @@ fn main() {
         rows.push(serde_json::json!({
             "truth": truth, "estimate": fit.estimate,
             "atwood": fit.atwood, "g": fit.g, "ka0": fit.ka0,
-            "covered": covered, "simulations": fit.simulations, "seconds": seconds,
+            "covered": covered, "simulations": fit.simulations, "seconds": seconds, "cpu_seconds": cpu,
             "misfit": fit.misfit, "dispersion": fit.dispersion, "masked_fraction": fit.masked_fraction,
             "correlation": fit.correlation, "systematic": fit.systematic,
             "levels": fit.levels, "forecast_psnr": pp, "forecast_volume_psnr": vp,
@@ -440,11 +456,15 @@ fn summary(rows: &[serde_json::Value]) {
         mean("linear_psnr"),
     );
     println!(
-        "# cost: {:.1} s and {:.1} simulations per sequence (mean), max {:.1} s",
+        "# cost: {:.1} s wall ({:.1} s CPU) and {:.1} simulations per sequence (mean), max {:.1} s wall ({:.1} s CPU)",
         mean("seconds"),
+        mean("cpu_seconds"),
         mean("simulations"),
         rows.iter()
             .map(|r| r["seconds"].as_f64().unwrap_or(0.0))
+            .fold(0.0, f64::max),
+        rows.iter()
+            .map(|r| r["cpu_seconds"].as_f64().unwrap_or(0.0))
             .fold(0.0, f64::max)
     );
     let _ = Axis(0);
