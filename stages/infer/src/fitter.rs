@@ -126,6 +126,7 @@ impl<'a> Fitter<'a> {
         (0.5 * obj, dev)
     }
 
+    /// Appends one evaluation to the history.
     pub fn record(
         &mut self,
         x: &[f64; 3],

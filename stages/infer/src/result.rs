@@ -112,9 +112,11 @@ pub struct Inference {
     pub g: Interval,
     /// k·a0 with its interval.
     pub ka0: Interval,
-    /// The misfit `½ Σ ρ(d)` at the estimate (final level, corrected if a correction ran).
+    /// The misfit `½ Σ ρ(d)` of the model the estimate optimises: the corrected last level at
+    /// the estimate after a correction, else the last level at its own optimum (an
+    /// extrapolated estimate has no simulated misfit of its own).
     pub misfit: f64,
-    /// The deviance `Σ d` there.
+    /// The deviance `Σ d` there (it sets the dispersion).
     pub deviance: f64,
     /// Pixels in the misfit (observed and kept by the symmetry mask).
     pub pixels: usize,
