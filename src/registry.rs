@@ -15,6 +15,7 @@ pub fn standard() -> Registry {
     r.register(stages::split::Split);
     r.register(stages::import::Import);
     stages::field::register(&mut r);
+    r.register(stages::infer::Infer);
     sdt_engine::testing::register_from_env(&mut r);
     r
 }

@@ -16,12 +16,14 @@
 //! | [`model`] | `model` | `train` | `iteration`, `loss`, `psnr`, `files/model.bin` |
 //! | [`latents`] | `latents` | `finetune` | `iteration`, `psnr`, `ssim`, `files/latents_K.bin` |
 //! | [`evaluation`] | `evaluation` | `evaluate` | `reconstruction`, `files/*` |
+//! | [`inference`] | `inference` | `infer` | `forecast_density`, `forecast_profile`, `forecast_projections`, `time` |
 //!
 //! `docs/artifacts.md` documents every attribute; a test checks it against these types.
 
 pub mod common;
 pub mod evaluation;
 pub mod frames;
+pub mod inference;
 pub mod latents;
 pub mod model;
 pub mod projections;
@@ -66,5 +68,6 @@ pub fn families() -> Vec<(ArtifactType, Vec<String>, &'static [ArrayDoc])> {
         one::<model::ModelAttrs>(),
         one::<latents::LatentsAttrs>(),
         one::<evaluation::EvaluationAttrs>(),
+        one::<inference::InferenceAttrs>(),
     ]
 }

@@ -6,6 +6,7 @@
 pub mod common;
 pub mod field;
 pub mod import;
+pub mod infer;
 pub mod lift;
 pub mod perturb;
 pub mod project;
