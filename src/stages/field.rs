@@ -158,10 +158,12 @@ fn param_error(e: &sdt_field::ParamError) -> ParamError {
     ParamError::new(e.parameter.clone(), e.to_string())
 }
 
-/// A domain error as a stage error (cancellation stays cancellation).
+/// A domain error as a stage error (cancellation stays cancellation; a parameter the domain crate
+/// rejects is a bad parameter, named by its TOML key).
 fn field_error(context: &str, e: FieldError) -> StageError {
     match e {
         FieldError::Cancelled { .. } => StageError::Cancelled,
+        FieldError::Param(p) => StageError::bad_parameter(p.parameter.clone(), p.to_string()),
         e => StageError::failed(format!("{context}: {e}")),
     }
 }

@@ -29,7 +29,6 @@ use ndarray::{Array3, Array4, ArrayD, Ix3, Ix4, IxDyn};
 use sdt_volume::{VolumeGrid, validate_frames, validate_volumes};
 use serde::{Deserialize, Serialize};
 
-use super::common::failed;
 use crate::schema::frames::{Frames, FramesAttrs, ImportSource};
 use crate::schema::volume::VolumeAttrs;
 use crate::schema::{self, SequenceRecord};
@@ -136,35 +135,100 @@ fn digest_data(path: &Path) -> std::io::Result<String> {
     Ok(h.finalize().to_hex().to_string())
 }
 
-fn read_npy(path: &Path) -> Result<ArrayD<f32>, String> {
+/// What the data files may be, for messages.
+const ALLOWED_DATA: &str =
+    "allowed: a float32 or float64 `.npy` file, or a Zarr v3 array (`array` names one in a group)";
+
+/// The `path` parameter rejected with a reason.
+fn bad_path(path: &Path, why: impl std::fmt::Display) -> StageError {
+    StageError::bad_parameter(
+        "path",
+        format!(
+            "path = {:?} {why}; {ALLOWED_DATA}",
+            path.display().to_string()
+        ),
+    )
+}
+
+fn read_npy(path: &Path) -> Result<ArrayD<f32>, StageError> {
     use ndarray_npy::ReadNpyExt;
-    let open = || std::fs::File::open(path).map_err(|e| e.to_string());
+    let open = || {
+        std::fs::File::open(path)
+            .map_err(|e| StageError::io(format!("reading {}", path.display()), e))
+    };
     match ArrayD::<f32>::read_npy(open()?) {
         Ok(a) => Ok(a),
         Err(_) => ArrayD::<f64>::read_npy(open()?)
             .map(|a| a.mapv(|v| v as f32))
-            .map_err(|e| format!("not a float32 or float64 .npy file: {e}")),
+            .map_err(|e| {
+                bad_path(
+                    path,
+                    format_args!("is not a float32 or float64 .npy file ({e})"),
+                )
+            }),
     }
 }
 
-fn read_zarr(path: &Path, array: Option<&str>) -> Result<ArrayD<f32>, String> {
-    let store = Arc::new(zarrs::filesystem::FilesystemStore::new(path).map_err(|e| e.to_string())?);
+fn read_zarr(path: &Path, array: Option<&str>) -> Result<ArrayD<f32>, StageError> {
+    let store = Arc::new(
+        zarrs::filesystem::FilesystemStore::new(path)
+            .map_err(|e| bad_path(path, format_args!("cannot be opened as a Zarr store ({e})")))?,
+    );
     let node = array.map_or("/".to_string(), |a| {
         format!("/{}", a.trim_start_matches('/'))
     });
-    let a = zarrs::array::Array::open(store, &node).map_err(|e| e.to_string())?;
+    let a = zarrs::array::Array::open(store, &node).map_err(|e| match array {
+        Some(name) => StageError::bad_parameter(
+            "array",
+            format!(
+                "array = {name:?} is no Zarr array in {} ({e}); allowed: the path of an array \
+                 inside the group",
+                path.display()
+            ),
+        ),
+        None => bad_path(path, format_args!("holds no Zarr array ({e})")),
+    })?;
     let shape: Vec<usize> = a.shape().iter().map(|&s| s as usize).collect();
     let all = a.subset_all();
     let v: Vec<f32> = match a.retrieve_array_subset::<Vec<f32>>(&all) {
         Ok(v) => v,
         Err(_) => a
             .retrieve_array_subset::<Vec<f64>>(&all)
-            .map_err(|e| format!("not a float32 or float64 array: {e}"))?
+            .map_err(|e| {
+                bad_path(
+                    path,
+                    format_args!("is not a float32 or float64 array ({e})"),
+                )
+            })?
             .into_iter()
             .map(|x| x as f32)
             .collect(),
     };
-    ArrayD::from_shape_vec(IxDyn(&shape), v).map_err(|e| e.to_string())
+    ArrayD::from_shape_vec(IxDyn(&shape), v).map_err(|e| StageError::failed(e.to_string()))
+}
+
+/// Data the domain crate rejected: densities (not finite, negative, an empty axis) are the
+/// file's fault (`path`), a voxel spacing is `spacing`'s.
+fn bad_data(path: &Path, e: sdt_volume::VolumeError) -> StageError {
+    match e {
+        sdt_volume::VolumeError::Param(p) => StageError::bad_parameter(
+            "spacing",
+            format!("spacing: {p}; allowed: [dz, dy, dx], each finite and > 0"),
+        ),
+        e => StageError::bad_parameter(
+            "path",
+            format!(
+                "the data at path = {:?} are not densities: {e}; allowed: finite values ≥ 0 on \
+                 non-empty axes",
+                path.display().to_string()
+            ),
+        ),
+    }
+}
+
+/// The array's shape, for messages.
+fn shape_of(data: &ArrayD<f32>) -> String {
+    format!("{:?}", data.shape())
 }
 
 impl Stage for Import {
@@ -247,8 +311,7 @@ impl Stage for Import {
             read_npy(&c.path)
         } else {
             read_zarr(&c.path, c.array.as_deref())
-        }
-        .map_err(|e| StageError::failed(format!("reading {}: {e}", c.path.display())))?;
+        }?;
         if digest_data(&c.path).ok().as_deref() != Some(c.source_digest.as_str()) {
             return Err(StageError::failed(format!(
                 "{} changed after planning; plan again",
@@ -258,10 +321,15 @@ impl Stage for Import {
         let nt = data.shape().first().copied().unwrap_or(0);
         let times: Vec<f64> = match &c.times {
             Some(t) if t.len() != nt => {
-                return Err(StageError::failed(format!(
-                    "times has {} entries but the data has {nt} frames",
-                    t.len()
-                )));
+                return Err(StageError::bad_parameter(
+                    "times",
+                    format!(
+                        "times has {} entries, but the data at {} have {nt} frames: allowed {nt} \
+                         strictly increasing times",
+                        t.len(),
+                        c.path.display()
+                    ),
+                ));
             }
             Some(t) => t.clone(),
             None => (0..nt).map(|t| t as f64 * c.dt).collect(),
@@ -278,8 +346,17 @@ impl Stage for Import {
         });
         match c.layout {
             Layout::Frames => {
+                let shape = shape_of(&data);
                 let frames: Array3<f32> = data.into_dimensionality::<Ix3>().map_err(|_| {
-                    StageError::failed("layout = \"frames\" needs a 3-D array [t, z, r]")
+                    StageError::bad_parameter(
+                        "layout",
+                        format!(
+                            "layout = \"frames\" needs a 3-D array [t, z, r], but the data at {} \
+                             have shape {shape}; allowed: \"frames\" for [t, z, r], \"volumes\" \
+                             for [t, z, y, x]",
+                            c.path.display()
+                        ),
+                    )
                 })?;
                 let (_, nz, nr) = frames.dim();
                 let (radius, height) = (c.radius.unwrap_or(1.0), c.height.unwrap_or(1.0));
@@ -290,7 +367,7 @@ impl Stage for Import {
                     .map(|k| (k as f64 + 0.5) * height / nz as f64)
                     .collect();
                 validate_frames(frames.view(), &r, &z, radius, height)
-                    .map_err(|e| failed(&c.path.display().to_string(), e))?;
+                    .map_err(|e| bad_data(&c.path, e))?;
                 let (lo, hi) = frames
                     .iter()
                     .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
@@ -323,12 +400,20 @@ impl Stage for Import {
                 .write(ctx.output)?;
             }
             Layout::Volumes => {
+                let shape = shape_of(&data);
                 let vol: Array4<f32> = data.into_dimensionality::<Ix4>().map_err(|_| {
-                    StageError::failed("layout = \"volumes\" needs a 4-D array [t, z, y, x]")
+                    StageError::bad_parameter(
+                        "layout",
+                        format!(
+                            "layout = \"volumes\" needs a 4-D array [t, z, y, x], but the data at \
+                             {} have shape {shape}; allowed: \"frames\" for [t, z, r], \
+                             \"volumes\" for [t, z, y, x]",
+                            c.path.display()
+                        ),
+                    )
                 })?;
                 let s = c.spacing.unwrap_or([1.0; 3]);
-                validate_volumes(vol.view(), s)
-                    .map_err(|e| failed(&c.path.display().to_string(), e))?;
+                validate_volumes(vol.view(), s).map_err(|e| bad_data(&c.path, e))?;
                 let (_, nz, ny, nx) = vol.dim();
                 let grid = VolumeGrid {
                     nx,

@@ -37,7 +37,7 @@ pub struct Perturb;
 #[serde(deny_unknown_fields)]
 pub struct PerturbConfig {
     /// Which perturbations (default `"identity"`).
-    #[serde(default = "identity")]
+    #[serde(default = "identity", deserialize_with = "variant_spec")]
     pub variant: VariantSpec,
     /// Sphere parameters.
     #[serde(default)]
@@ -60,6 +60,40 @@ pub struct PerturbConfig {
     /// Also store the voxels (default false).
     #[serde(default)]
     pub materialize: bool,
+}
+
+/// The variants `variant` may name, for messages.
+const ALLOWED_VARIANTS: &str =
+    "allowed: `identity`, `sphere`, `deformation`, `noise`, or a list of them";
+
+/// `variant`, with a message that names the allowed values (serde's untagged `VariantSpec` only
+/// says that nothing matched).
+fn variant_spec<'de, D: serde::Deserializer<'de>>(d: D) -> Result<VariantSpec, D::Error> {
+    use serde::de::{Error, IntoDeserializer};
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Raw {
+        One(String),
+        Many(Vec<String>),
+    }
+    let one = |s: String| {
+        Variant::deserialize(s.as_str().into_deserializer()).map_err(
+            |_: serde::de::value::Error| {
+                D::Error::custom(format!("unknown variant `{s}`; {ALLOWED_VARIANTS}"))
+            },
+        )
+    };
+    match Raw::deserialize(d) {
+        Ok(Raw::One(s)) => one(s).map(VariantSpec::One),
+        Ok(Raw::Many(v)) => v
+            .into_iter()
+            .map(one)
+            .collect::<Result<_, _>>()
+            .map(VariantSpec::Many),
+        Err(_) => Err(D::Error::custom(format!(
+            "expected a variant name or a list of names; {ALLOWED_VARIANTS}"
+        ))),
+    }
 }
 
 fn identity() -> VariantSpec {
@@ -140,6 +174,15 @@ impl Stage for Perturb {
     fn run(&self, c: &PerturbConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
         let input = ctx.input("volume")?;
         let volume = Volume::open(input)?;
+        if !volume.is_lazy() {
+            return Err(StageError::failed(format!(
+                "input `volume`: node `{}` holds voxels without a radial profile (variant `{}`), and \
+                 perturb breaks the symmetry of a lifted sequence: bind `volume` to a `lift` or \
+                 `perturb` stage",
+                input.provenance().node,
+                volume.attrs.variant
+            )));
+        }
         let seq = volume.lifted()?;
         let times = volume.time()?;
         let sequence = volume.attrs.sequence.clone().at(ctx.coords);

@@ -47,7 +47,12 @@ impl Stage for Simulate {
     fn run(&self, p: &SimParams, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
         let sim = {
             let mut report = |f: f64| ctx.progress(f, "simulating");
-            simulate(p, &mut report).map_err(|e| failed("simulation failed", e))?
+            simulate(p, &mut report).map_err(|e| match e {
+                sdt_hydro::HydroError::Param(p) => {
+                    StageError::bad_parameter(p.parameter.clone(), p.to_string())
+                }
+                e => failed("simulation failed", e),
+            })?
         };
         let geometry = match p.geometry {
             sdt_hydro::Geometry::Cylindrical => "cylindrical",

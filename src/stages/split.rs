@@ -190,7 +190,9 @@ impl Stage for Split {
                 }
                 Some(s) if s != (nt, nviews) => {
                     return Err(StageError::failed(format!(
-                        "{} has {nt} frames × {nviews} views, but {} has {} × {}: a split needs one shape",
+                        "input `projections`: node `{}` has {nt} frames × {nviews} views, but `{}` has {} × {}: \
+                         a split needs one shape (bind projections made with one `num_views` or \
+                         `angles_deg` from sequences of one frame count)",
                         b.node, inputs[0].node, s.0, s.1
                     )));
                 }
@@ -210,11 +212,16 @@ impl Stage for Split {
         let mut order = points.clone();
         order.shuffle(&mut rng);
         if c.hold_out_sequences >= points.len() && c.hold_out_sequences > 0 {
-            return Err(StageError::failed(format!(
-                "hold_out_sequences = {} leaves nothing to train on: there are {} (g, A, a0) points",
-                c.hold_out_sequences,
-                points.len()
-            )));
+            return Err(StageError::bad_parameter(
+                "hold_out_sequences",
+                format!(
+                    "hold_out_sequences = {} leaves nothing to train on: the inputs have {} (g, A, a0) \
+                     points; allowed 0..={}",
+                    c.hold_out_sequences,
+                    points.len(),
+                    points.len().saturating_sub(1)
+                ),
+            ));
         }
         let mut held: BTreeSet<String> = order.into_iter().take(c.hold_out_sequences).collect();
         for want in &c.hold_out {
@@ -227,9 +234,13 @@ impl Stage for Split {
                 .collect();
             if hits.is_empty() {
                 let ids: Vec<&str> = seqs.iter().map(|(_, s)| s.sequence.id.as_str()).collect();
-                return Err(StageError::failed(format!(
-                    "hold_out names `{want}`, which is no sequence; sequences are {ids:?}"
-                )));
+                return Err(StageError::bad_parameter(
+                    "hold_out",
+                    format!(
+                        "hold_out names `{want}`, which is no sequence of the inputs; allowed: \
+                         their sequence ids or `params=…` prefixes, {ids:?}"
+                    ),
+                ));
             }
             held.extend(hits.into_iter().cloned());
         }
@@ -238,9 +249,14 @@ impl Stage for Split {
         let train_views: Vec<usize> = match &c.train_view_indices {
             Some(v) => {
                 if let Some(bad) = v.iter().find(|&&i| i >= nviews) {
-                    return Err(StageError::failed(format!(
-                        "train_view_indices has {bad}, but there are {nviews} views (0..{nviews})"
-                    )));
+                    return Err(StageError::bad_parameter(
+                        "train_view_indices",
+                        format!(
+                            "train_view_indices has view {bad}, but the projections have {nviews} \
+                             views: allowed indices 0..={}",
+                            nviews.saturating_sub(1)
+                        ),
+                    ));
                 }
                 let mut v = v.clone();
                 v.sort_unstable();
@@ -305,7 +321,8 @@ impl Stage for Split {
         ids.sort_unstable();
         if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
             return Err(StageError::failed(format!(
-                "two inputs have the sequence id `{}`; give each project node its own coordinates",
+                "input `projections`: two inputs have the sequence id `{}`; give each project node \
+                 its own coordinates",
                 w[0]
             )));
         }

@@ -4,6 +4,7 @@
 mod fixture;
 
 mod bad_pipelines;
+mod bad_stages;
 mod cli;
 mod concurrency;
 mod crash;

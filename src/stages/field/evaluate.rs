@@ -45,7 +45,8 @@ fn read_fits(
     let of = &latents.attrs.model;
     if of.digest != model.digest() {
         return Err(StageError::failed(format!(
-            "input {} fine-tuned model {} ({}), but `model` is {} ({}): bind the model it was fitted with",
+            "input `finetune`: node `{}` fine-tuned model `{}` ({}), but `model` is `{}` ({}): bind \
+             the model it was fitted with",
             ft.provenance().node,
             of.node,
             of.digest.short(),
@@ -86,7 +87,8 @@ fn ground_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Regi
     let grid = v.attrs.grid;
     if grid != seq.grid {
         return Err(StageError::failed(format!(
-            "volume {} has grid {grid:?}, but the projections of `{}` were made on {:?}",
+            "input `volumes`: node `{}` has grid {grid:?}, but the projections of `{}` were made on {:?}: \
+             bind the volumes the projections were made from",
             b.node, seq.id, seq.grid
         )));
     }
@@ -295,7 +297,8 @@ impl Stage for Evaluate {
             let id = &split.sequences()[s].id;
             let fit = fits.iter().find(|f| &f.sequence_id == id).ok_or_else(|| {
                 StageError::failed(format!(
-                    "held-out sequence `{id}` of split {} has no fitted latent code in `finetune`",
+                    "input `finetune`: held-out sequence `{id}` of split `{}` has no fitted latent \
+                     code there: bind the fine-tuning of this split",
                     split.node
                 ))
             })?;
@@ -319,8 +322,14 @@ impl Stage for Evaluate {
             }
         }
         if cases.is_empty() {
-            return Err(StageError::failed(
-                "nothing to evaluate: the split holds out no sequence and `training_sequences = false`",
+            return Err(StageError::bad_parameter(
+                "training_sequences",
+                format!(
+                    "training_sequences = false leaves nothing to evaluate: split `{}` holds out no \
+                     sequence; allowed: true with this split (or bind a split that holds out a \
+                     sequence)",
+                    split.node
+                ),
             ));
         }
 

@@ -92,7 +92,8 @@ impl Stage for Finetune {
         let held = split.indices(true);
         if held.is_empty() {
             return Err(StageError::failed(format!(
-                "split {} holds out no sequence: set `hold_out_sequences` or `hold_out` in the split",
+                "input `split`: split `{}` holds out no sequence, which leaves nothing to fine-tune: \
+                 set `hold_out_sequences` or `hold_out` in the split",
                 split.node
             )));
         }

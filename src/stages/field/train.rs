@@ -71,7 +71,8 @@ impl Stage for Train {
         }
         if sequences.is_empty() {
             return Err(StageError::failed(format!(
-                "split {} holds out every sequence: nothing to train on",
+                "input `split`: split `{}` holds out every sequence, which leaves nothing to train \
+                 on: bind a split that keeps at least one sequence for training",
                 split.node
             )));
         }
