@@ -205,8 +205,8 @@ fn sigkill_with_nodes_in_flight_never_corrupts_the_cache() {
         std::fs::remove_dir_all(cache.join("artifacts")).unwrap();
     }
     eprintln!(
-        "crash: {attempts} kills (each followed by a resumed run) in {:.1} s: {in_flight} with \
-         nodes in flight ({writing} while arrays were being written), {between} between nodes, \
+        "crash: {attempts} attempts (each killed run then resumed) in {:.1} s: {in_flight} kills \
+         with nodes in flight ({writing} while arrays were being written), {between} between nodes, \
          {finished} runs finished first",
         clock.elapsed().as_secs_f64()
     );
