@@ -298,7 +298,7 @@ impl Stage for Infer {
         let held = split.indices(true);
         if held.is_empty() {
             return Err(StageError::failed(format!(
-                "split {} holds out no sequence: nothing to infer",
+                "input `split` ({}) holds out no sequence: nothing to infer (set the split's `hold_out` or `hold_out_sequences`)",
                 split.node
             )));
         }

@@ -331,3 +331,8 @@ fn bad_finetune() {
 fn bad_evaluate() {
     check_kind("evaluate");
 }
+
+#[test]
+fn bad_infer() {
+    check_kind("infer");
+}
