@@ -27,8 +27,8 @@
 #![allow(clippy::result_large_err)]
 
 pub use sdt_engine::{
-    Error, PipelineSpec, Plan, Registry, artifact, builtin, cache, exec, executor, explain, key,
-    plan, runs, schedule, spec, stage, testing,
+    Error, PipelineSpec, Plan, Registry, artifact, builtin, cache, exec, executor, explain, gc,
+    graph, key, kinds, plan, runs, schedule, session, show, spec, stage, testing,
 };
 
 pub mod cli;

@@ -15,6 +15,14 @@
 //! An artifact directory under `artifacts/` exists only once it is complete: writers fill a
 //! directory under `tmp/` and rename it into place. A crash leaves at most a stale `tmp/` entry,
 //! which the next writer of that key (holding its lock) or `sdt cache gc` removes.
+//!
+//! What is in a cache — artifacts with their sizes, their verification, the pipelines the index
+//! knows — is listed by [`Cache::list`], [`Cache::verify`], [`Cache::indexed_pipelines`] and
+//! [`Cache::index_records`]; deciding what to delete is [`crate::gc`]'s.
+
+mod inventory;
+
+pub use inventory::{CachedArtifact, DamagedArtifact, VerifyReport, dir_size};
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -98,6 +106,24 @@ pub fn escape_file_name(s: &str) -> String {
         }
     }
     out
+}
+
+/// The node id (or pipeline name) that [`escape_file_name`] made `name` from; `None` if `name`
+/// is not such an escape.
+pub fn unescape_file_name(name: &str) -> Option<String> {
+    let mut bytes = Vec::with_capacity(name.len());
+    let mut rest = name.as_bytes();
+    while let Some((&b, tail)) = rest.split_first() {
+        if b == b'%' {
+            let hex = std::str::from_utf8(tail.get(..2)?).ok()?;
+            bytes.push(u8::from_str_radix(hex, 16).ok()?);
+            rest = &tail[2..];
+        } else {
+            bytes.push(b);
+            rest = tail;
+        }
+    }
+    String::from_utf8(bytes).ok()
 }
 
 impl Cache {
@@ -277,10 +303,12 @@ impl Cache {
         self.root.join("scratch").join(key.to_hex())
     }
 
+    fn index_dir(&self, pipeline: &str) -> PathBuf {
+        self.root.join("index").join(escape_file_name(pipeline))
+    }
+
     fn index_path(&self, pipeline: &str, node: &str) -> PathBuf {
-        self.root
-            .join("index")
-            .join(escape_file_name(pipeline))
+        self.index_dir(pipeline)
             .join(format!("{}.json", escape_file_name(node)))
     }
 
@@ -386,6 +414,44 @@ mod tests {
             escape_file_name("sim[params=3,x=1]"),
             "sim%5Bparams%3D3%2Cx%3D1%5D"
         );
+        for id in ["sim[params=3,x=1]", "quick", "a b/ü%", ""] {
+            assert_eq!(
+                unescape_file_name(&escape_file_name(id)).as_deref(),
+                Some(id)
+            );
+        }
+        assert_eq!(unescape_file_name("bad%4"), None, "a cut-off escape");
+        assert_eq!(unescape_file_name("bad%zz"), None, "not hex");
+    }
+
+    #[test]
+    fn lists_indexed_pipelines_and_their_records() {
+        let tmp = tempfile::tempdir().unwrap();
+        let cache = Cache::open(tmp.path()).unwrap();
+        assert!(cache.indexed_pipelines().unwrap().is_empty());
+        let rec = |node: &str, b: u8| IndexRecord {
+            node: node.into(),
+            kind: "k".into(),
+            version: 1,
+            schema: 1,
+            key: Key::from_bytes([b; 32]),
+            params: serde_json::Value::Null,
+            seed: None,
+            inputs: BTreeMap::new(),
+            digest: Digest::from_bytes([b; 32]),
+        };
+        cache.write_index("p one", &rec("s[a=1]", 1)).unwrap();
+        cache.write_index("p one", &rec("s[a=0]", 2)).unwrap();
+        cache.write_index("q", &rec("t", 3)).unwrap();
+        assert_eq!(cache.indexed_pipelines().unwrap(), ["p one", "q"]);
+        let ids: Vec<String> = cache
+            .index_records("p one")
+            .unwrap()
+            .into_iter()
+            .map(|r| r.node)
+            .collect();
+        assert_eq!(ids, ["s[a=0]", "s[a=1]"]);
+        assert!(cache.index_records("never").unwrap().is_empty());
     }
 
     #[test]

@@ -25,6 +25,37 @@ pub struct PlannedNode {
     pub reason: Option<String>,
 }
 
+/// A dry run: every node in scope, keyed where its inputs are cached, with why it would run.
+#[derive(Debug, Clone)]
+pub struct DryRun {
+    /// Which nodes are in scope (the targets' closure, or every node).
+    pub scope: Vec<bool>,
+    /// The nodes in scope, stage by stage in plan order.
+    pub nodes: Vec<PlannedNode>,
+}
+
+impl DryRun {
+    /// Nodes whose artifacts are in the cache.
+    pub fn cached(&self) -> usize {
+        self.nodes.iter().filter(|n| n.cached).count()
+    }
+    /// Nodes that would run.
+    pub fn would_run(&self) -> usize {
+        self.nodes.len() - self.cached()
+    }
+}
+
+/// What a run of `targets` (every node if empty) would do: [`explain`] over their closure.
+pub fn dry_run(plan: &Plan, cache: &Cache, targets: &[NodeIdx]) -> DryRun {
+    let scope = if targets.is_empty() {
+        vec![true; plan.nodes.len()]
+    } else {
+        plan.closure(targets)
+    };
+    let nodes = explain(plan, cache, &scope);
+    DryRun { scope, nodes }
+}
+
 /// Keys and digests known without running anything.
 #[derive(Debug, Clone)]
 pub struct Resolved {

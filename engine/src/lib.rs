@@ -30,6 +30,13 @@
 //! kind is built in ([`builtin`]), every other kind is registered by the application. Keys
 //! ([`key::Key`]) and content digests ([`key::Digest`]) are distinct types; a node's key is made
 //! from its inputs' *digests*, so an unchanged output stops recomputation downstream.
+//!
+//! What an application's commands do is here too, each returning a typed report that the
+//! command line only formats: a recorded run ([`session`]), a dry run
+//! ([`explain::dry_run`]), garbage collection ([`gc`]), listing and verifying the cache
+//! ([`cache::Cache::list`], [`cache::Cache::verify`]), finding an artifact and the pipeline
+//! that made it ([`show`]), the graph ([`graph`]), run records and their differences
+//! ([`runs`]), and kind descriptions ([`kinds`]).
 
 // Pipeline errors (`SpecError`) carry the source text and labels that miette renders; they
 // are rare and cold, so their size is not worth an allocation on every `Result`.
@@ -41,11 +48,16 @@ pub mod cache;
 pub mod exec;
 pub mod executor;
 pub mod explain;
+pub mod gc;
+pub mod graph;
 pub mod key;
+pub mod kinds;
 pub mod plan;
 pub mod registry;
 pub mod runs;
 pub mod schedule;
+pub mod session;
+pub mod show;
 pub mod spec;
 pub mod stage;
 pub mod testing;

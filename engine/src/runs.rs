@@ -6,10 +6,64 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value as Json;
 
 use crate::Error;
+use crate::artifact::ArtifactReader;
 use crate::cache::{Cache, write_atomic};
 use crate::exec::Status;
 use crate::explain::diff_json;
 use crate::key::{Digest, Key};
+use crate::schedule::RunReport;
+
+/// The content attribute in which a metrics-reporting kind ([`crate::stage::Stage::METRICS`])
+/// writes its metrics: any JSON value whose numeric leaves [`diff`] compares by dotted path.
+pub const METRICS_ATTRIBUTE: &str = "metrics";
+
+/// The metrics an artifact reports (its [`METRICS_ATTRIBUTE`]), if it has any.
+pub fn reported_metrics(artifact: &ArtifactReader) -> Option<&Json> {
+    artifact.attrs().get(METRICS_ATTRIBUTE)
+}
+
+/// Where a run stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunStatus {
+    /// Started and not finished (or its process died).
+    Running,
+    /// Every node in scope ran or was cached.
+    Ok,
+    /// A node failed or was skipped.
+    Failed,
+    /// Cancelled (Ctrl-C).
+    Cancelled,
+}
+
+impl RunStatus {
+    /// How a finished run ended.
+    pub fn of(report: &RunReport) -> Self {
+        if report.cancelled {
+            Self::Cancelled
+        } else if report.success() {
+            Self::Ok
+        } else {
+            Self::Failed
+        }
+    }
+
+    /// Its name in run records: `running`, `ok`, `failed`, `cancelled`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Running => "running",
+            Self::Ok => "ok",
+            Self::Failed => "failed",
+            Self::Cancelled => "cancelled",
+        }
+    }
+}
+
+impl std::fmt::Display for RunStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
+}
 
 /// One node as a run record keeps it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,8 +115,8 @@ pub struct RunRecord {
     pub started: String,
     /// End, RFC 3339 (absent while running or if the process died).
     pub finished: Option<String>,
-    /// `running`, `ok`, `failed` or `cancelled`.
-    pub status: String,
+    /// How it ended (`running` while it runs, or if its process died).
+    pub status: RunStatus,
     /// Executor.
     pub executor: String,
     /// `--jobs`.
@@ -142,6 +196,22 @@ impl RunRecord {
         serde_json::from_slice(&bytes)
             .map_err(|e| Error::User(format!("{} is not a run record: {e}", path.display())))
     }
+}
+
+/// Every recorded run, oldest first.
+pub fn load_all(cache: &Cache) -> Result<Vec<RunRecord>, Error> {
+    list_ids(cache)?
+        .iter()
+        .map(|id| RunRecord::load(cache, id))
+        .collect()
+}
+
+/// The difference between two recorded runs, each named as [`RunRecord::load`] takes it.
+pub fn diff_recorded(cache: &Cache, a: &str, b: &str) -> Result<RunDiff, Error> {
+    Ok(diff(
+        &RunRecord::load(cache, a)?,
+        &RunRecord::load(cache, b)?,
+    ))
 }
 
 /// Run ids, oldest first.

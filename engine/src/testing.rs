@@ -3,7 +3,8 @@
 //!
 //! - `test.source`: `x[i] = value + i·step` (+ seeded noise of amplitude `noise`), length `len`;
 //! - `test.map`: `x = scale·input + offset`, optionally rounded to multiples of `quantum` (so that
-//!   a parameter change can leave the output unchanged: early cutoff);
+//!   a parameter change can leave the output unchanged: early cutoff), optionally only the first
+//!   `take` values (more than the input has is a parameter the stage rejects while running);
 //! - `test.sum`: the elementwise sum of every gathered input.
 //!
 //! Each takes `delay_ms` (sleep before writing, for crash tests) and `fail` (fail on purpose);
@@ -247,6 +248,10 @@ pub struct MapConfig {
     /// Fail on purpose.
     #[serde(default)]
     pub fail: bool,
+    /// Keep only the first this-many values (at most the input's length, checked while
+    /// running). Left out of the canonical parameters when unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub take: Option<usize>,
 }
 fn one() -> f64 {
     1.0
@@ -286,7 +291,16 @@ impl Stage for Map {
         if c.fail {
             return Err(StageError::failed("failing on purpose (fail = true)"));
         }
-        let x = read_x(ctx.input("x")?)?;
+        let mut x = read_x(ctx.input("x")?)?;
+        if let Some(take) = c.take {
+            if take > x.len() {
+                return Err(StageError::bad_parameter(
+                    "take",
+                    format!("take = {take} is more than the input's {} values", x.len()),
+                ));
+            }
+            x.truncate(take);
+        }
         let y = x
             .into_iter()
             .map(|v| {

@@ -426,6 +426,160 @@ fn failures_exit_1_and_name_the_node() {
 }
 
 #[test]
+fn quiet_still_prints_every_failure_and_where_a_rejected_parameter_is() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = write(
+        tmp.path(),
+        "f.toml",
+        r#"[stages.src]
+kind = "test.source"
+params = { len = 3 }
+[stages.cut]
+kind = "test.map"
+inputs = { x = "src" }
+params = { take = 10 }
+[stages.a]
+kind = "test.source"
+params = { fail = true }
+"#,
+    );
+    let out = sdt()
+        .args(["-q", "run", "--keep-going", "--cache"])
+        .arg(tmp.path().join("c"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("failed: a (test.source): failing on purpose"),
+        "{err}"
+    );
+    assert!(
+        err.contains(
+            "failed: cut (test.map): parameter `take`: take = 10 is more than the input's 3 values"
+        ),
+        "{err}"
+    );
+    assert!(err.contains("f.toml:7:"), "the parameter's place: {err}");
+    assert!(!err.contains(" ran, "), "-q leaves out the summary: {err}");
+    let out = sdt()
+        .args(["run", "--keep-going", "--json", "--cache"])
+        .arg(tmp.path().join("c"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let cut = v["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["id"] == "cut")
+        .unwrap()
+        .clone();
+    assert_eq!(cut["failure"]["kind"], "bad_parameter", "{cut}");
+    assert_eq!(cut["failure"]["parameter"], "take", "{cut}");
+}
+
+#[test]
+fn show_finds_the_pipeline_that_made_a_node() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cache = tmp.path().join("cache");
+    let named =
+        |name: &str, values: &str| pipeline(values).replace("\"cli\"", &format!("\"{name}\""));
+    let a = write(tmp.path(), "a.toml", &named("alpha", "[1, 2]"));
+    let b_text = format!(
+        "{}[stages.extra]\nkind = \"test.map\"\ninputs = {{ x = \"src\" }}\n",
+        named("beta", "[1, 5]")
+    );
+    let b = write(tmp.path(), "b.toml", &b_text);
+    json(&["run", "--json"], &cache, &a);
+    let run = json(&["run", "--json"], &cache, &b);
+    let key_of = |id: &str| {
+        run["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["id"] == id)
+            .unwrap()["key"]
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    let show = |args: &[&str]| {
+        sdt()
+            .arg("show")
+            .args(args)
+            .arg("--cache")
+            .arg(&cache)
+            .output()
+            .unwrap()
+    };
+    // Only `beta` has `extra`: no --pipeline needed (the embedded quick pipeline has none).
+    let out = show(&["extra[params=1]", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["provenance"]["pipeline"], "beta");
+    assert!(
+        v["path"]
+            .as_str()
+            .unwrap()
+            .ends_with(&key_of("extra[params=1]"))
+    );
+    let out = show(&["extra"]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        text.starts_with("extra[params=0]\n") && text.contains("\nextra[params=1]\n"),
+        "{text}"
+    );
+    // Both made a `total`, differently: the error names both and the files they ran from.
+    let out = show(&["total"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    for want in [
+        "ambiguous",
+        "`alpha`",
+        "`beta`",
+        "a.toml",
+        "b.toml",
+        "--pipeline",
+    ] {
+        assert!(err.contains(want), "{want}: {err}");
+    }
+    let out = show(&["total", "--json", "--pipeline", b.to_str().unwrap()]);
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["provenance"]["key"], key_of("total"));
+    let out = show(&["never-made"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no pipeline has made"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn graph_as_text_lists_each_stage_with_its_inputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = write(tmp.path(), "cli.toml", &pipeline("[1, 2]"));
+    let out = sdt()
+        .args(["graph", "--format", "text"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(
+        String::from_utf8(out.stdout).unwrap(),
+        "pipeline cli (3 stages)\nparams  sweep\nsrc  test.source ×2\n  ← params (foreach)\n\
+         total  test.sum\n  ← src (xs[*])\n"
+    );
+}
+
+#[test]
 fn help_is_stable() {
     let out = sdt().arg("--help").output().unwrap();
     insta::assert_snapshot!(String::from_utf8(out.stdout).unwrap());
