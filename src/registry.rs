@@ -14,6 +14,8 @@ pub fn standard() -> Registry {
     r.register(stages::project::Project);
     r.register(stages::split::Split);
     r.register(stages::import::Import);
+    r.register(stages::truth::Truth);
+    r.register(stages::baseline::Baselines);
     stages::field::register(&mut r);
     sdt_engine::testing::register_from_env(&mut r);
     r

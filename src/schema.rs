@@ -13,12 +13,15 @@
 //! | [`volume`] | `volume` | `lift`, `perturb`, `import` (`layout = "volumes"`) | `profile` or `volume`, `time` |
 //! | [`projections`] | `projections` | `project` | `projections`, `projections_clean`, `angles`, `time` |
 //! | [`split`] | `split` | `split` | `roles` |
+//! | [`truth`] | `truth` | `truth` | `volume`, `time` |
+//! | [`baseline`] | `baseline` | `baseline` | `reconstruction` |
 //! | [`model`] | `model` | `train` | `iteration`, `loss`, `psnr`, `files/model.bin` |
 //! | [`latents`] | `latents` | `finetune` | `iteration`, `psnr`, `ssim`, `files/latents_K.bin` |
 //! | [`evaluation`] | `evaluation` | `evaluate` | `reconstruction`, `files/*` |
 //!
 //! `docs/artifacts.md` documents every attribute; a test checks it against these types.
 
+pub mod baseline;
 pub mod common;
 pub mod evaluation;
 pub mod frames;
@@ -26,9 +29,10 @@ pub mod latents;
 pub mod model;
 pub mod projections;
 pub mod split;
+pub mod truth;
 pub mod volume;
 
-pub use common::{FramesInfo, PhysicalParams, Region, SequenceRecord, sequence_id};
+pub use common::{ArtifactRef, FramesInfo, PhysicalParams, Region, SequenceRecord, sequence_id};
 pub use sdt_engine::stage::ArtifactType;
 
 /// One artifact family's attributes: the documented list of attribute names (for the docs test)
@@ -63,6 +67,8 @@ pub fn families() -> Vec<(ArtifactType, Vec<String>, &'static [ArrayDoc])> {
         one::<volume::VolumeAttrs>(),
         one::<projections::ProjectionsAttrs>(),
         one::<split::SplitAttrs>(),
+        one::<truth::TruthAttrs>(),
+        one::<baseline::BaselineAttrs>(),
         one::<model::ModelAttrs>(),
         one::<latents::LatentsAttrs>(),
         one::<evaluation::EvaluationAttrs>(),

@@ -3,6 +3,7 @@
 //! Each adapter reads its inputs' arrays and attributes, calls one domain crate, and writes the
 //! artifact described in `docs/artifacts.md`.
 
+pub mod baseline;
 pub mod common;
 pub mod field;
 pub mod import;
@@ -11,3 +12,4 @@ pub mod perturb;
 pub mod project;
 pub mod simulate;
 pub mod split;
+pub mod truth;

@@ -69,6 +69,25 @@ pub fn sequence_id(coords: &[(String, usize)]) -> String {
         .join(",")
 }
 
+/// Another artifact an artifact was made from: its node and content digest.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ArtifactRef {
+    /// The node id.
+    pub node: String,
+    /// Its artifact's digest.
+    pub digest: sdt_engine::key::Digest,
+}
+
+impl ArtifactRef {
+    /// The reference of the artifact bound as `b`.
+    pub fn of(b: &sdt_engine::stage::BoundInput) -> Self {
+        Self {
+            node: b.node.clone(),
+            digest: b.artifact.digest(),
+        }
+    }
+}
+
 /// What a 2D-frame artifact says about its frames (attribute `frames`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FramesInfo {

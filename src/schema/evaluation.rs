@@ -5,8 +5,8 @@ use ndarray::Array5;
 use serde::{Deserialize, Serialize};
 use serde_json::Value as Json;
 
+use super::common::ArtifactRef;
 use super::common::{read_attrs, write_attrs};
-use super::latents::ModelRef;
 use super::{ArrayDoc, ArtifactType, Attributes};
 use sdt_engine::artifact::{ArtifactReader, ArtifactWriter};
 use sdt_engine::key::Digest;
@@ -27,10 +27,15 @@ pub struct CaseEntry {
     pub node: String,
     /// That artifact's digest.
     pub digest: Digest,
-    /// `"held_out"` or `"training"`.
+    /// Its group: `"held_out"`, `"validation"` or `"training"`.
     pub role: String,
-    /// The volume artifact its ground truth came from.
-    pub volume: ModelRef,
+    /// The `truth` artifact it was scored against (`volume`, the volume artifact, in
+    /// evaluations made before truth artifacts existed).
+    #[serde(alias = "volume")]
+    pub truth: ArtifactRef,
+    /// The `baseline` artifact its baselines came from, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baseline: Option<ArtifactRef>,
     /// The names of its figures under `files/`.
     pub figures: Vec<String>,
 }
@@ -44,7 +49,8 @@ pub struct EvaluationAttrs {
     pub model: String,
     /// The evaluation configuration.
     pub evaluate_config: Json,
-    /// Per group (`held_out`, `training`): the `mean` and, per sequence id, the headline scores.
+    /// Per group (`held_out`, `validation`, `training`): the `mean` and, per sequence id, the
+    /// headline scores.
     pub metrics: Json,
 }
 

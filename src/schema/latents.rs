@@ -37,14 +37,8 @@ pub struct FittedSequence {
     pub peak: Option<f64>,
 }
 
-/// Which model the codes belong to (attribute `model`).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct ModelRef {
-    /// The `train` node.
-    pub node: String,
-    /// Its artifact's digest.
-    pub digest: Digest,
-}
+/// Which model the codes belong to (attribute `model`): the `train` node and its digest.
+pub type ModelRef = super::common::ArtifactRef;
 
 /// The content attributes of a latents artifact.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -27,15 +27,71 @@ pub mod role {
     pub const FINETUNE: u8 = 4;
     /// Held-out sequence: every other sample.
     pub const TEST_SEQUENCE: u8 = 5;
+    /// Validation sequence: a view fine-tuning may use.
+    pub const VALIDATION_FINETUNE: u8 = 6;
+    /// Validation sequence: every other sample.
+    pub const VALIDATION_TEST: u8 = 7;
     /// Names by code.
-    pub const NAMES: [&str; 6] = [
+    pub const NAMES: [&str; 8] = [
         "unused",
         "train",
         "test_view",
         "test_time",
         "finetune",
         "test_sequence",
+        "validation_finetune",
+        "validation_test",
     ];
+    /// The codes of a split without validation sequences (`0..=5`): such a split lists only
+    /// their names, as every split did before validation roles existed, so its artifact is
+    /// unchanged.
+    pub const WITHOUT_VALIDATION: usize = 6;
+}
+
+/// The three groups of sequences of a split: each (g, A, a0) point, with every variant of it,
+/// is in exactly one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Group {
+    /// Trained on (roles 1, 2, 3).
+    Training,
+    /// Held out for the final test (roles 4, 5).
+    HeldOut,
+    /// Held out for choosing constants (roles 6, 7).
+    Validation,
+}
+
+impl Group {
+    /// Every group, in the order evaluations report them.
+    pub const ALL: [Group; 3] = [Group::HeldOut, Group::Validation, Group::Training];
+
+    /// Its name in artifacts and metrics: `"held_out"`, `"validation"`, `"training"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Group::Training => "training",
+            Group::HeldOut => "held_out",
+            Group::Validation => "validation",
+        }
+    }
+
+    /// The role of the samples a fit of a sequence of this group may see: training views
+    /// (`train`), or fine-tuning views (`finetune`, `validation_finetune`).
+    pub fn fit_role(self) -> u8 {
+        match self {
+            Group::Training => role::TRAIN,
+            Group::HeldOut => role::FINETUNE,
+            Group::Validation => role::VALIDATION_FINETUNE,
+        }
+    }
+
+    /// The roles of the samples its sequences are scored on.
+    pub fn scored_roles(self) -> &'static [u8] {
+        match self {
+            Group::Training => &[role::TEST_VIEW, role::TEST_TIME],
+            Group::HeldOut => &[role::TEST_SEQUENCE],
+            Group::Validation => &[role::VALIDATION_TEST],
+        }
+    }
 }
 
 /// One entry of the `sequences` attribute: a sequence of the split, in `roles` order.
@@ -47,18 +103,36 @@ pub struct SplitSequence {
     pub node: String,
     /// That artifact's content digest.
     pub digest: Digest,
-    /// Held out of training.
+    /// Held out of training for the test (group `held_out`).
     pub held_out: bool,
+    /// Held out of training for validation (group `validation`); absent (false) in splits
+    /// without validation sequences.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub validation: bool,
     /// (g, A, a0), if its projections say.
     pub physical: Option<PhysicalParams>,
     /// Perturbation family, if its projections say.
     pub variant: Option<String>,
 }
 
+impl SplitSequence {
+    /// Its group.
+    pub fn group(&self) -> Group {
+        if self.held_out {
+            Group::HeldOut
+        } else if self.validation {
+            Group::Validation
+        } else {
+            Group::Training
+        }
+    }
+}
+
 /// The content attributes of a split artifact.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SplitAttrs {
-    /// Role names by code ([`role::NAMES`]).
+    /// Role names by code ([`role::NAMES`]; the first [`role::WITHOUT_VALIDATION`] when the
+    /// split has no validation sequence).
     pub role_names: Vec<String>,
     /// The sequences, in `roles` order.
     pub sequences: Vec<SplitSequence>,
@@ -143,10 +217,29 @@ impl Split {
             .collect()
     }
 
-    /// The indices of the held-out (`true`) or training (`false`) sequences.
-    pub fn indices(&self, held_out: bool) -> Vec<usize> {
+    /// The indices of the sequences of `group`, in `roles` order.
+    pub fn indices(&self, group: Group) -> Vec<usize> {
         (0..self.attrs.sequences.len())
-            .filter(|&s| self.attrs.sequences[s].held_out == held_out)
+            .filter(|&s| self.attrs.sequences[s].group() == group)
+            .collect()
+    }
+
+    /// The index of the sequence `id`.
+    pub fn index_of(&self, id: &str) -> Option<usize> {
+        self.attrs.sequences.iter().position(|e| e.id == id)
+    }
+
+    /// Per frame, the views a fit of sequence `s` sees: those with its group's fit role, the
+    /// first `num_views` of them in view order (all of them with `None`), as `finetune` and
+    /// `train` pick them.
+    pub fn fit_views(&self, s: usize, num_views: Option<usize>) -> Vec<Vec<usize>> {
+        let role = self.attrs.sequences[s].group().fit_role();
+        self.views(s, &[role])
+            .into_iter()
+            .map(|mut v| {
+                v.truncate(num_views.unwrap_or(usize::MAX));
+                v
+            })
             .collect()
     }
 }

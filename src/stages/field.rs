@@ -15,9 +15,11 @@
 //!
 //! [stages.evaluate]
 //! kind = "evaluate"
-//! inputs = { model = "train", finetune = "finetune", split = "split", projections = "project[*]", volumes = "perturb[*]" }
-//! params = { baselines = ["fbp", "sirt", "cgls", "abel"], angles_deg = [0, 90, 180, 270, 360] }
+//! inputs = { model = "train", finetune = "finetune", split = "split", projections = "project[*]", truth = "truth[*]", baselines = "baseline[*]" }
+//! params = { angles_deg = [0, 90, 180, 270, 360], max_views = 16 }
 //! ```
+//! `truth` and `baseline` (`src/stages/truth.rs`, `src/stages/baseline.rs`) make the ground
+//! truth and the classical reconstructions once per sequence; `evaluate` reads them.
 //!
 //! The parameters are exactly those of [`sdt_field::TrainConfig`], [`sdt_field::FinetuneConfig`]
 //! and [`sdt_field::EvaluateConfig`] (every key has a default; an unknown key is an error naming
@@ -30,10 +32,10 @@
 //! params = { model = "paper", iterations = 50, paper = { width = 32 } }
 //! [stages.finetune]
 //! kind = "finetune"
-//! params = { iterations = 100, num_views = 1, latent_penalty = 1e-4, residual = "freeze" }
+//! params = { iterations = 100, num_views = 1, latent_penalty = 1e-4, residual = "freeze", sequences = "validation" }
 //! [stages.evaluate]
 //! kind = "evaluate"
-//! params = { baselines = ["fbp", "abel"], max_views = 16, training_sequences = false }
+//! params = { max_views = 16, training_sequences = false }
 //! "#).unwrap();
 //! let params = |s: &str| t["stages"][s]["params"].clone();
 //! let train: sdt_field::TrainConfig = params("train").try_into().unwrap();
@@ -41,6 +43,7 @@
 //! let ft: sdt_field::FinetuneConfig = params("finetune").try_into().unwrap();
 //! assert_eq!(ft.record_every, 10);
 //! assert_eq!(ft.residual, sdt_field::ResidualMode::Freeze);
+//! assert_eq!(ft.sequences, sdt_field::FitSequences::Validation);
 //! let ev: sdt_field::EvaluateConfig = params("evaluate").try_into().unwrap();
 //! assert!(!ev.training_sequences && ev.figures);
 //! ```
@@ -51,18 +54,24 @@
 //! Projections recorded as intensities (`output = "intensity"`) are turned back into line
 //! integrals, `−ln(max(I, 10⁻⁶))` (with Poisson noise `−ln(max(N, 1)/I0)` of the photon counts
 //! `N`), because the field models attenuation.
-//! - `train` fits the network and one latent code per training sequence (`held_out = false` in
-//!   the split) to its `train` samples (role 1).
-//! - `finetune` fits, network frozen, one latent code per held-out sequence (`held_out = true`)
-//!   to the first `num_views` of its `finetune` views (role 4) in every frame that has some.
-//! - `evaluate` scores each held-out sequence (its fine-tuned code) on its `test_sequence`
-//!   samples (role 5) and, with `training_sequences = true`, each training sequence (the code
-//!   training learned) on its `test_view` and `test_time` samples (roles 2 and 3). Volumes are
-//!   compared with the ground truth rebuilt from the `volumes` artifacts (`perturb`, `lift`, or
-//!   `import` voxels) times the attenuation κ of the projections, so both are attenuation `μ`.
-//!   Scores on views are against the recorded projections (noisy if `project` added noise).
-//!   Perturbation regions are the embedded spheres of the volume artifact's `perturbations`, of
-//!   radius `region_scale ×` the sphere's.
+//! - `train` fits the network and one latent code per training sequence (group `training` of
+//!   the split: neither held out nor validation) to its `train` samples (role 1), and reads
+//!   nothing else of any sequence.
+//! - `finetune` fits, network frozen, one latent code per test sequence (group `held_out`), or
+//!   with `sequences = "validation"` per validation sequence, to the first `num_views` of its
+//!   fine-tuning views (role 4, or 6) in every frame that has some, and reads nothing else.
+//! - `evaluate` scores each sequence `finetune` fitted (its fine-tuned code) on its
+//!   `test_sequence` samples (role 5) or `validation_test` samples (role 7), reported as group
+//!   `held_out` or `validation`, and, with `training_sequences = true`, each training sequence
+//!   (the code training learned) on its `test_view` and `test_time` samples (roles 2 and 3).
+//!   Volumes are compared with the `truth` artifacts (attenuation `μ`, like the fields), the
+//!   classical baselines are those of the `baseline` artifacts (checked to be reconstructed from
+//!   the views the fit saw, with this split). Scores on views are against the recorded
+//!   projections (noisy if `project` added noise). Perturbation regions are the truth's
+//!   embedded spheres, of radius `region_scale ×` the sphere's.
+//!
+//! Tuning constants on validation sequences only: fine-tune with `sequences = "validation"` and
+//! read the evaluation's `validation` group; fine-tune and evaluate the test sequences once.
 //!
 //! ## Seeds
 //! `train` and `finetune` are seeded: their random choices (initialisation, batches, ray jitter)
@@ -102,11 +111,12 @@
 //! |---|---|---|
 //! | `reconstruction` | `float32 [sequence, t, z, y, x]` | the field's attenuation volumes, cases in `cases` order |
 //! | `files/evaluation.json` | JSON | every number of [`sdt_field::EvaluationMetrics`] (wall times left out) |
-//! | `files/caseK_*.png` | PNG | case K: radiographs, central slices, fine-tuning curve, angular bars |
+//! | `files/caseK_*.svg` | SVG | case K: central slices (truth, field, error), every method, radiographs, fine-tuning progression, angular bars, volume scores |
 //!
-//! Attributes: `cases` (`[{ id, role, node, digest, volume, figures }]`, `role` `"held_out"` or
-//! `"training"`, `volume` the ground truth's `{ node, digest }`), `model`, `evaluate_config`,
-//! `metrics`: per group (`held_out`, `training`) a `mean` and
+//! Attributes: `cases` (`[{ id, role, node, digest, truth, baseline, figures }]`, `role` the
+//! group `"held_out"`, `"validation"` or `"training"`, `truth`/`baseline` the `{ node, digest }`
+//! of the artifacts read), `model`, `evaluate_config`,
+//! `metrics`: per group (`held_out`, `validation`, `training`) a `mean` and
 //! per sequence `projection_psnr`/`projection_ssim` (held-out samples), `fitted_psnr`,
 //! `volume_psnr`/`volume_ssim` (mean over frames, inside the support: the cylinder of radius R,
 //! full height; peak = max − min of the ground truth), `volume_psnr_box`/`volume_ssim_box` (the
@@ -143,7 +153,8 @@ use crate::schema::projections::Projections;
 use crate::schema::split::{Split, SplitSequence};
 use crate::stage::{BoundInput, ParamError, StageError};
 
-/// Registers `train`, `finetune` and `evaluate`.
+/// Registers `train`, `finetune` and `evaluate` (`truth` and `baseline` are registered beside
+/// them in [`crate::registry`]).
 pub fn register(r: &mut Registry) {
     r.register(Train);
     r.register(Finetune);
@@ -154,12 +165,12 @@ pub fn register(r: &mut Registry) {
 pub use crate::schema::split::role;
 
 /// A domain crate's parameter error, named as the pipeline file names it.
-fn param_error(e: &sdt_field::ParamError) -> ParamError {
+pub(crate) fn param_error(e: &sdt_field::ParamError) -> ParamError {
     ParamError::new(e.parameter.clone(), e.to_string())
 }
 
 /// A domain error as a stage error (cancellation stays cancellation).
-fn field_error(context: &str, e: FieldError) -> StageError {
+pub(crate) fn field_error(context: &str, e: FieldError) -> StageError {
     match e {
         FieldError::Cancelled { .. } => StageError::Cancelled,
         e => StageError::failed(format!("{context}: {e}")),
@@ -172,7 +183,7 @@ fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), StageError> 
 }
 
 /// A value as JSON for an attribute.
-fn to_json<T: serde::Serialize>(what: &str, v: &T) -> Result<Json, StageError> {
+pub(crate) fn to_json<T: serde::Serialize>(what: &str, v: &T) -> Result<Json, StageError> {
     serde_json::to_value(v).map_err(|e| StageError::failed(format!("{what}: {e}")))
 }
 
@@ -191,7 +202,7 @@ fn strip_timings(v: &mut Json) {
 }
 
 /// The artifacts of a `Many` slot by their `sequence.id` attribute (two with one id: an error).
-fn by_sequence_id<'a>(
+pub(crate) fn by_sequence_id<'a>(
     slot: &str,
     inputs: &'a [BoundInput],
 ) -> Result<BTreeMap<String, &'a BoundInput>, StageError> {
@@ -209,7 +220,7 @@ fn by_sequence_id<'a>(
 }
 
 /// The artifact of `slot` for split entry `e`.
-fn lookup<'a>(
+pub(crate) fn lookup<'a>(
     slot: &str,
     map: &BTreeMap<String, &'a BoundInput>,
     e: &SplitSequence,
@@ -227,7 +238,11 @@ fn lookup<'a>(
 }
 
 /// A [`Sequence`] from a `project` artifact, with `usable` samples.
-fn read_sequence(b: &BoundInput, id: &str, usable: Array2<bool>) -> Result<Sequence, StageError> {
+pub(crate) fn read_sequence(
+    b: &BoundInput,
+    id: &str,
+    usable: Array2<bool>,
+) -> Result<Sequence, StageError> {
     let p = Projections::open(&b.artifact)?;
     let projections = p.line_integrals()?;
     let times = p.time()?;
@@ -266,6 +281,6 @@ fn read_sequence(b: &BoundInput, id: &str, usable: Array2<bool>) -> Result<Seque
 }
 
 /// The `{ id, node, digest }` record of an input.
-fn source(id: &str, b: &BoundInput) -> SourceRecord {
+pub(crate) fn source(id: &str, b: &BoundInput) -> SourceRecord {
     SourceRecord::of(id, &b.node, &b.artifact)
 }

@@ -9,7 +9,11 @@
 //! It combines three hold-outs:
 //! - **sequences**: whole (g, A, a0) points are held out (with every variant of them), drawn with
 //!   the node seed (`hold_out_sequences = N`), or listed by sequence id (`hold_out = ["params=3"]`,
-//!   matching a sequence id or its `params=…` prefix);
+//!   matching a sequence id or its `params=…` prefix). `validation_sequences = M` (or
+//!   `validation = [...]`) holds out M more points, disjoint from those, as *validation*
+//!   sequences: they get roles of their own (6 `validation_finetune`, 7 `validation_test`), so
+//!   that constants can be chosen on them (`finetune` with `sequences = "validation"`) and the
+//!   test sequences scored once;
 //! - **times**: the last `ceil(fraction · frames)` frames of training sequences are test frames;
 //! - **views**: `train_views` views per frame for training (evenly spread over the distinct
 //!   directions — over 180° in parallel beam, where θ and θ + 180° are mirror images — or listed
@@ -56,6 +60,13 @@ pub struct SplitConfig {
     /// Sequence ids (or `params=…` prefixes) to hold out, in addition.
     #[serde(default)]
     pub hold_out: Vec<String>,
+    /// How many more (g, A, a0) points to hold out at random as validation sequences, disjoint
+    /// from the held-out ones (default 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub validation_sequences: usize,
+    /// Sequence ids (or `params=…` prefixes) to hold out as validation sequences, in addition.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub validation: Vec<String>,
     /// Fraction of the last frames held out of training (default 0, allowed [0, 1)).
     #[serde(default)]
     pub hold_out_time_fraction: f64,
@@ -79,6 +90,11 @@ pub struct SplitConfig {
     pub seed: u64,
 }
 
+// Unset validation parameters are left out of the canonical parameters, so that the key (and the
+// artifact) of a split without validation sequences is what it was before they existed.
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
 fn three() -> usize {
     3
 }
@@ -209,29 +225,42 @@ impl Stage for Split {
         let mut rng = ChaCha8Rng::seed_from_u64(ctx.seed ^ c.seed);
         let mut order = points.clone();
         order.shuffle(&mut rng);
-        if c.hold_out_sequences >= points.len() && c.hold_out_sequences > 0 {
-            return Err(StageError::failed(format!(
-                "hold_out_sequences = {} leaves nothing to train on: there are {} (g, A, a0) points",
-                c.hold_out_sequences,
-                points.len()
-            )));
+        let mut held: BTreeSet<String> = order.iter().take(c.hold_out_sequences).cloned().collect();
+        held.extend(points_named("hold_out", &c.hold_out, &seqs)?);
+        let mut validation: BTreeSet<String> = points_named("validation", &c.validation, &seqs)?;
+        if let Some(both) = validation.intersection(&held).next() {
+            return Err(StageError::bad_parameter(
+                "validation",
+                format!(
+                    "`validation` names a sequence of point {both}, which is also held out for the test: validation and test sequences must be disjoint"
+                ),
+            ));
         }
-        let mut held: BTreeSet<String> = order.into_iter().take(c.hold_out_sequences).collect();
-        for want in &c.hold_out {
-            let hits: Vec<&String> = seqs
-                .iter()
-                .filter(|(_, s)| {
-                    s.sequence.id == *want || s.sequence.id.split(',').next() == Some(want.as_str())
-                })
-                .map(|(_, s)| &s.sequence.frames_node)
-                .collect();
-            if hits.is_empty() {
-                let ids: Vec<&str> = seqs.iter().map(|(_, s)| s.sequence.id.as_str()).collect();
-                return Err(StageError::failed(format!(
-                    "hold_out names `{want}`, which is no sequence; sequences are {ids:?}"
-                )));
-            }
-            held.extend(hits.into_iter().cloned());
+        let more: Vec<String> = order
+            .iter()
+            .filter(|p| !held.contains(*p) && !validation.contains(*p))
+            .take(c.validation_sequences)
+            .cloned()
+            .collect();
+        let more_len = more.len();
+        validation.extend(more);
+        let (n_held, n_validation) = (
+            held.len().max(c.hold_out_sequences),
+            validation.len() + c.validation_sequences.saturating_sub(more_len),
+        );
+        if n_held + n_validation >= points.len() && n_held + n_validation > 0 {
+            let parameter = if c.validation_sequences > 0 {
+                "validation_sequences"
+            } else {
+                "hold_out_sequences"
+            };
+            return Err(StageError::bad_parameter(
+                parameter,
+                format!(
+                    "{n_held} held-out and {n_validation} validation (g, A, a0) points leave nothing to train on: there are {} points",
+                    points.len()
+                ),
+            ));
         }
 
         // Views.
@@ -255,6 +284,12 @@ impl Stage for Split {
         let mut entries = Vec::with_capacity(seqs.len());
         for (s, (b, seq)) in seqs.iter().enumerate() {
             let held_out = held.contains(&seq.sequence.frames_node);
+            let is_validation = validation.contains(&seq.sequence.frames_node);
+            let (fit_role, test_role) = if is_validation {
+                (role::VALIDATION_FINETUNE, role::VALIDATION_TEST)
+            } else {
+                (role::FINETUNE, role::TEST_SEQUENCE)
+            };
             for t in 0..nt {
                 let train_here: Vec<usize> = match (c.view_selection, &c.train_view_indices) {
                     (ViewSelection::Random, None) => {
@@ -275,11 +310,11 @@ impl Stage for Split {
                     _ => others.clone(),
                 };
                 for v in 0..nviews {
-                    roles[[s, t, v]] = if held_out {
+                    roles[[s, t, v]] = if held_out || is_validation {
                         if t < n_train_frames && fit.contains(&v) {
-                            role::FINETUNE
+                            fit_role
                         } else {
-                            role::TEST_SEQUENCE
+                            test_role
                         }
                     } else if t >= n_train_frames {
                         role::TEST_TIME
@@ -297,6 +332,7 @@ impl Stage for Split {
                 node: b.node.clone(),
                 digest: b.artifact.digest(),
                 held_out,
+                validation: is_validation,
                 physical: seq.physical,
                 variant: seq.variant.clone(),
             });
@@ -310,7 +346,14 @@ impl Stage for Split {
             )));
         }
         let attrs = SplitAttrs {
-            role_names: role::NAMES.iter().map(|s| s.to_string()).collect(),
+            role_names: role::NAMES[..if validation.is_empty() {
+                role::WITHOUT_VALIDATION
+            } else {
+                role::NAMES.len()
+            }]
+                .iter()
+                .map(|s| s.to_string())
+                .collect(),
             sequences: entries,
             train_frames: n_train_frames,
             finetune_views: train_views.iter().copied().take(c.finetune_views).collect(),
@@ -321,6 +364,37 @@ impl Stage for Split {
         schema::split::write(ctx.output, &roles, &attrs)?;
         Ok(())
     }
+}
+
+/// The (g, A, a0) points (frames nodes) of the sequences that `names` lists by id or `params=…`
+/// prefix; a name that matches no sequence is an error at parameter `parameter`.
+fn points_named(
+    parameter: &str,
+    names: &[String],
+    seqs: &[(
+        &crate::stage::BoundInput,
+        schema::projections::ProjectionsAttrs,
+    )],
+) -> Result<BTreeSet<String>, StageError> {
+    let mut out = BTreeSet::new();
+    for want in names {
+        let hits: Vec<&String> = seqs
+            .iter()
+            .filter(|(_, s)| {
+                s.sequence.id == *want || s.sequence.id.split(',').next() == Some(want.as_str())
+            })
+            .map(|(_, s)| &s.sequence.frames_node)
+            .collect();
+        if hits.is_empty() {
+            let ids: Vec<&str> = seqs.iter().map(|(_, s)| s.sequence.id.as_str()).collect();
+            return Err(StageError::bad_parameter(
+                parameter,
+                format!("{parameter} names `{want}`, which is no sequence; sequences are {ids:?}"),
+            ));
+        }
+        out.extend(hits.into_iter().cloned());
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

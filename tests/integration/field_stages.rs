@@ -53,10 +53,17 @@ params = { iterations = 40, report_every = 10, checkpoint_every = 20 }
 kind = "finetune"
 inputs = { model = "train", projections = "project[*]", split = "split" }
 params = { iterations = 40, record_every = 10 }
+[stages.truth]
+kind = "truth"
+inputs = { volume = "perturb", projections = "project" }
+[stages.baseline]
+kind = "baseline"
+inputs = { projections = "project", split = "split" }
+params = { methods = ["fbp", "abel"] }
 [stages.evaluate]
 kind = "evaluate"
-inputs = { model = "train", finetune = "finetune", split = "split", projections = "project[*]", volumes = "perturb[*]" }
-params = { baselines = ["fbp", "abel"], max_views = 8 }
+inputs = { model = "train", finetune = "finetune", split = "split", projections = "project[*]", truth = "truth[*]", baselines = "baseline[*]" }
+params = { max_views = 8 }
 "#;
 
 /// The standard kinds with the field kinds (registered again: harmless once they are standard).
@@ -211,7 +218,7 @@ fn field_stages_are_deterministic_cached_and_report_what_the_artifacts_hold() {
     assert_eq!(seqs[0]["views"], serde_json::json!([[0], [0], []]));
 
     // Evaluate: the reported volume PSNR is that of the saved reconstruction against the ground
-    // truth rebuilt from the perturb artifact.
+    // truth rebuilt here, independently, from the perturb artifact (the `truth` node's too).
     let ev = artifact(a.path(), &ra, "evaluate");
     let cases: Vec<serde_json::Value> = ev.attr("cases").unwrap();
     let ids: Vec<&str> = cases.iter().map(|c| c["id"].as_str().unwrap()).collect();
@@ -231,6 +238,10 @@ fn field_stages_are_deterministic_cached_and_report_what_the_artifacts_hold() {
             &artifact(a.path(), &ra, &format!("perturb[{id}]")),
             kappa as f32,
         );
+        let node = artifact(a.path(), &ra, &format!("truth[{id}]"))
+            .read::<f32>("volume")
+            .unwrap();
+        assert_eq!(node, gt.clone().into_dyn(), "truth[{id}]");
         let lo = gt.iter().copied().fold(f32::INFINITY, f32::min);
         let hi = gt.iter().copied().fold(f32::NEG_INFINITY, f32::max);
         let peak = f64::from(hi) - f64::from(lo);
@@ -275,12 +286,11 @@ fn field_stages_are_deterministic_cached_and_report_what_the_artifacts_hold() {
         "no wall times in artifacts"
     );
     for c in &cases {
-        for f in c["figures"].as_array().unwrap() {
-            assert!(
-                ev.file(f.as_str().unwrap())
-                    .unwrap()
-                    .starts_with(b"\x89PNG")
-            );
+        let names = c["figures"].as_array().unwrap();
+        assert!(names.len() >= 5, "{names:?}");
+        for f in names {
+            let svg = String::from_utf8(ev.file(f.as_str().unwrap()).unwrap()).unwrap();
+            assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{f}");
         }
     }
 }

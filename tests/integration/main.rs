@@ -11,6 +11,7 @@ mod data_stages;
 mod field_stages;
 mod fuzz_corpus;
 mod golden;
+mod protocol;
 mod release;
 mod slurm;
 mod structure;

@@ -1,12 +1,13 @@
 //! `evaluate`: held-out views, volumes against the ground truth, regions, the angular table and
-//! classical baselines, for every held-out (and optionally every training) sequence.
+//! the classical baselines, for every held-out (or validation) sequence that `finetune` fitted,
+//! and optionally every training sequence. The ground truth (`truth`) and the baselines
+//! (`baseline`) are precomputed nodes, one per sequence, bound here; nothing is rebuilt.
 
 use ndarray::{Array4, Array5, s};
 use sdt_field::{
-    CaseMetrics, EvalCase, EvaluateConfig, EvaluationMetrics, FinetuneRecord, FinetuneResult,
-    Region, Sequence, TrainedModel,
+    BaselineVolumes, CaseMetrics, EvalCase, EvaluateConfig, EvaluationMetrics, FinetuneRecord,
+    FinetuneResult, Region, Sequence, TrainedModel,
 };
-use sdt_volume::materialize_perturbed;
 use serde_json::{Value as Json, json};
 
 use super::finetune::read_model;
@@ -16,10 +17,12 @@ use super::{
 };
 use crate::artifact::ArtifactReader;
 use crate::schema;
+use crate::schema::ArtifactRef;
+use crate::schema::baseline::Baselines;
 use crate::schema::evaluation::{CaseEntry, EvaluationAttrs};
-use crate::schema::latents::{Latents, ModelRef};
-use crate::schema::split::Split;
-use crate::schema::volume::Volume;
+use crate::schema::latents::Latents;
+use crate::schema::split::{Group, Split};
+use crate::schema::truth::Truth;
 use crate::stage::{
     Arity, ArtifactType, BoundInput, InputSlot, ParamError, Stage, StageContext, StageError,
 };
@@ -30,9 +33,8 @@ pub struct Evaluate;
 /// What is scored for one sequence.
 struct Case {
     split_index: usize,
-    role: &'static str,
-    usable: Vec<u8>,
-    heldout: Vec<u8>,
+    group: Group,
+    /// The fitted code (held-out and validation sequences; training ones use training's).
     fit: Option<FinetuneResult>,
 }
 
@@ -79,69 +81,70 @@ fn read_fits(
         .collect()
 }
 
-/// The ground-truth attenuation volumes `[t, z, y, x]` of `seq` from a volume artifact, and the
-/// regions of its embedded spheres.
-fn ground_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Region>), StageError> {
-    let v = Volume::open(&b.artifact)?;
-    let grid = v.attrs.grid;
-    if grid != seq.grid {
+/// The ground-truth attenuation volumes `[t, z, y, x]` of `seq` from its `truth` artifact, and
+/// the regions of its embedded spheres.
+fn read_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Region>), StageError> {
+    let truth = Truth::open(&b.artifact)?;
+    let a = &truth.attrs;
+    if a.grid != seq.grid {
         return Err(StageError::failed(format!(
-            "volume {} has grid {grid:?}, but the projections of `{}` were made on {:?}",
-            b.node, seq.id, seq.grid
+            "truth {} has grid {:?}, but the projections of `{}` were made on {:?}",
+            b.node, a.grid, seq.id, seq.grid
         )));
     }
-    let perts = &v.attrs.perturbations;
-    let nt = seq.num_frames();
-    let kappa = seq.attenuation as f32;
-    let fail = |e: sdt_volume::VolumeError| StageError::failed(format!("volume {}: {e}", b.node));
-    let mut truth = Array4::<f32>::zeros((nt, grid.nz, grid.ny, grid.nx));
-    if v.is_lazy() {
-        let lifted = v.lifted()?;
-        if lifted.num_frames() != nt {
-            return Err(StageError::failed(format!(
-                "volume {} has {} frames, the projections of `{}` {nt}",
-                b.node,
-                lifted.num_frames(),
-                seq.id
-            )));
-        }
-        for t in 0..nt {
-            let vol = materialize_perturbed(&lifted, perts, t).map_err(fail)?;
-            truth
-                .slice_mut(s![t, .., .., ..])
-                .assign(&vol.mapv(|x| x * kappa));
-        }
-    } else if v.has_voxels() {
-        let vox = v.voxels()?;
-        if vox.dim() != truth.dim() {
-            return Err(StageError::failed(format!(
-                "volume {} has shape {:?}, expected {:?}",
-                b.node,
-                vox.shape(),
-                truth.shape()
-            )));
-        }
-        truth = vox.mapv(|x| x * kappa);
-    } else {
+    let volume = truth.volume()?;
+    if volume.dim().0 != seq.num_frames() {
         return Err(StageError::failed(format!(
-            "input {} has neither `profile` nor `volume`",
-            b.node
+            "truth {} has {} frames, the projections of `{}` {}",
+            b.node,
+            volume.dim().0,
+            seq.id,
+            seq.num_frames()
         )));
     }
-    let mut regions: Vec<Region> = Vec::new();
-    for sp in perts.iter().flat_map(|p| &p.spheres) {
-        let r = Region {
-            centre: sp.centre,
-            radius: sp.radius,
-        };
-        if !regions.contains(&r) {
-            regions.push(r);
-        }
-    }
-    Ok((truth, regions))
+    Ok((volume, a.spheres.clone()))
 }
 
-/// `"case3_slices.png"` for the crate's `"<id>_slices.png"`.
+/// The classical reconstructions of a `baseline` artifact, checked to come from `split` and to
+/// be of a sequence of `group`.
+fn read_baselines(
+    b: &BoundInput,
+    split: &BoundInput,
+    group: Group,
+) -> Result<Vec<BaselineVolumes>, StageError> {
+    let bl = Baselines::open(&b.artifact)?;
+    let a = &bl.attrs;
+    if a.split.digest != split.artifact.digest() {
+        return Err(StageError::failed(format!(
+            "baseline {} was made with split {} ({}), but this evaluation's split is {} ({}): bind the baselines of its split",
+            b.node,
+            a.split.node,
+            a.split.digest.short(),
+            split.node,
+            split.artifact.digest().short()
+        )));
+    }
+    if a.group != group {
+        return Err(StageError::failed(format!(
+            "baseline {} reconstructed a {} sequence, but the split says {}",
+            b.node,
+            a.group.name(),
+            group.name()
+        )));
+    }
+    let r = bl.reconstruction()?;
+    Ok(a.methods
+        .iter()
+        .enumerate()
+        .map(|(k, &method)| BaselineVolumes {
+            method,
+            views: a.views.clone(),
+            volumes: r.slice(s![k, .., .., .., ..]).to_owned(),
+        })
+        .collect())
+}
+
+/// `"case3_slices_t0.svg"` for the crate's `"<id>_slices_t0.svg"`.
 fn figure_name(k: usize, id: &str, name: &str) -> String {
     format!("case{k}{}", name.strip_prefix(id).unwrap_or(name))
 }
@@ -229,7 +232,7 @@ impl Stage for Evaluate {
     type Config = EvaluateConfig;
     const KIND: &'static str = "evaluate";
     const OUTPUTS: &'static [ArtifactType] = &[schema::evaluation::TYPE];
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
     const METRICS: bool = true;
     const SUMMARY: &'static str =
         "scores the field on held-out views and ground-truth volumes, beside classical baselines";
@@ -248,14 +251,14 @@ impl Stage for Evaluate {
                 arity: Arity::One,
                 required: true,
                 accepts: &[schema::latents::TYPE],
-                doc: "the held-out sequences' fitted latent codes (of this model)",
+                doc: "the held-out (or validation) sequences' fitted latent codes (of this model)",
             },
             InputSlot {
                 name: "split",
                 arity: Arity::One,
                 required: true,
                 accepts: &[schema::split::TYPE],
-                doc: "the split: which samples are scored (roles 5, and 2 and 3)",
+                doc: "the split: which samples are scored (roles 5, 7, and 2 and 3)",
             },
             InputSlot {
                 name: "projections",
@@ -265,11 +268,18 @@ impl Stage for Evaluate {
                 doc: "every sequence's projections (`project[*]`), matched to the split by sequence id",
             },
             InputSlot {
-                name: "volumes",
+                name: "truth",
                 arity: Arity::Many,
                 required: true,
-                accepts: &[schema::volume::TYPE],
-                doc: "the ground-truth volumes the projections were made from (`perturb[*]`)",
+                accepts: &[schema::truth::TYPE],
+                doc: "every sequence's ground-truth volumes (`truth[*]`)",
+            },
+            InputSlot {
+                name: "baselines",
+                arity: Arity::Many,
+                required: false,
+                accepts: &[schema::baseline::TYPE],
+                doc: "every sequence's classical reconstructions (`baseline[*]`), from the views its fit saw",
             },
         ]
     }
@@ -285,52 +295,25 @@ impl Stage for Evaluate {
     fn run(&self, c: &EvaluateConfig, ctx: &mut StageContext<'_>) -> Result<(), StageError> {
         let model_artifact = ctx.input("model")?;
         let model: TrainedModel = read_model(model_artifact)?;
-        let fits = read_fits(ctx.input("finetune")?, model_artifact)?;
-        let split = Split::read(ctx.input("split")?)?;
+        let finetune = &ctx.inputs("finetune")[0];
+        let fits = read_fits(&finetune.artifact, model_artifact)?;
+        let split_input = &ctx.inputs("split")[0];
+        let split = Split::read(&split_input.artifact)?;
         let projections = by_sequence_id("projections", ctx.inputs("projections"))?;
-        let volumes = by_sequence_id("volumes", ctx.inputs("volumes"))?;
+        let truths = by_sequence_id("truth", ctx.inputs("truth"))?;
+        let baselines = by_sequence_id("baselines", ctx.inputs("baselines"))?;
+        let with_baselines = !ctx.inputs("baselines").is_empty();
 
-        let mut cases = Vec::new();
-        for s in split.indices(true) {
-            let id = &split.sequences()[s].id;
-            let fit = fits.iter().find(|f| &f.sequence_id == id).ok_or_else(|| {
-                StageError::failed(format!(
-                    "held-out sequence `{id}` of split {} has no fitted latent code in `finetune`",
-                    split.node
-                ))
-            })?;
-            cases.push(Case {
-                split_index: s,
-                role: "held_out",
-                usable: vec![role::FINETUNE],
-                heldout: vec![role::TEST_SEQUENCE],
-                fit: Some(fit.clone()),
-            });
-        }
-        if c.training_sequences {
-            for s in split.indices(false) {
-                cases.push(Case {
-                    split_index: s,
-                    role: "training",
-                    usable: vec![role::TRAIN],
-                    heldout: vec![role::TEST_VIEW, role::TEST_TIME],
-                    fit: None,
-                });
-            }
-        }
-        if cases.is_empty() {
-            return Err(StageError::failed(
-                "nothing to evaluate: the split holds out no sequence and `training_sequences = false`",
-            ));
-        }
-
+        let cases = cases(c, &split, &fits, &finetune.node)?;
         let n = cases.len();
         let mut metrics: Vec<CaseMetrics> = Vec::with_capacity(n);
         let mut recon: Option<Array5<f32>> = None;
         let mut figures: Vec<(String, Vec<u8>)> = Vec::new();
         let mut entries = Vec::with_capacity(n);
-        let (mut held_summary, mut train_summary) =
-            (serde_json::Map::new(), serde_json::Map::new());
+        let mut summaries: Vec<(Group, serde_json::Map<String, Json>)> = Group::ALL
+            .iter()
+            .map(|&g| (g, serde_json::Map::new()))
+            .collect();
         for (k, case) in cases.iter().enumerate() {
             if ctx.is_cancelled() {
                 return Err(StageError::Cancelled);
@@ -341,24 +324,38 @@ impl Stage for Evaluate {
                 &format!("evaluating {} ({}/{n})", e.id, k + 1),
             );
             let b = lookup("projections", &projections, e, &split)?;
-            let mut seq = read_sequence(b, &e.id, split.mask(case.split_index, &case.usable))?;
-            let vb = lookup("volumes", &volumes, e, &split)?;
-            let (truth, regions) = ground_truth(vb, &seq)?;
+            let mut seq = read_sequence(
+                b,
+                &e.id,
+                split.mask(case.split_index, &[case.group.fit_role()]),
+            )?;
+            let tb = lookup("truth", &truths, e, &split)?;
+            let (truth, regions) = read_truth(tb, &seq)?;
             seq.regions = regions;
+            let (bl, bl_ref) = if with_baselines {
+                let bb = lookup("baselines", &baselines, e, &split)?;
+                (
+                    read_baselines(bb, split_input, case.group)?,
+                    Some(ArtifactRef::of(bb)),
+                )
+            } else {
+                (Vec::new(), None)
+            };
             let fit = match &case.fit {
                 Some(f) => f.clone(),
                 None => sdt_field::training_latents(&model, &seq)
                     .map_err(|err| field_error(&format!("training latents of `{}`", e.id), err))?,
             };
-            let heldout = split.views(case.split_index, &case.heldout);
+            let heldout = split.views(case.split_index, case.group.scored_roles());
             let ev = sdt_field::evaluate(
                 c,
                 &model,
                 &[EvalCase {
                     sequence: &seq,
-                    volumes: truth.view(),
+                    truth: truth.view(),
                     fit: &fit,
                     heldout: Some(&heldout),
+                    baselines: &bl,
                 }],
             )
             .map_err(|err| field_error(&format!("evaluating `{}`", e.id), err))?;
@@ -398,11 +395,9 @@ impl Stage for Evaluate {
                 id: src.id,
                 node: src.node,
                 digest: src.digest,
-                role: case.role.to_string(),
-                volume: ModelRef {
-                    node: vb.node.clone(),
-                    digest: vb.artifact.digest(),
-                },
+                role: case.group.name().to_string(),
+                truth: ArtifactRef::of(tb),
+                baseline: bl_ref,
                 figures: names,
             });
             let frames_of = |r: u8| -> Vec<usize> {
@@ -411,11 +406,9 @@ impl Stage for Evaluate {
                     .filter(|&t| mask.row(t).iter().any(|&x| x))
                     .collect()
             };
-            let summary = case_summary(&m, &frames_of, case.fit.is_none());
-            if case.fit.is_some() {
-                held_summary.insert(e.id.clone(), summary);
-            } else {
-                train_summary.insert(e.id.clone(), summary);
+            let summary = case_summary(&m, &frames_of, case.group == Group::Training);
+            if let Some((_, map)) = summaries.iter_mut().find(|(g, _)| *g == case.group) {
+                map.insert(e.id.clone(), summary);
             }
             metrics.push(m);
         }
@@ -429,17 +422,14 @@ impl Stage for Evaluate {
         let full = serde_json::to_vec_pretty(&full)
             .map_err(|e| StageError::failed(format!("evaluation metrics: {e}")))?;
         let recon = recon.expect("at least one case");
-        let group = |m: serde_json::Map<String, Json>| -> Json {
+        let mut summary = serde_json::Map::new();
+        for (g, m) in summaries {
+            if m.is_empty() {
+                continue;
+            }
             let items: Vec<&Json> = m.values().collect();
             let mean = mean_json(&items);
-            json!({ "mean": mean, "sequences": m })
-        };
-        let mut summary = serde_json::Map::new();
-        if !held_summary.is_empty() {
-            summary.insert("held_out".into(), group(held_summary));
-        }
-        if !train_summary.is_empty() {
-            summary.insert("training".into(), group(train_summary));
+            summary.insert(g.name().into(), json!({ "mean": mean, "sequences": m }));
         }
         let attrs = EvaluationAttrs {
             cases: entries,
@@ -453,6 +443,62 @@ impl Stage for Evaluate {
         schema::evaluation::write(ctx.output, &recon, &full, &figures, &attrs)?;
         Ok(())
     }
+}
+
+/// The cases: every held-out and every validation sequence that `finetune` fitted (a group
+/// fitted in part is an error), then, with `training_sequences`, every training sequence.
+fn cases(
+    c: &EvaluateConfig,
+    split: &Split,
+    fits: &[FinetuneResult],
+    finetune_node: &str,
+) -> Result<Vec<Case>, StageError> {
+    let mut cases = Vec::new();
+    for group in [Group::HeldOut, Group::Validation] {
+        let members = split.indices(group);
+        let fitted: Vec<(usize, &FinetuneResult)> = members
+            .iter()
+            .filter_map(|&s| {
+                let id = &split.sequences()[s].id;
+                fits.iter().find(|f| &f.sequence_id == id).map(|f| (s, f))
+            })
+            .collect();
+        if fitted.is_empty() {
+            continue;
+        }
+        if fitted.len() != members.len() {
+            let missing: Vec<&str> = members
+                .iter()
+                .filter(|&&s| !fitted.iter().any(|(f, _)| *f == s))
+                .map(|&s| split.sequences()[s].id.as_str())
+                .collect();
+            return Err(StageError::failed(format!(
+                "{finetune_node} fitted some {} sequences of split {} but not {missing:?}",
+                group.name(),
+                split.node
+            )));
+        }
+        cases.extend(fitted.into_iter().map(|(s, f)| Case {
+            split_index: s,
+            group,
+            fit: Some(f.clone()),
+        }));
+    }
+    if cases.is_empty() {
+        let ids: Vec<&str> = fits.iter().map(|f| f.sequence_id.as_str()).collect();
+        return Err(StageError::failed(format!(
+            "{finetune_node} fitted {ids:?}, none of which split {} holds out (as test or validation sequences): bind the finetune of this split",
+            split.node
+        )));
+    }
+    if c.training_sequences {
+        cases.extend(split.indices(Group::Training).into_iter().map(|s| Case {
+            split_index: s,
+            group: Group::Training,
+            fit: None,
+        }));
+    }
+    Ok(cases)
 }
 
 #[cfg(test)]
@@ -473,8 +519,8 @@ mod tests {
     #[test]
     fn figure_names_are_valid_file_names() {
         assert_eq!(
-            figure_name(3, "params=1,variant=0", "params=1,variant=0_slices.png"),
-            "case3_slices.png"
+            figure_name(3, "params=1,variant=0", "params=1,variant=0_slices_t2.svg"),
+            "case3_slices_t2.svg"
         );
     }
 }

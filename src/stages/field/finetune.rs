@@ -1,18 +1,17 @@
-//! `finetune`: the latent code of every held-out sequence, fitted to its fine-tuning views with
-//! the network frozen.
+//! `finetune`: the latent code of every held-out (test) sequence, or of every validation
+//! sequence (`sequences = "validation"`), fitted to its fine-tuning views with the network
+//! frozen.
 
 use ndarray::Array2;
-use sdt_field::{FinetuneConfig, FinetuneRecord, FinetuneResult, TrainedModel};
+use sdt_field::{FinetuneConfig, FinetuneRecord, FinetuneResult, FitSequences, TrainedModel};
 use serde_json::json;
 
-use super::{
-    by_sequence_id, field_error, lookup, param_error, read_sequence, role, source, to_json,
-};
+use super::{by_sequence_id, field_error, lookup, param_error, read_sequence, source, to_json};
 use crate::artifact::ArtifactReader;
 use crate::schema;
 use crate::schema::latents::{FittedSequence, LatentsAttrs, ModelRef, Progression, latents_file};
 use crate::schema::model::Model;
-use crate::schema::split::Split;
+use crate::schema::split::{Group, Split};
 use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// The `finetune` kind.
@@ -28,6 +27,14 @@ pub(super) fn read_model(a: &ArtifactReader) -> Result<TrainedModel, StageError>
     })
 }
 
+/// The split group `sequences` names.
+pub(super) fn fit_group(sequences: FitSequences) -> Group {
+    match sequences {
+        FitSequences::Test => Group::HeldOut,
+        FitSequences::Validation => Group::Validation,
+    }
+}
+
 impl Stage for Finetune {
     type Config = FinetuneConfig;
     const KIND: &'static str = "finetune";
@@ -35,8 +42,7 @@ impl Stage for Finetune {
     const VERSION: u32 = 1;
     const SEEDED: bool = true;
     const METRICS: bool = true;
-    const SUMMARY: &'static str =
-        "fits the latent codes of held-out sequences to their fine-tuning views, network frozen";
+    const SUMMARY: &'static str = "fits the latent codes of held-out (or validation) sequences to their fine-tuning views, network frozen";
 
     fn inputs(&self) -> &'static [InputSlot] {
         &[
@@ -59,7 +65,7 @@ impl Stage for Finetune {
                 arity: Arity::One,
                 required: true,
                 accepts: &[schema::split::TYPE],
-                doc: "the split: held-out sequences and their fine-tuning views (role 4)",
+                doc: "the split: held-out (validation) sequences and their fine-tuning views (role 4, or 6)",
             },
         ]
     }
@@ -89,12 +95,19 @@ impl Stage for Finetune {
                 ),
             ));
         }
-        let held = split.indices(true);
+        let group = fit_group(c.sequences);
+        let held = split.indices(group);
         if held.is_empty() {
-            return Err(StageError::failed(format!(
-                "split {} holds out no sequence: set `hold_out_sequences` or `hold_out` in the split",
-                split.node
-            )));
+            return Err(StageError::failed(match group {
+                Group::Validation => format!(
+                    "split {} has no validation sequence: set `validation_sequences` or `validation` in the split",
+                    split.node
+                ),
+                _ => format!(
+                    "split {} holds out no sequence: set `hold_out_sequences` or `hold_out` in the split",
+                    split.node
+                ),
+            }));
         }
         let cfg = FinetuneConfig {
             seed: ctx.seed ^ c.seed,
@@ -118,11 +131,14 @@ impl Stage for Finetune {
                 results.push(r);
                 continue;
             }
-            let usable = split.mask(s, &[role::FINETUNE]);
+            let usable = split.mask(s, &[group.fit_role()]);
             if !usable.iter().any(|&u| u) {
                 return Err(StageError::failed(format!(
-                    "split {}: held-out sequence `{}` has no fine-tuning view (role 4)",
-                    split.node, e.id
+                    "split {}: {} sequence `{}` has no fine-tuning view (role {})",
+                    split.node,
+                    group.name(),
+                    e.id,
+                    group.fit_role()
                 )));
             }
             let seq = read_sequence(b, &e.id, usable)?;

@@ -9,7 +9,7 @@ use super::{
 };
 use crate::schema;
 use crate::schema::model::ModelAttrs;
-use crate::schema::split::Split;
+use crate::schema::split::{Group, Split};
 use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
 /// The `train` kind.
@@ -63,7 +63,7 @@ impl Stage for Train {
         let projections = by_sequence_id("projections", ctx.inputs("projections"))?;
         let mut sequences = Vec::new();
         let mut sources = Vec::new();
-        for s in split.indices(false) {
+        for s in split.indices(Group::Training) {
             let e = &split.sequences()[s];
             let b = lookup("projections", &projections, e, &split)?;
             sequences.push(read_sequence(b, &e.id, split.mask(s, &[role::TRAIN]))?);

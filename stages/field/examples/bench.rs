@@ -280,27 +280,35 @@ fn main() {
                 let ft4 = finetune(&ft4, &model, &with_views(sym_held.seq.clone(), &four)).unwrap();
                 let train_fit = training_latents(&model, &set.sequences[1]).unwrap();
                 let held4 = with_views(sym_held.seq.clone(), &four);
+                let (bl1, bl4, blt) = (
+                    baselines(&sym_held.seq, &fit1),
+                    baselines(&held4, &ft4),
+                    baselines(&set.sequences[1], &train_fit),
+                );
                 let ev = evaluate(
                     &ecfg,
                     &model,
                     &[
                         EvalCase {
                             sequence: &sym_held.seq,
-                            volumes: sym_held.volumes.view(),
+                            truth: sym_held.volumes.view(),
                             fit: &fit1,
                             heldout: None,
+                            baselines: &bl1,
                         },
                         EvalCase {
                             sequence: &held4,
-                            volumes: sym_held.volumes.view(),
+                            truth: sym_held.volumes.view(),
                             fit: &ft4,
                             heldout: None,
+                            baselines: &bl4,
                         },
                         EvalCase {
                             sequence: &set.sequences[1],
-                            volumes: sym_train[1].volumes.view(),
+                            truth: sym_train[1].volumes.view(),
                             fit: &train_fit,
                             heldout: None,
+                            baselines: &blt,
                         },
                     ],
                 )
@@ -360,13 +368,13 @@ fn main() {
                     .enumerate()
                     .map(|(i, (s, f))| EvalCase {
                         sequence: s,
-                        volumes: sym_train[i].volumes.view(),
+                        truth: sym_train[i].volumes.view(),
                         fit: f,
                         heldout: None,
+                        baselines: &[],
                     })
                     .collect();
                 let pcfg = EvaluateConfig {
-                    baselines: vec![],
                     figures: false,
                     ..ecfg.clone()
                 };
@@ -422,26 +430,44 @@ fn main() {
                     .map(|c| finetune(&ft, &model, &c.seq).unwrap())
                     .collect();
                 let train_fit = training_latents(&model, &bset.sequences[1]).unwrap();
+                let (bl4, blt) = (
+                    baselines(&held4, &ft4),
+                    baselines(&bset.sequences[1], &train_fit),
+                );
+                let extra_bl: Vec<Vec<BaselineVolumes>> = extra
+                    .iter()
+                    .zip(&extra_fits)
+                    .map(|(c, f)| baselines(&c.seq, f))
+                    .collect();
                 let mut cases = vec![
                     EvalCase {
                         sequence: &held4,
-                        volumes: b_held.volumes.view(),
+                        truth: b_held.volumes.view(),
                         fit: &ft4,
                         heldout: None,
+                        baselines: &bl4,
                     },
                     EvalCase {
                         sequence: &bset.sequences[1],
-                        volumes: b_train[1].volumes.view(),
+                        truth: b_train[1].volumes.view(),
                         fit: &train_fit,
                         heldout: None,
+                        baselines: &blt,
                     },
                 ];
-                cases.extend(extra.iter().zip(&extra_fits).map(|(c, f)| EvalCase {
-                    sequence: &c.seq,
-                    volumes: c.volumes.view(),
-                    fit: f,
-                    heldout: None,
-                }));
+                cases.extend(
+                    extra
+                        .iter()
+                        .zip(&extra_fits)
+                        .zip(&extra_bl)
+                        .map(|((c, f), b)| EvalCase {
+                            sequence: &c.seq,
+                            truth: c.volumes.view(),
+                            fit: f,
+                            heldout: None,
+                            baselines: b,
+                        }),
+                );
                 let ev = evaluate(&ecfg, &model, &cases).unwrap();
                 save_figures(exp, &ev);
                 let extra_s: Vec<f64> = extra_fits.iter().map(|f| f.elapsed_s).collect();
@@ -485,6 +511,11 @@ fn train_config(model: ModelKind, iterations: usize, residual_weight: f64) -> Tr
         },
         ..TrainConfig::quick(model)
     }
+}
+
+/// Every classical baseline of `seq` from the views `fit` saw.
+fn baselines(seq: &Sequence, fit: &FinetuneResult) -> Vec<BaselineVolumes> {
+    reconstruct_baselines(&BaselineConfig::default(), seq, &fit.views).unwrap()
 }
 
 fn save_figures(exp: &str, ev: &Evaluation) {

@@ -336,6 +336,30 @@ pub struct FinetuneConfig {
     /// The default model's residual latent: `"auto"` (default), `"fit"` or `"freeze"` (see
     /// [`ResidualMode`]). The paper model has none and ignores it.
     pub residual: ResidualMode,
+    /// Which of a split's held-out sequences the `finetune` stage fits: `"test"` (default) or
+    /// `"validation"` (see [`FitSequences`]). [`crate::finetune`] fits the sequence it is
+    /// given; this tells the caller which to give it. Left out of the serialised form when
+    /// `"test"`, so configurations written before it existed keep their keys.
+    #[serde(skip_serializing_if = "FitSequences::is_test")]
+    pub sequences: FitSequences,
+}
+
+/// Which held-out sequences of a split a fine-tuning fits (`sequences`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FitSequences {
+    /// The test sequences (the split's `held_out` group; roles 4 and 5): score them once.
+    #[default]
+    #[serde(alias = "held_out")]
+    Test,
+    /// The validation sequences (roles 6 and 7): for choosing constants.
+    Validation,
+}
+
+impl FitSequences {
+    fn is_test(&self) -> bool {
+        *self == Self::Test
+    }
 }
 
 impl Default for FinetuneConfig {
@@ -348,6 +372,7 @@ impl Default for FinetuneConfig {
             record_every: 10,
             seed: 0,
             residual: ResidualMode::Auto,
+            sequences: FitSequences::Test,
         }
     }
 }
@@ -400,21 +425,14 @@ pub struct EvaluateConfig {
     /// Angles (degrees) of the angular table; each row uses the nearest view. Default
     /// `[0, 90, 180, 270, 360]`.
     pub angles_deg: Vec<f64>,
-    /// Classical baselines. Default `["fbp", "fbp_support", "sirt", "sirt_support", "cgls",
-    /// "cgls_support", "abel"]`.
-    pub baselines: Vec<Baseline>,
     /// Most held-out views rendered per frame (evenly subsampled; the angular table's views are
     /// always included). Default 72, range 1..=100_000.
     pub max_views: usize,
-    /// Regularisation weight λ of the Abel inversion. Default 1e-3, range [0, 1e6].
-    pub abel_lambda: f64,
-    /// Iterations of the iterative baselines. Default 30, range 1..=10_000.
-    pub baseline_iterations: usize,
     /// Region radius as a multiple of each perturbation's radius. Default 1.5, range (0, 100].
     pub region_scale: f64,
     /// Threshold ε of the bubble and spike fronts. Default 0.05, range (0, 0.5).
     pub descriptor_epsilon: f64,
-    /// Produce PNG figures. Default true.
+    /// Produce SVG figures. Default true.
     pub figures: bool,
     /// Also score the training sequences, with the latent codes training learned for them, at
     /// their held-out views and later frames (a split's `test_view` and `test_time` samples).
@@ -427,18 +445,7 @@ impl Default for EvaluateConfig {
     fn default() -> Self {
         Self {
             angles_deg: vec![0.0, 90.0, 180.0, 270.0, 360.0],
-            baselines: vec![
-                Baseline::Fbp,
-                Baseline::FbpSupport,
-                Baseline::Sirt,
-                Baseline::SirtSupport,
-                Baseline::Cgls,
-                Baseline::CglsSupport,
-                Baseline::Abel,
-            ],
             max_views: 72,
-            abel_lambda: 1e-3,
-            baseline_iterations: 30,
             region_scale: 1.5,
             descriptor_epsilon: 0.05,
             figures: true,
@@ -456,9 +463,7 @@ impl EvaluateConfig {
         if let Some(a) = self.angles_deg.iter().find(|a| !a.is_finite()) {
             return Err(ParamError::new("angles_deg", a, "finite angles in degrees"));
         }
-        check_range("baseline_iterations", self.baseline_iterations, 1, 10_000)?;
         check_range("max_views", self.max_views, 1, 100_000)?;
-        check_nonneg("abel_lambda", self.abel_lambda, 1e6)?;
         check_pos("region_scale", self.region_scale, 100.0)?;
         if !(self.descriptor_epsilon > 0.0 && self.descriptor_epsilon < 0.5) {
             return Err(ParamError::new(

@@ -23,13 +23,10 @@ use ndarray::{Array3, Array4, ArrayView3, ArrayView4, Axis, s};
 use sdt_metrics::{
     MixingDescriptors, azimuthal_average, ball_mask, masked_psnr, mixing_descriptors, psnr,
 };
-use sdt_volume::LiftedSequence;
-use sdt_xray::{
-    AbelInversion, Filter, Geometry, IterOptions, LinearOperator, VolumeProjector, cgls, fbp, fdk,
-    rows_to_grid, sirt,
-};
+use sdt_xray::{Geometry, LinearOperator, VolumeProjector};
 use serde::{Deserialize, Serialize};
 
+use crate::baseline::{BaselineVolumes, restrict, xerr};
 use crate::data::distance;
 use crate::directions::shares_direction;
 use crate::finetune::{FinetuneRecord, FinetuneResult, view_scores};
@@ -40,19 +37,25 @@ use crate::{
     figures, unique_directions,
 };
 
-/// One held-out case: a sequence's ground truth and its fine-tuning result.
+/// One case: a sequence's ground truth, its fit, and the classical reconstructions to score
+/// beside it.
 #[derive(Debug, Clone, Copy)]
 pub struct EvalCase<'a> {
     /// The sequence with the projections of all views (ground truth).
     pub sequence: &'a Sequence,
-    /// Ground-truth volumes `[t, z, y, x]` (attenuation).
-    pub volumes: ArrayView4<'a, f32>,
+    /// Ground-truth volumes `[t, z, y, x]` (attenuation), precomputed (the engine's `truth`
+    /// stage).
+    pub truth: ArrayView4<'a, f32>,
     /// The fine-tuned latents of this sequence.
     pub fit: &'a FinetuneResult,
     /// The views to score as held out, per frame (`None`: every view not fitted in that frame).
     /// Views looking along a fitted direction of their frame (a fitted view's mirror in a
     /// parallel beam) are left out; at most `max_views` of the rest are rendered per frame.
     pub heldout: Option<&'a [Vec<usize>]>,
+    /// Classical reconstructions of the sequence ([`crate::reconstruct_baselines`], the
+    /// engine's `baseline` stage), each from exactly the views the fit saw (checked): scored
+    /// in the frames with fitted views.
+    pub baselines: &'a [BaselineVolumes],
 }
 
 /// PSNR (dB) and SSIM, means.
@@ -147,8 +150,6 @@ pub struct BaselineMetrics {
     pub method: Baseline,
     /// Volume metrics.
     pub volume: VolumeMetrics,
-    /// Seconds.
-    pub seconds: f64,
 }
 
 /// Everything measured on one case.
@@ -227,8 +228,6 @@ pub struct CaseOutput {
     pub volumes: Array4<f32>,
     /// Rendered held-out projections `[t, k, v, u]` of views `heldout_views[t][k]`.
     pub projections: Array4<f32>,
-    /// Baseline volumes `[t, z, y, x]`.
-    pub baselines: Vec<(Baseline, Array4<f32>)>,
 }
 
 /// Metrics, figures and arrays.
@@ -236,7 +235,7 @@ pub struct CaseOutput {
 pub struct Evaluation {
     /// Metrics.
     pub metrics: EvaluationMetrics,
-    /// PNG figures `(file name, bytes)`.
+    /// SVG figures `(file name, bytes)`, `"<sequence id>_<what>.svg"`.
     pub figures: Vec<(String, Vec<u8>)>,
     /// Arrays per case.
     pub outputs: Vec<CaseOutput>,
@@ -258,24 +257,6 @@ fn range_of<'a>(it: impl Iterator<Item = &'a f32>) -> f64 {
     } else {
         (f64::from(hi) - f64::from(lo)).max(f64::MIN_POSITIVE)
     }
-}
-
-fn restrict(geometry: &Geometry, views: &[usize]) -> Geometry {
-    let pick = |a: &[f64]| views.iter().map(|&v| a[v]).collect::<Vec<_>>();
-    match geometry {
-        Geometry::Parallel(p) => Geometry::Parallel(sdt_xray::ParallelBeam {
-            angles: pick(&p.angles),
-            detector: p.detector.clone(),
-        }),
-        Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam {
-            angles: pick(&c.angles),
-            ..c.clone()
-        }),
-    }
-}
-
-fn xerr(e: sdt_xray::XrayError) -> FieldError {
-    FieldError::Data(e.to_string())
 }
 
 fn heavy_fraction(vol: ArrayView3<f32>, seq: &Sequence) -> Array3<f32> {
@@ -395,80 +376,6 @@ fn volume_metrics(
     })
 }
 
-/// The reconstruction of frame `t` of `seq` from `views` by `method` (`None` where the method
-/// does not apply: Abel in a cone beam).
-fn baseline_volume(
-    method: Baseline,
-    seq: &Sequence,
-    t: usize,
-    views: &[usize],
-    cfg: &EvaluateConfig,
-    support: &Support,
-) -> Result<Option<Array3<f32>>, FieldError> {
-    let g = seq.grid;
-    let geo = restrict(&seq.geometry, views).resolved(&g);
-    let b: Vec<f32> = truth_views(seq, t, views).iter().copied().collect();
-    let iterative = |a: &dyn LinearOperator| match method {
-        Baseline::Sirt | Baseline::SirtSupport => {
-            sirt(
-                a,
-                &b,
-                None,
-                IterOptions {
-                    iterations: cfg.baseline_iterations,
-                    ..IterOptions::default()
-                },
-            )
-            .0
-        }
-        _ => cgls(a, &b, cfg.baseline_iterations).0,
-    };
-    let flat = match (method, &geo) {
-        (Baseline::Fbp | Baseline::FbpSupport, _) => {
-            let mut x = match &geo {
-                Geometry::Parallel(p) => fbp(&g, p, &b, Filter::RamLak).map_err(xerr)?,
-                Geometry::Cone(c) => fdk(&g, c, &b, Filter::RamLak).map_err(xerr)?,
-            };
-            if method == Baseline::FbpSupport {
-                support.apply(&mut x);
-            }
-            x
-        }
-        (Baseline::Sirt | Baseline::Cgls, _) => {
-            iterative(&VolumeProjector::new(g, &geo).map_err(xerr)?)
-        }
-        (Baseline::SirtSupport | Baseline::CglsSupport, _) => {
-            let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
-            iterative(&support.restrict(&a)?)
-        }
-        (Baseline::Abel, Geometry::Parallel(p)) => {
-            let nr = g.nx / 2 + 1;
-            let dr = seq.radius / (nr - 1) as f64;
-            let inv = AbelInversion::new(&p.detector, nr, dr, cfg.abel_lambda).map_err(xerr)?;
-            let det = &p.detector;
-            let mut mean = vec![0.0f32; det.nv * nr];
-            for k in 0..views.len() {
-                let prof = inv
-                    .invert(&b[k * det.len()..(k + 1) * det.len()])
-                    .map_err(xerr)?;
-                for (m, v) in mean.iter_mut().zip(prof) {
-                    *m += v / views.len() as f32;
-                }
-            }
-            let rows = rows_to_grid(&mean, det, &g, nr);
-            let prof = Array3::from_shape_vec((1, g.nz, nr), rows)
-                .map_err(|e| FieldError::Data(e.to_string()))?;
-            let lifted = LiftedSequence::from_profiles(g, prof, seq.radius, 3)
-                .map_err(|e| FieldError::Data(e.to_string()))?;
-            return Ok(Some(lifted.materialize(0)));
-        }
-        (Baseline::Abel, Geometry::Cone(_)) => return Ok(None),
-    };
-    Ok(Some(
-        Array3::from_shape_vec(g.shape(), flat).map_err(|e| FieldError::Data(e.to_string()))?,
-    ))
-}
-
 /// The held-out views rendered in one frame: at most `max` of `candidates` (default: every
 /// view) whose direction was not fitted (neither the view nor, in a parallel beam, its mirror),
 /// evenly subsampled, plus the angular table's views among them.
@@ -527,11 +434,11 @@ pub fn evaluate(
         seq.validate()?;
         let nt = seq.num_frames();
         let g = seq.grid;
-        if case.volumes.shape() != [nt, g.nz, g.ny, g.nx] {
+        if case.truth.shape() != [nt, g.nz, g.ny, g.nx] {
             return Err(FieldError::Data(format!(
                 "sequence `{}`: volumes have shape {:?}, expected {:?}",
                 seq.id,
-                case.volumes.shape(),
+                case.truth.shape(),
                 [nt, g.nz, g.ny, g.nx]
             )));
         }
@@ -553,7 +460,7 @@ pub fn evaluate(
         let field = bound.fitted(case.fit)?;
         let support = Support::new(&g, seq.radius);
         let ppeak = range_of(seq.projections.iter());
-        let vpeak = range_of(case.volumes.iter());
+        let vpeak = range_of(case.truth.iter());
         let table: Vec<usize> = cfg
             .angles_deg
             .iter()
@@ -636,7 +543,7 @@ pub fn evaluate(
         let fitted_frames: Vec<usize> =
             (0..nt).filter(|&t| !case.fit.views[t].is_empty()).collect();
         let volume = volume_metrics(
-            case.volumes,
+            case.truth,
             &vols,
             &all_frames,
             &fitted_frames,
@@ -648,7 +555,7 @@ pub fn evaluate(
         let mut desc = vec![];
         for t in 0..nt {
             let (truth, truth_fronts) = descriptors(
-                case.volumes.index_axis(Axis(0), t),
+                case.truth.index_axis(Axis(0), t),
                 seq,
                 cfg.descriptor_epsilon,
             )?;
@@ -669,40 +576,49 @@ pub fn evaluate(
             .count()
             .max(1) as f64;
         let mut baselines = vec![];
-        let mut base_vols = vec![];
-        for &method in &cfg.baselines {
+        for b in case.baselines {
             if fitted_frames.is_empty() {
                 break;
             }
-            let bc = Instant::now();
-            let mut bv = Array4::<f32>::zeros((nt, g.nz, g.ny, g.nx));
-            let mut ok = true;
+            if b.views != case.fit.views {
+                let per_frame = |v: &[Vec<usize>]| v.iter().map(Vec::len).max().unwrap_or(0);
+                return Err(FieldError::Data(format!(
+                    "sequence `{}`: the {} baseline was reconstructed from other views than the fit saw \
+                     (up to {} per frame against {}; frame 0: {:?} against {:?}): reconstruct it from the fit's views",
+                    seq.id,
+                    b.method.name(),
+                    per_frame(&b.views),
+                    per_frame(&case.fit.views),
+                    b.views.first(),
+                    case.fit.views.first()
+                )));
+            }
+            if b.volumes.shape() != case.truth.shape() {
+                return Err(FieldError::Data(format!(
+                    "sequence `{}`: the {} baseline has shape {:?}, the ground truth {:?}",
+                    seq.id,
+                    b.method.name(),
+                    b.volumes.shape(),
+                    case.truth.shape()
+                )));
+            }
             let mut held_p = 0.0;
             for &t in &fitted_frames {
-                match baseline_volume(method, seq, t, &case.fit.views[t], cfg, &support)? {
-                    Some(v) => bv.slice_mut(s![t, .., .., ..]).assign(&v),
-                    None => ok = false,
+                if held_views[t].is_empty() {
+                    continue;
                 }
-                if ok && !held_views[t].is_empty() {
-                    let geo = restrict(&seq.geometry, &held_views[t]);
-                    let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
-                    let mut y = vec![0.0f32; a.range_len()];
-                    a.forward(
-                        bv.slice(s![t, .., .., ..]).as_slice().expect("contiguous"),
-                        &mut y,
-                    );
-                    let pred = Array3::from_shape_vec((held_views[t].len(), det.nv, det.nu), y)
-                        .map_err(|e| FieldError::Data(e.to_string()))?;
-                    held_p +=
-                        view_scores(&truth_views(seq, t, &held_views[t]), &pred, ppeak)?.0 / nbh;
-                }
-            }
-            if !ok {
-                continue;
+                let geo = restrict(&seq.geometry, &held_views[t]);
+                let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
+                let mut y = vec![0.0f32; a.range_len()];
+                let frame = b.volumes.slice(s![t, .., .., ..]);
+                a.forward(&frame.iter().copied().collect::<Vec<f32>>(), &mut y);
+                let pred = Array3::from_shape_vec((held_views[t].len(), det.nv, det.nu), y)
+                    .map_err(|e| FieldError::Data(e.to_string()))?;
+                held_p += view_scores(&truth_views(seq, t, &held_views[t]), &pred, ppeak)?.0 / nbh;
             }
             let mut vm = volume_metrics(
-                case.volumes,
-                &bv,
+                case.truth,
+                &b.volumes,
                 &fitted_frames,
                 &fitted_frames,
                 &seq.regions,
@@ -712,11 +628,9 @@ pub fn evaluate(
             )?;
             vm.heldout_psnr = held_p;
             baselines.push(BaselineMetrics {
-                method,
+                method: b.method,
                 volume: vm,
-                seconds: bc.elapsed().as_secs_f64(),
             });
-            base_vols.push((method, bv));
         }
         let angular = table
             .iter()
@@ -732,14 +646,19 @@ pub fn evaluate(
             })
             .collect::<Vec<_>>();
         if cfg.figures {
-            figs.extend(case_figures(
+            figs.extend(figures::case_figures(&figures::CaseFigures {
                 seq,
-                case,
-                &vols,
-                &projections,
-                &held_views,
-                &angular,
-            )?);
+                truth: case.truth,
+                field: vols.view(),
+                rendered: projections.view(),
+                held: &held_views,
+                fitted: &case.fit.views,
+                progression: &case.fit.progression,
+                angular: &angular,
+                baselines: case.baselines,
+                baseline_metrics: &baselines,
+                volume: &volume,
+            })?);
         }
         let inclusions = field
             .inclusions()
@@ -794,7 +713,6 @@ pub fn evaluate(
             sequence_id: seq.id.clone(),
             volumes: vols,
             projections,
-            baselines: base_vols,
         });
     }
     Ok(Evaluation {
@@ -805,80 +723,6 @@ pub fn evaluate(
         figures: figs,
         outputs,
     })
-}
-
-fn case_figures(
-    seq: &Sequence,
-    case: &EvalCase,
-    vols: &Array4<f32>,
-    projections: &Array4<f32>,
-    held: &[Vec<usize>],
-    angular: &[AngleRow],
-) -> Result<Vec<(String, Vec<u8>)>, FieldError> {
-    let nt = seq.num_frames();
-    let frames: Vec<usize> = if nt <= 4 {
-        (0..nt).collect()
-    } else {
-        (0..4).map(|k| k * (nt - 1) / 3).collect()
-    };
-    let id = &seq.id;
-    let mut out = vec![];
-    // Radiographs: per frame, truth | field for the first fitted and the first held-out view.
-    let mut imgs = vec![];
-    let hi = seq.projections.iter().fold(0.0f32, |m, &v| m.max(v));
-    let mut owned = vec![];
-    for &t in &frames {
-        if let Some(&fv) = case.fit.views[t].first() {
-            owned.push(seq.image(t, fv).to_owned());
-        }
-        if let Some(&hv) = held[t].first() {
-            owned.push(seq.image(t, hv).to_owned());
-            owned.push(projections.slice(s![t, 0, .., ..]).to_owned());
-        }
-    }
-    imgs.extend(owned.iter().map(|a| a.view()));
-    let cols = if held.iter().any(|h| !h.is_empty()) {
-        3
-    } else {
-        1
-    };
-    out.push((
-        format!("{id}_radiographs.png"),
-        figures::image_grid(&imgs, cols, 0.0, hi),
-    ));
-    // Central x–z slices: truth | field | 4 × |difference|.
-    let j = seq.grid.ny / 2;
-    let vmax = case.volumes.iter().fold(0.0f32, |m, &v| m.max(v));
-    let mut sl = vec![];
-    for &t in &frames {
-        let a = case.volumes.slice(s![t, .., j, ..]).to_owned();
-        let b = vols.slice(s![t, .., j, ..]).to_owned();
-        let d = (&a - &b).mapv(|v| 4.0 * v.abs());
-        sl.extend([a, b, d]);
-    }
-    let views: Vec<_> = sl.iter().map(|a| a.view()).collect();
-    out.push((
-        format!("{id}_slices.png"),
-        figures::image_grid(&views, 3, 0.0, vmax),
-    ));
-    let prog = &case.fit.progression;
-    out.push((
-        format!("{id}_finetune.png"),
-        figures::curves(
-            &[prog.iter().map(|r| (r.iteration as f64, r.psnr)).collect()],
-            320,
-            200,
-        ),
-    ));
-    out.push((
-        format!("{id}_angular.png"),
-        figures::bars(
-            &angular.iter().map(|r| r.scores.psnr).collect::<Vec<_>>(),
-            250,
-            150,
-        ),
-    ));
-    Ok(out)
 }
 
 #[cfg(test)]

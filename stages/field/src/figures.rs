@@ -1,178 +1,294 @@
-//! PNG figures drawn directly into 8-bit grayscale rasters (no fonts): image grids, curves, bars.
+//! The figures of one evaluated case, as self-contained SVG documents drawn by `sdt-plot`:
+//! central x–z slices (ground truth | field | error, on shared colour scales with colour bars),
+//! every method's slice beside the truth, radiographs (recorded | rendered | error), the
+//! fine-tuning progression, the angular table and the volume scores as bars. Axes carry their
+//! units (lengths in domain units, attenuation μ per domain unit, line integrals dimensionless).
 
-use ndarray::ArrayView2;
+use ndarray::{Array2, ArrayView4, s};
+use sdt_plot::{
+    Colormap, ColourScale, Extent, Figure, GroupedBars, ImagePanels, LineChart, Panel, PlotError,
+    RangeMode, Series,
+};
 
-/// A grayscale raster, row-major.
-#[derive(Debug, Clone)]
-pub struct Raster {
-    /// Width.
-    pub w: usize,
-    /// Height.
-    pub h: usize,
-    /// Pixels.
-    pub px: Vec<u8>,
+use crate::baseline::BaselineVolumes;
+use crate::evaluate::{AngleRow, BaselineMetrics, VolumeMetrics};
+use crate::finetune::FinetuneRecord;
+use crate::{FieldError, Sequence};
+
+const MU: &str = "μ (1/domain unit)";
+const LINE_INTEGRAL: &str = "line integral (dimensionless)";
+const X: &str = "x (domain units)";
+const Z: &str = "z (domain units)";
+
+/// Everything the figures of one case show.
+pub(crate) struct CaseFigures<'a> {
+    pub seq: &'a Sequence,
+    pub truth: ArrayView4<'a, f32>,
+    pub field: ArrayView4<'a, f32>,
+    /// Rendered held-out views `[t, k, v, u]` of `held[t][k]`.
+    pub rendered: ArrayView4<'a, f32>,
+    pub held: &'a [Vec<usize>],
+    pub fitted: &'a [Vec<usize>],
+    pub progression: &'a [FinetuneRecord],
+    pub angular: &'a [AngleRow],
+    pub baselines: &'a [BaselineVolumes],
+    pub baseline_metrics: &'a [BaselineMetrics],
+    pub volume: &'a VolumeMetrics,
 }
 
-impl Raster {
-    /// A raster filled with `v`.
-    pub fn new(w: usize, h: usize, v: u8) -> Self {
-        Self {
-            w,
-            h,
-            px: vec![v; w * h],
-        }
-    }
-    fn set(&mut self, x: i64, y: i64, v: u8) {
-        if x >= 0 && y >= 0 && (x as usize) < self.w && (y as usize) < self.h {
-            self.px[y as usize * self.w + x as usize] = v;
-        }
-    }
-    /// A line from `(x0, y0)` to `(x1, y1)` (Bresenham).
-    pub fn line(&mut self, (x0, y0): (i64, i64), (x1, y1): (i64, i64), v: u8) {
-        let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-        let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-        let (mut x, mut y, mut err) = (x0, y0, dx + dy);
-        loop {
-            self.set(x, y, v);
-            if x == x1 && y == y1 {
-                break;
-            }
-            let e2 = 2 * err;
-            if e2 >= dy {
-                err += dy;
-                x += sx;
-            }
-            if e2 <= dx {
-                err += dx;
-                y += sy;
-            }
-        }
-    }
-    /// Paste an image scaled to `[lo, hi]`, each pixel drawn `scale × scale`, top row = highest v.
-    pub fn paste(
-        &mut self,
-        img: ArrayView2<f32>,
-        x0: usize,
-        y0: usize,
-        lo: f32,
-        hi: f32,
-        scale: usize,
-    ) {
-        let (nv, nu) = img.dim();
-        let span = (hi - lo).max(f32::MIN_POSITIVE);
-        for v in 0..nv {
-            for u in 0..nu {
-                let g = (((img[[v, u]] - lo) / span).clamp(0.0, 1.0) * 255.0).round() as u8;
-                for a in 0..scale {
-                    for b in 0..scale {
-                        self.set(
-                            (x0 + u * scale + b) as i64,
-                            (y0 + (nv - 1 - v) * scale + a) as i64,
-                            g,
-                        );
-                    }
-                }
-            }
-        }
-    }
-    /// PNG bytes.
-    pub fn png(&self) -> Vec<u8> {
-        let mut out = Vec::new();
-        {
-            let mut enc = png::Encoder::new(&mut out, self.w as u32, self.h as u32);
-            enc.set_color(png::ColorType::Grayscale);
-            enc.set_depth(png::BitDepth::Eight);
-            let mut wr = enc.write_header().expect("in-memory PNG header");
-            wr.write_image_data(&self.px).expect("in-memory PNG data");
-        }
-        out
-    }
+fn plot_error(e: PlotError) -> FieldError {
+    FieldError::Data(format!("figure: {e}"))
 }
 
-/// Images in a grid (`cols` per row), each scaled to the shared `[lo, hi]`.
-pub fn image_grid(images: &[ArrayView2<f32>], cols: usize, lo: f32, hi: f32) -> Vec<u8> {
-    let (nv, nu) = images.first().map_or((1, 1), |i| i.dim());
-    let scale = (128 / nv.max(nu)).clamp(1, 8);
-    let pad = 4;
-    let rows = images.len().div_ceil(cols.max(1));
-    let (cw, ch) = (nu * scale + pad, nv * scale + pad);
-    let mut r = Raster::new(cols * cw + pad, rows * ch + pad, 255);
-    for (k, img) in images.iter().enumerate() {
-        r.paste(
-            *img,
-            pad + (k % cols) * cw,
-            pad + (k / cols) * ch,
-            lo,
-            hi,
-            scale,
-        );
-    }
-    r.png()
-}
-
-/// Curves `(x, y)` on shared axes (each curve a darker gray), with a frame and the `y` range
-/// mapped to the plot height; no text (the numbers are in the metrics JSON).
-pub fn curves(series: &[Vec<(f64, f64)>], w: usize, h: usize) -> Vec<u8> {
-    let mut r = Raster::new(w, h, 255);
-    let pts = series.iter().flatten();
-    let (mut x0, mut x1, mut y0, mut y1) = (
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for &(x, y) in pts.filter(|p| p.1.is_finite()) {
-        x0 = x0.min(x);
-        x1 = x1.max(x);
-        y0 = y0.min(y);
-        y1 = y1.max(y);
-    }
-    let m = 10i64;
-    let (wi, hi) = (w as i64, h as i64);
-    r.line((m, hi - m), (wi - m, hi - m), 0);
-    r.line((m, m), (m, hi - m), 0);
-    if x1 <= x0 || y1 < y0 {
-        return r.png();
-    }
-    let ys = if y1 > y0 { y1 - y0 } else { 1.0 };
-    let map = |(x, y): (f64, f64)| {
-        (
-            m + ((x - x0) / (x1 - x0) * (wi - 2 * m) as f64) as i64,
-            hi - m - ((y - y0) / ys * (hi - 2 * m) as f64) as i64,
-        )
-    };
-    for (k, s) in series.iter().enumerate() {
-        let shade = (120 * k / series.len().max(1)) as u8;
-        let valid: Vec<_> = s.iter().copied().filter(|p| p.1.is_finite()).collect();
-        for pair in valid.windows(2) {
-            r.line(map(pair[0]), map(pair[1]), shade);
-        }
-    }
-    r.png()
-}
-
-/// Bars of `values` (heights relative to the largest), left to right.
-pub fn bars(values: &[f64], w: usize, h: usize) -> Vec<u8> {
-    let mut r = Raster::new(w, h, 255);
-    let top = values
-        .iter()
-        .copied()
+/// `(lo, hi)` of the finite values.
+fn finite_range<'a>(it: impl Iterator<Item = &'a f32>) -> (f64, f64) {
+    let (lo, hi) = it
         .filter(|v| v.is_finite())
-        .fold(0.0f64, f64::max)
-        .max(1e-12);
-    let n = values.len().max(1);
-    let bw = w / n;
-    for (k, &v) in values.iter().enumerate() {
-        let bh = if v.is_finite() {
-            ((v.max(0.0) / top) * (h - 10) as f64) as usize
-        } else {
-            0
-        };
-        for x in k * bw + 2..(k + 1) * bw - 2 {
-            for y in h - bh..h {
-                r.px[y * w + x] = 60;
-            }
-        }
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+            (l.min(v), h.max(v))
+        });
+    if lo > hi {
+        (0.0, 1.0)
+    } else {
+        (f64::from(lo), f64::from(hi))
     }
-    r.png()
+}
+
+/// Finite values as they are, the rest as NaN ("not measured" for bars).
+fn finite(v: f64) -> f64 {
+    if v.is_finite() { v } else { f64::NAN }
+}
+
+/// The frames shown: the first and last frames and one between, or fewer.
+fn shown_frames(nt: usize) -> Vec<usize> {
+    let mut f = vec![0, nt / 2, nt - 1];
+    f.dedup();
+    f
+}
+
+/// The case's figures, named `"<id>_<what>.svg"`.
+pub(crate) fn case_figures(c: &CaseFigures) -> Result<Vec<(String, Vec<u8>)>, FieldError> {
+    let seq = c.seq;
+    let id = &seq.id;
+    let mut out: Vec<(String, String)> = Vec::new();
+    let g = seq.grid;
+    let (lower, upper) = (g.lower(), g.upper());
+    let xz = Extent::new((lower[0], upper[0]), (lower[2], upper[2]));
+    let j = g.ny / 2;
+    let y = g.y_centre(j);
+    let mu = finite_range(c.truth.iter());
+    let slice =
+        |v: ArrayView4<f32>, t: usize| -> Array2<f32> { v.slice(s![t, .., j, ..]).to_owned() };
+
+    // Truth | field | error at a few frames, on one scale for every frame.
+    let frames = shown_frames(seq.num_frames());
+    let errors: Vec<Array2<f32>> = frames
+        .iter()
+        .map(|&t| &slice(c.field, t) - &slice(c.truth, t))
+        .collect();
+    let emax = errors
+        .iter()
+        .flat_map(|e| e.iter())
+        .filter(|v| v.is_finite())
+        .fold(0.0f32, |m, &v| m.max(v.abs()))
+        .max(f32::MIN_POSITIVE);
+    for (&t, err) in frames.iter().zip(&errors) {
+        let fig = ImagePanels::new(X, Z, xz)
+            .title(format!(
+                "{id}: central x–z slice (y = {y:.3}), t = {:.3} (frame {t})",
+                seq.times[t]
+            ))
+            .group(
+                ColourScale::sequential(MU).range(RangeMode::Fixed(mu.0, mu.1)),
+                [
+                    Panel::new("ground truth", slice(c.truth, t).view()),
+                    Panel::new("field", slice(c.field, t).view()),
+                ],
+            )
+            .group(
+                ColourScale::diverging(format!("field − truth: {MU}"))
+                    .range(RangeMode::Fixed(-f64::from(emax), f64::from(emax))),
+                [Panel::new("field − truth", err.view())],
+            );
+        out.push((
+            format!("{id}_slices_t{t}.svg"),
+            fig.to_svg().map_err(plot_error)?,
+        ));
+    }
+
+    // Every method at one frame with fitted views, on the truth's scale.
+    let with_views: Vec<usize> = (0..seq.num_frames())
+        .filter(|&t| !c.fitted[t].is_empty())
+        .collect();
+    if let (Some(&t), false) = (with_views.get(with_views.len() / 2), c.baselines.is_empty()) {
+        let mut panels = vec![
+            Panel::new("ground truth", slice(c.truth, t).view()),
+            Panel::new("field", slice(c.field, t).view()),
+        ];
+        panels.extend(
+            c.baselines
+                .iter()
+                .map(|b| Panel::new(b.method.name(), slice(b.volumes.view(), t).view())),
+        );
+        let fig = ImagePanels::new(X, Z, xz)
+            .title(format!(
+                "{id}: every method from the {} fitted view(s) of frame {t} (t = {:.3}), central x–z slice",
+                c.fitted[t].len(),
+                seq.times[t]
+            ))
+            .panel_height(200)
+            .group(
+                ColourScale::sequential(MU).range(RangeMode::Fixed(mu.0, mu.1)),
+                panels,
+            );
+        out.push((
+            format!("{id}_methods.svg"),
+            fig.to_svg().map_err(plot_error)?,
+        ));
+    }
+
+    // Radiographs: a fitted view, a held-out view, the field's rendering of it, the error.
+    if let Some(t) = (0..seq.num_frames()).find(|&t| !c.held[t].is_empty()) {
+        let det = seq.geometry.detector();
+        let uv = Extent::new(
+            (
+                det.u_centre(0) - det.du / 2.0,
+                det.u_centre(det.nu - 1) + det.du / 2.0,
+            ),
+            (
+                det.v_pixel(0) - det.dv / 2.0,
+                det.v_pixel(det.nv - 1) + det.dv / 2.0,
+            ),
+        );
+        let deg = |v: usize| seq.geometry.angles()[v].to_degrees();
+        let hv = c.held[t][0];
+        let recorded = seq.image(t, hv).to_owned();
+        let rendered = c.rendered.slice(s![t, 0, .., ..]).to_owned();
+        let err = &rendered - &recorded;
+        let mut panels = Vec::new();
+        if let Some(&fv) = c.fitted[t].first() {
+            panels.push(Panel::new(
+                format!("recorded, fitted θ = {:.0}°", deg(fv)),
+                seq.image(t, fv),
+            ));
+        }
+        panels.push(Panel::new(
+            format!("recorded, held-out θ = {:.0}°", deg(hv)),
+            recorded.view(),
+        ));
+        panels.push(Panel::new(
+            format!("field, θ = {:.0}°", deg(hv)),
+            rendered.view(),
+        ));
+        let fig = ImagePanels::new("u (domain units)", "v (domain units)", uv)
+            .title(format!(
+                "{id}: radiographs of frame {t} (t = {:.3})",
+                seq.times[t]
+            ))
+            .group(
+                ColourScale::sequential(LINE_INTEGRAL).colormap(Colormap::Greys),
+                panels,
+            )
+            .group(
+                ColourScale::diverging(format!("field − recorded: {LINE_INTEGRAL}")),
+                [Panel::new("field − recorded", err.view())],
+            );
+        out.push((
+            format!("{id}_radiographs.svg"),
+            fig.to_svg().map_err(plot_error)?,
+        ));
+    }
+
+    // Fine-tuning progression.
+    if c.progression.len() > 1 {
+        let psnr = LineChart::new("iteration", "PSNR of the fitted views (dB)")
+            .title(format!(
+                "{id}: fine-tuning (network frozen; iteration 0 = mean training code)"
+            ))
+            .series(
+                Series::new(
+                    "PSNR",
+                    c.progression.iter().map(|r| (r.iteration as f64, r.psnr)),
+                )
+                .markers(true),
+            );
+        out.push((
+            format!("{id}_finetune_psnr.svg"),
+            psnr.to_svg().map_err(plot_error)?,
+        ));
+        let ssim = LineChart::new("iteration", "SSIM of the fitted views")
+            .title(format!("{id}: fine-tuning, SSIM"))
+            .series(
+                Series::new(
+                    "SSIM",
+                    c.progression.iter().map(|r| (r.iteration as f64, r.ssim)),
+                )
+                .markers(true),
+            );
+        out.push((
+            format!("{id}_finetune_ssim.svg"),
+            ssim.to_svg().map_err(plot_error)?,
+        ));
+    }
+
+    // The angular table.
+    if !c.angular.is_empty() {
+        let groups = c.angular.iter().map(|r| {
+            let mark = if r.fitted {
+                " (fitted)"
+            } else if r.fitted_direction {
+                " (mirror of fitted)"
+            } else {
+                ""
+            };
+            format!("{:.0}°{mark}", r.angle_deg)
+        });
+        let fig = GroupedBars::new("PSNR (dB), mean over frames", groups)
+            .title(format!("{id}: projection PSNR at each angle of the table"))
+            .series("field", c.angular.iter().map(|r| finite(r.scores.psnr)));
+        out.push((
+            format!("{id}_angular.svg"),
+            fig.to_svg().map_err(plot_error)?,
+        ));
+    }
+
+    // Volume scores of the field and the baselines over the frames every method reconstructs.
+    if !c.baseline_metrics.is_empty() {
+        let mut names = vec!["field".to_string()];
+        names.extend(
+            c.baseline_metrics
+                .iter()
+                .map(|b| b.method.name().to_string()),
+        );
+        let inside = std::iter::once(c.volume.fitted_frames.psnr)
+            .chain(c.baseline_metrics.iter().map(|b| b.volume.mean.psnr));
+        let boxed = std::iter::once(c.volume.fitted_frames_box.psnr)
+            .chain(c.baseline_metrics.iter().map(|b| b.volume.mean_box.psnr));
+        let fig = GroupedBars::new("volume PSNR (dB), peak = truth's max − min", names)
+            .title(format!(
+                "{id}: volumes against the ground truth, frames with fitted views"
+            ))
+            .series("inside the support (r ≤ R)", inside.map(finite))
+            .series("whole box", boxed.map(finite));
+        out.push((
+            format!("{id}_volume.svg"),
+            fig.to_svg().map_err(plot_error)?,
+        ));
+    }
+    Ok(out
+        .into_iter()
+        .map(|(name, svg)| (name, svg.into_bytes()))
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::shown_frames;
+
+    #[test]
+    fn shown_frames_are_distinct_and_in_range() {
+        assert_eq!(shown_frames(1), vec![0]);
+        assert_eq!(shown_frames(2), vec![0, 1]);
+        assert_eq!(shown_frames(9), vec![0, 4, 8]);
+    }
 }

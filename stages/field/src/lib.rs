@@ -10,11 +10,14 @@
 //!   `num_views` usable views per frame, recording PSNR/SSIM against iterations (the default
 //!   model's 3D residual and inclusions only where every fitted frame has ≥ 2 view directions:
 //!   one direction cannot place anything along its rays, see [`ResidualMode`]);
+//! - [`reconstruct_baselines`] makes the classical `sdt-xray` reconstructions (FBP/FDK, SIRT,
+//!   CGLS, Abel; plain and constrained to the support) of a sequence from the views its fit
+//!   sees, once per sequence;
 //! - [`evaluate`] renders each case's held-out views (never a fitted view's mirror) and volumes
 //!   and reports projection, volume (inside the material's [`Support`], and over the whole
-//!   box), region, angular and mixing-descriptor metrics beside classical `sdt-xray` baselines
-//!   (FBP/FDK, SIRT, CGLS, Abel; plain and constrained to the support) on the same views, plus
-//!   PNG figures.
+//!   box), region, angular and mixing-descriptor metrics against precomputed ground-truth
+//!   volumes, beside the precomputed baselines scored the same way, plus SVG figures
+//!   (`sdt-plot`).
 //!
 //! Two models ([`ModelKind`]): `"default"`, sdt's physics-informed field (an axisymmetric
 //! two-material profile modulated by the latent codes, plus a coarse 3D residual and compact dense
@@ -66,10 +69,13 @@
 //! let held = sequence("b", 1);
 //! let fit = finetune(&FinetuneConfig { iterations: 20, ..FinetuneConfig::default() }, &model, &held).unwrap();
 //! assert_eq!(fit.views, vec![vec![0], vec![0]]);
+//! // FBP from exactly the fitted views, then the evaluation against the ground truth.
+//! let fbp = BaselineConfig { methods: vec![Baseline::Fbp], ..BaselineConfig::default() };
+//! let baselines = reconstruct_baselines(&fbp, &held, &fit.views).unwrap();
 //! let ev = evaluate(
-//!     &EvaluateConfig { baselines: vec![Baseline::Fbp], figures: false, ..EvaluateConfig::default() },
+//!     &EvaluateConfig { figures: false, ..EvaluateConfig::default() },
 //!     &model,
-//!     &[EvalCase { sequence: &held, volumes: truth.view(), fit: &fit, heldout: None }],
+//!     &[EvalCase { sequence: &held, truth: truth.view(), fit: &fit, heldout: None, baselines: &baselines }],
 //! ).unwrap();
 //! let case = &ev.metrics.cases[0];
 //! // View 2 (180°) mirrors the fitted 0° view, and 90°/270° are one direction.
@@ -102,12 +108,13 @@
 //! - Configurations are serde types with defaults that deny unknown keys; `validate` names the
 //!   offending TOML key ([`ParamError`]), which is how the engine's `train`, `finetune` and
 //!   `evaluate` stages report bad pipeline files.
+mod baseline;
 mod config;
 mod data;
 mod directions;
 mod error;
 mod evaluate;
-pub mod figures;
+mod figures;
 mod finetune;
 mod fit;
 mod fitted;
@@ -123,6 +130,7 @@ mod support;
 pub mod time_axis;
 mod train;
 mod trained;
+pub use baseline::{BaselineConfig, BaselineVolumes, reconstruct_baselines};
 pub use config::*;
 pub use data::*;
 pub use directions::{fits_residual, unique_directions};

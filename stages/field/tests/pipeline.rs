@@ -22,22 +22,24 @@ fn training_set(n: usize) -> TrainingSet {
 
 fn quiet(_: &TrainProgress) {}
 
-/// `evaluate` on one case, every view not fitted held out.
+/// `evaluate` on one case, every view not fitted held out, beside `baselines`.
 fn evaluate_one(
     cfg: &EvaluateConfig,
     model: &TrainedModel,
     sequence: &Sequence,
-    volumes: &ndarray::Array4<f32>,
+    truth: &ndarray::Array4<f32>,
     fit: &FinetuneResult,
+    baselines: &[BaselineVolumes],
 ) -> Evaluation {
     evaluate(
         cfg,
         model,
         &[EvalCase {
             sequence,
-            volumes: volumes.view(),
+            truth: truth.view(),
             fit,
             heldout: None,
+            baselines,
         }],
     )
     .unwrap()
@@ -84,7 +86,16 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
         "PSNR must rise during fine-tuning: {:?}",
         fit.progression
     );
-    let ev = evaluate_one(&EvaluateConfig::default(), &model, &held, &truth, &fit);
+    // Every baseline from the views the fit saw.
+    let baselines = reconstruct_baselines(&BaselineConfig::default(), &held, &fit.views).unwrap();
+    let ev = evaluate_one(
+        &EvaluateConfig::default(),
+        &model,
+        &held,
+        &truth,
+        &fit,
+        &baselines,
+    );
     let m = &ev.metrics.cases[0];
     let out = &ev.outputs[0];
     // Independent recomputation from the returned arrays.
@@ -171,7 +182,7 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
     );
     // The support variants put nothing outside the cylinder; the plain ones do.
     let outside = |b: Baseline| {
-        let (_, v) = out.baselines.iter().find(|(x, _)| *x == b).unwrap();
+        let v = &baselines.iter().find(|x| x.method == b).unwrap().volumes;
         v.indexed_iter()
             .filter(|((_, k, j, i), _)| !inside[[*k, *j, *i]])
             .map(|(_, x)| x.abs())
@@ -200,14 +211,46 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
         "{:?}",
         m.baselines
     );
-    // Figures are PNGs.
-    assert!(ev.figures.len() >= 4);
+    // Figures are SVG documents with their axes labelled, one of them with every method.
+    assert!(
+        ev.figures.len() >= 8,
+        "{:?}",
+        ev.figures.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
     for (name, bytes) in &ev.figures {
-        assert!(
-            name.ends_with(".png") && bytes.starts_with(b"\x89PNG"),
-            "{name}"
-        );
+        let svg = std::str::from_utf8(bytes).unwrap();
+        assert!(name.ends_with(".svg") && svg.starts_with("<svg"), "{name}");
     }
+    let methods_figure = ev
+        .figures
+        .iter()
+        .find(|f| f.0 == "held_methods.svg")
+        .unwrap();
+    let svg = std::str::from_utf8(&methods_figure.1).unwrap();
+    assert!(svg.contains("cgls_support") && svg.contains("x (domain units)"));
+    // A baseline reconstructed from other views than the fit saw is refused, not scored.
+    let other: Vec<Vec<usize>> = fit.views.iter().map(|_| vec![2]).collect();
+    let fbp = BaselineConfig {
+        methods: vec![Baseline::Fbp],
+        ..BaselineConfig::default()
+    };
+    let wrong = reconstruct_baselines(&fbp, &held, &other).unwrap();
+    let refused = evaluate(
+        &EvaluateConfig {
+            figures: false,
+            ..EvaluateConfig::default()
+        },
+        &model,
+        &[EvalCase {
+            sequence: &held,
+            truth: truth.view(),
+            fit: &fit,
+            heldout: None,
+            baselines: &wrong,
+        }],
+    )
+    .unwrap_err();
+    assert!(refused.to_string().contains("other views"), "{refused}");
     let json = ev.metrics_json();
     assert!(
         json["cases"][0]["volume"]["mean"]["psnr"]
@@ -255,11 +298,10 @@ fn paper_model_trains_and_finetunes() {
         fit.progression
     );
     let cfg = EvaluateConfig {
-        baselines: vec![],
         max_views: 2,
         ..EvaluateConfig::default()
     };
-    let ev = evaluate_one(&cfg, &model, &held, &truth, &fit);
+    let ev = evaluate_one(&cfg, &model, &held, &truth, &fit, &[]);
     assert_eq!(ev.metrics.model, ModelKind::Paper);
     // The bytes name their model: they load back as a paper model, bit for bit.
     let bytes = model.to_bytes().unwrap();
@@ -435,7 +477,6 @@ fn a_symmetric_sequence_fitted_from_one_view_stays_symmetric() {
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
     let ecfg = EvaluateConfig {
         angles_deg: vec![0.0, 90.0],
-        baselines: vec![],
         figures: false,
         ..EvaluateConfig::default()
     };
@@ -450,7 +491,7 @@ fn a_symmetric_sequence_fitted_from_one_view_stays_symmetric() {
             residual == ResidualMode::Fit
         );
         let fit = finetune(&ft, &model, &held).unwrap();
-        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit);
+        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit, &[]);
         let a = &ev.metrics.cases[0].angular;
         assert!(a[0].fitted && !a[1].fitted);
         (a[0].scores.psnr, a[1].scores.psnr)
@@ -477,7 +518,6 @@ fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, Some(centre));
     let (sym, _) = common::sequence("sym", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
     let ecfg = EvaluateConfig {
-        baselines: vec![],
         figures: false,
         ..EvaluateConfig::default()
     };
@@ -506,7 +546,7 @@ fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
         }
         let symmetric = finetune(&ft, &model, &sym).unwrap();
         assert!(fitted_inclusions(&model, &symmetric).unwrap().is_empty());
-        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit);
+        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit, &[]);
         let c = ev.metrics.cases[0].clone();
         assert_eq!(
             c.inclusions.len(),
