@@ -127,7 +127,7 @@ fn summary(ev: &Evaluation) -> serde_json::Value {
                 "baselines": c.baselines.iter().map(|b| json!({
                     "method": b.method, "volume_psnr": b.volume.mean.psnr, "volume_ssim": b.volume.mean.ssim,
                     "volume_psnr_box": b.volume.mean_box.psnr,
-                    "region_psnr": b.volume.region_psnr, "heldout_view_psnr": b.volume.heldout_psnr, "seconds": b.seconds
+                    "region_psnr": b.volume.region_psnr, "heldout_view_psnr": b.volume.heldout_psnr
                 })).collect::<Vec<_>>(),
             })
         })
