@@ -41,12 +41,14 @@ def main():
             ]
             if not ids:
                 continue
-            dA, dg, dk, cov, fp, fv, near, lin, sims = [], [], [], [0, 0, 0], [], [], [], [], []
+            dA, dg, dk, ds, cov, fp, fv, near, lin, sims = [], [], [], [], [0, 0, 0], [], [], [], [], []
             for i in ids:
                 e, t = a["estimates"][i], a["truth"][i]
                 dA.append(abs(e["atwood"]["value"] - t["atwood"]))
                 dg.append(abs(e["g"]["value"] / t["g"] - 1))
                 dk.append(abs(e["ka0"]["value"] / t["ka0"] - 1))
+                # The linear growth rate sqrt(A g k) (k is known): what linear data identify.
+                ds.append(abs((e["atwood"]["value"] * e["g"]["value"] / (t["atwood"] * t["g"])) ** 0.5 - 1))
                 for k, name in enumerate(("atwood", "g", "ka0")):
                     cov[k] += e[name]["low"] <= t[name] <= e[name]["high"]
                 fp.append(e["forecast_psnr"])
@@ -61,14 +63,15 @@ def main():
                 f"| {node} | {label} | {m} | {statistics.mean(dA):.4f} / {max(dA):.4f} | "
                 f"{100*statistics.mean(dg):.1f} / {100*max(dg):.1f} | "
                 f"{100*statistics.mean(dk):.1f} / {100*max(dk):.1f} | "
+                f"{100*statistics.mean(ds):.2f} / {100*max(ds):.2f} | "
                 f"{cov[0]}/{m}, {cov[1]}/{m}, {cov[2]}/{m} | {fmt(fp)} | {fmt(fv)} | "
                 f"{fmt([x for x in near if x is not None])} | {fmt([x for x in lin if x is not None])} | "
                 f"{statistics.mean(sims):.0f} | {wall / n:.1f} |"
             )
     print("| node | points | n | abs ΔA mean / max | g error % mean / max | k·a0 error % mean / max "
-          "| intervals cover A, g, k·a0 | forecast PSNR dB | forecast volume PSNR dB "
+          "| growth rate sqrt(A g k) error % mean / max | intervals cover A, g, k·a0 | forecast PSNR dB | forecast volume PSNR dB "
           "| nearest baseline PSNR dB | linear baseline PSNR dB | simulations | s per sequence |")
-    print("|" + "---|" * 13)
+    print("|" + "---|" * 14)
     print("\n".join(out))
 
 

@@ -40,7 +40,7 @@ use crate::schema::frames::Frames;
 use crate::schema::inference::{Estimate, Forecasts, InferenceAttrs, SequenceEstimate};
 use crate::schema::model::SourceRecord;
 use crate::schema::projections::Projections;
-use crate::schema::split::{Split, role};
+use crate::schema::split::{Group, Split, role};
 use crate::schema::volume::Volume;
 use crate::schema::{self, ArtifactType};
 use crate::stage::{Arity, BoundInput, InputSlot, ParamError, Stage, StageContext, StageError};
@@ -295,7 +295,7 @@ impl Stage for Infer {
             .map(|b| (b.node.clone(), b))
             .collect();
         let volumes = by_id(ctx.inputs("volumes"))?;
-        let held = split.indices(true);
+        let held = split.indices(Group::HeldOut);
         if held.is_empty() {
             return Err(StageError::failed(format!(
                 "input `split` ({}) holds out no sequence: nothing to infer (set the split's `hold_out` or `hold_out_sequences`)",
@@ -314,7 +314,7 @@ impl Stage for Infer {
         // The training sequences' parameters: a library for the start and the nearest baseline.
         let mut library = Vec::new();
         if c.library {
-            for s in split.indices(false) {
+            for s in split.indices(Group::Training) {
                 let e = &split.sequences()[s];
                 let b = lookup(&e.id)?;
                 let p = Projections::open(&b.artifact)?;

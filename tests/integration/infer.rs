@@ -12,7 +12,7 @@ use sdt::cache::Cache;
 use sdt::schedule::RunReport;
 use sdt::schema::inference::Inference;
 use sdt::schema::projections::{self, Projections};
-use sdt::schema::split::{Split, role};
+use sdt::schema::split::{Group, Split, role};
 use sdt::stage::{BoundInput, Stage, StageContext};
 use sdt::stages::infer::{Infer, InferStageConfig};
 use serde_json::Value as Json;
@@ -43,7 +43,7 @@ fn infer_recovers_the_held_out_parameters_and_forecasts_the_unseen_frames() {
     let artifact = open(dir.path(), &report, "infer");
     let inf = Inference::open(&artifact).unwrap();
     let split = Split::read(&open(dir.path(), &report, "split")).unwrap();
-    let held = split.indices(true);
+    let held = split.indices(Group::HeldOut);
     assert_eq!(inf.attrs.sequences.len(), held.len());
     assert!(!held.is_empty());
 
@@ -173,7 +173,7 @@ fn estimates_are_bit_identical_when_the_unseen_data_are_noise() {
     let original = open(dir.path(), &report, "infer");
     let split = Split::read(&open(dir.path(), &report, "split")).unwrap();
     let masks: BTreeMap<String, _> = split
-        .indices(true)
+        .indices(Group::HeldOut)
         .into_iter()
         .map(|s| {
             (

@@ -13,6 +13,7 @@ mod field_stages;
 mod fuzz_corpus;
 mod golden;
 mod infer;
+mod protocol;
 mod release;
 mod slurm;
 mod structure;
