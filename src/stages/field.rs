@@ -230,7 +230,7 @@ pub(crate) fn lookup<'a>(
 ) -> Result<&'a BoundInput, StageError> {
     map.get(&e.id).copied().ok_or_else(|| {
         StageError::failed(format!(
-            "split {} lists sequence `{}` (from {}), but no `{slot}` input is that sequence; bound: [{}]",
+            "input `{slot}`: split {} lists sequence `{}` (from {}), but no `{slot}` input is that sequence; bound: [{}]",
             split.node,
             e.id,
             e.node,
@@ -251,7 +251,7 @@ pub(crate) fn read_sequence(
     let (nt, nviews) = (projections.dim().0, projections.dim().1);
     if usable.dim() != (nt, nviews) {
         return Err(StageError::failed(format!(
-            "input {} has {nt} frames × {nviews} views, but the split's roles for `{id}` are {} × {}",
+            "input `projections`: {} has {nt} frames × {nviews} views, but the split's roles for `{id}` are {} × {}: bind the projections the split was made from",
             b.node,
             usable.dim().0,
             usable.dim().1
