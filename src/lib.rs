@@ -19,8 +19,8 @@
 //! The engine is its own crate, [`sdt_engine`], which knows nothing of the domain; this crate
 //! re-exports its modules and adds what is sdt's own: the stage adapters ([`stages`]) that turn
 //! a stage kind into a call of a domain crate (`sdt-hydro`, `sdt-volume`, `sdt-xray`,
-//! `sdt-field`), the standard registry ([`registry`]), dataset releases ([`release`]) and the
-//! command line ([`cli`]).
+//! `sdt-field`), the standard registry ([`registry`]), dataset releases ([`release`]), the report
+//! page ([`report`]) and the command line ([`cli`]).
 
 // Pipeline errors (`SpecError`) carry the source text and labels that miette renders; they
 // are rare and cold, so their size is not worth an allocation on every `Result`.
@@ -35,5 +35,6 @@ pub mod cli;
 pub mod pipelines;
 pub mod registry;
 pub mod release;
+pub mod report;
 pub mod schema;
 pub mod stages;

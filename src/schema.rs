@@ -23,6 +23,7 @@ pub mod common;
 pub mod evaluation;
 pub mod frames;
 pub mod latents;
+pub mod lenient;
 pub mod model;
 pub mod projections;
 pub mod split;

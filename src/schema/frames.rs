@@ -142,6 +142,20 @@ impl Frames {
         read_vec(a, "time")
     }
 
+    /// Reads the attributes, the density and the coordinates only (no heavy fraction or
+    /// velocities), for looking at the frames.
+    pub fn read_density(a: &ArtifactReader) -> Result<Self, StageError> {
+        Ok(Self {
+            attrs: read_attrs(a)?,
+            density: read_array(a, "density")?,
+            heavy_fraction: None,
+            velocity: None,
+            r: read_vec(a, "r")?,
+            z: read_vec(a, "z")?,
+            time: read_vec(a, "time")?,
+        })
+    }
+
     /// Reads the whole artifact.
     pub fn read(a: &ArtifactReader) -> Result<Self, StageError> {
         let velocity = match (

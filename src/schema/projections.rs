@@ -148,6 +148,24 @@ impl<'a> Projections<'a> {
         Ok(p)
     }
 
+    /// What the detector recorded in frame `t`, `[view, v, u]` (reads that frame only).
+    pub fn frame(&self, t: usize) -> Result<ndarray::Array3<f32>, StageError> {
+        let [nt, nv, rows, cols] = self.shape()?;
+        if t >= nt {
+            return Err(StageError::failed(format!(
+                "input {}: no frame {t} in projections of {nt} frames",
+                self.artifact.provenance().node
+            )));
+        }
+        let t = t as u64;
+        let a = self.artifact.read_subset::<f32>(
+            "projections",
+            &[t..t + 1, 0..nv as u64, 0..rows as u64, 0..cols as u64],
+        )?;
+        a.into_shape_with_order((nv, rows, cols))
+            .map_err(|e| StageError::failed(format!("projections: {e}")))
+    }
+
     /// View angles (radians).
     pub fn angles(&self) -> Result<Vec<f64>, StageError> {
         read_vec(self.artifact, "angles")

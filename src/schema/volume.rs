@@ -119,6 +119,36 @@ impl<'a> Volume<'a> {
             .map_err(|e| StageError::failed(format!("input {node}: {e}")))
     }
 
+    /// The voxels `[z, y, x]` of frame `t`: rebuilt with its perturbation (lazy volumes, as
+    /// `evaluate` rebuilds its ground truth) or read (stored voxels).
+    pub fn frame_voxels(&self, t: usize) -> Result<Array3<f32>, StageError> {
+        let node = &self.artifact.provenance().node;
+        if self.has_voxels() {
+            let rec = self.artifact.array_record("volume")?;
+            let &[nt, nz, ny, nx] = rec.shape.as_slice() else {
+                return Err(StageError::failed(format!(
+                    "input {node}: `volume` has shape {:?}, expected [t, z, y, x]",
+                    rec.shape
+                )));
+            };
+            if t as u64 >= nt {
+                return Err(StageError::failed(format!(
+                    "input {node}: no frame {t} in a volume of {nt} frames"
+                )));
+            }
+            let t = t as u64;
+            let a = self
+                .artifact
+                .read_subset::<f32>("volume", &[t..t + 1, 0..nz, 0..ny, 0..nx])?;
+            return a
+                .into_shape_with_order((nz as usize, ny as usize, nx as usize))
+                .map_err(|e| StageError::failed(format!("volume: {e}")));
+        }
+        let lifted = self.lifted()?;
+        sdt_volume::materialize_perturbed(&lifted, &self.attrs.perturbations, t)
+            .map_err(|e| StageError::failed(format!("input {node}: {e}")))
+    }
+
     /// The stored voxels `[t, z, y, x]`.
     pub fn voxels(&self) -> Result<Array4<f32>, StageError> {
         read_array::<f32, Ix4>(self.artifact, "volume")

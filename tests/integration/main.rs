@@ -12,5 +12,6 @@ mod field_stages;
 mod fuzz_corpus;
 mod golden;
 mod release;
+mod report;
 mod slurm;
 mod structure;
