@@ -205,8 +205,9 @@ struct Raster {
     distinct_colours: usize,
 }
 
-/// A figure parsed as XML: its rasters and its texts.
-fn parse_svg(path: &Path) -> (Vec<Raster>, Vec<String>, usize) {
+/// A figure parsed as XML: its rasters, its texts, its line elements and the most vertices of
+/// one polyline (a data curve has more than a tick, a grid line or a legend swatch).
+fn parse_svg(path: &Path) -> (Vec<Raster>, Vec<String>, usize, usize) {
     let text = std::fs::read_to_string(path).unwrap();
     let doc = roxmltree::Document::parse(&text)
         .unwrap_or_else(|e| panic!("{} is not well-formed XML: {e}", path.display()));
@@ -214,6 +215,7 @@ fn parse_svg(path: &Path) -> (Vec<Raster>, Vec<String>, usize) {
     let mut rasters = Vec::new();
     let mut texts = Vec::new();
     let mut lines = 0;
+    let mut longest = 0;
     for n in doc.descendants() {
         match n.tag_name().name() {
             "image" => {
@@ -246,11 +248,16 @@ fn parse_svg(path: &Path) -> (Vec<Raster>, Vec<String>, usize) {
                     .trim()
                     .to_string(),
             ),
-            "polyline" | "path" | "line" => lines += 1,
+            "polyline" => {
+                lines += 1;
+                let points = n.attribute("points").unwrap_or_default();
+                longest = longest.max(points.split_whitespace().count());
+            }
+            "path" | "line" => lines += 1,
             _ => {}
         }
     }
-    (rasters, texts, lines)
+    (rasters, texts, lines, longest)
 }
 
 fn is_number(t: &str) -> bool {
@@ -269,7 +276,7 @@ fn every_figure_is_drawn_with_its_axes_and_colour_bars() {
     assert!(figures.len() >= 10, "{figures:?}");
     for f in &figures {
         let name = f.file_name().unwrap().to_string_lossy().to_string();
-        let (rasters, texts, lines) = parse_svg(f);
+        let (rasters, texts, lines, longest) = parse_svg(f);
         if name == "pipeline.svg" {
             for st in &q.plan.stages {
                 assert!(
@@ -293,7 +300,10 @@ fn every_figure_is_drawn_with_its_axes_and_colour_bars() {
             .filter(|r| r.class == "panel" || r.class == "categorical")
             .collect();
         if rasters.is_empty() {
-            assert!(lines >= 3, "{name}: a chart without lines");
+            assert!(
+                longest >= 3,
+                "{name}: a chart without a curve ({lines} line elements)"
+            );
         } else {
             for p in &panels {
                 assert!(p.distinct_colours > 1, "{name}: a blank panel");
@@ -312,7 +322,7 @@ fn every_figure_is_drawn_with_its_axes_and_colour_bars() {
         .iter()
         .find(|f| f.to_string_lossy().contains("slices-case0"))
         .expect("a slices figure of the first case");
-    let (rasters, texts, _) = parse_svg(slices);
+    let (rasters, texts, ..) = parse_svg(slices);
     let panels: Vec<&Raster> = rasters.iter().filter(|r| r.class == "panel").collect();
     assert_eq!(panels.len(), 3);
     assert_eq!(rasters.iter().filter(|r| r.class == "colorbar").count(), 2);
