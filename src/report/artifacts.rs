@@ -75,9 +75,12 @@ impl Section for Artifacts {
     }
 }
 
+/// An evaluation's node, its metrics file and its figures (label, path).
+type EvalFiles = (usize, std::path::PathBuf, Vec<(String, std::path::PathBuf)>);
+
 /// Each evaluation's metrics file (copied when small) and its figures (linked).
 fn evaluation_files(cx: &mut Context<'_>) -> Result<String, Error> {
-    let evals: Vec<(usize, std::path::PathBuf, Vec<(String, std::path::PathBuf)>)> = cx
+    let evals: Vec<EvalFiles> = cx
         .of_type(schema::evaluation::TYPE)
         .into_iter()
         .map(|(n, a)| {
@@ -129,9 +132,9 @@ fn evaluation_files(cx: &mut Context<'_>) -> Result<String, Error> {
             })
             .collect();
         if !items.is_empty() {
-            let _ = write!(
+            let _ = writeln!(
                 h,
-                "<details><summary>The evaluation's own {} figures (PNG, in the cache)</summary><ul>{}</ul></details>\n",
+                "<details><summary>The evaluation's own {} figures (PNG, in the cache)</summary><ul>{}</ul></details>",
                 items.len(),
                 items.join("")
             );

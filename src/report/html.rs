@@ -221,6 +221,11 @@ impl Table {
         self.rows.len()
     }
 
+    /// Whether the table has no body row.
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
     /// The table's HTML (in a scrolling wrapper, so that wide tables never widen the page).
     pub fn render(&self) -> String {
         let mut out = String::from(r#"<div class="table-wrap"><table"#);

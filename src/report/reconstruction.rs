@@ -303,13 +303,19 @@ integrals in a parallel beam. The classical baselines see only the fitted views;
 has what training learned. One view cannot fix the depth of an off-axis feature: from a single \
 direction, the field's sphere position along the ray is its prior's guess.</p>\n";
 
+/// A group of cases with its methods' scores.
+type Scored<'a> = (
+    Group,
+    Vec<MethodScores>,
+    Vec<(usize, &'a CaseEntry, &'a CaseMetrics)>,
+);
+
+/// A cell of the comparison: value, digits, and how to read it from any method's scores.
+type ScoreCell = (f64, usize, fn(&MethodScores) -> f64);
+
 /// The field beside every baseline, held-out and training sequences side by side.
 fn comparison_table(ev: &EvalNode) -> Table {
-    let groups: Vec<(
-        Group,
-        Vec<MethodScores>,
-        Vec<(usize, &CaseEntry, &CaseMetrics)>,
-    )> = [Group::HeldOut, Group::Training]
+    let groups: Vec<Scored<'_>> = [Group::HeldOut, Group::Training]
         .into_iter()
         .map(|g| {
             let cases = ev.cases(g);
@@ -374,7 +380,7 @@ fn comparison_table(ev: &EvalNode) -> Table {
             };
             match scores.iter().find(|s| &s.name == name) {
                 Some(s) => {
-                    let cells: [(f64, usize, fn(&MethodScores) -> f64); 4] = [
+                    let cells: [ScoreCell; 4] = [
                         (s.volume_psnr, 1, |m| m.volume_psnr),
                         (s.volume_ssim, 3, |m| m.volume_ssim),
                         (s.region_psnr, 1, |m| m.region_psnr),

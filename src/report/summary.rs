@@ -149,10 +149,10 @@ pub fn page(
     }
     let stages = cx.plan.stages.len();
     let nodes = cx.plan.nodes.len();
-    let _ = write!(
+    let _ = writeln!(
         h,
         "<p class=\"meta\">pipeline <code>{}</code> from <code>{}</code> · {stages} stages · \
-         {nodes} nodes{} · sdt {}</p></header>\n",
+         {nodes} nodes{} · sdt {}</p></header>",
         esc(&spec.name),
         esc(&spec.source.name),
         if missing > 0 {
@@ -226,9 +226,9 @@ fn summary_body(cx: &Context<'_>) -> String {
         h.push_str("</dl>\n");
     }
     if !cx.warnings.is_empty() {
-        let _ = write!(
+        let _ = writeln!(
             h,
-            "<p class=\"warning\">{} part{} of this report could not be made; see the notes below.</p>\n",
+            "<p class=\"warning\">{} part{} of this report could not be made; see the notes below.</p>",
             cx.warnings.len(),
             if cx.warnings.len() == 1 { "" } else { "s" }
         );

@@ -69,6 +69,7 @@ fn quick() -> &'static Quick {
             metrics: Default::default(),
         };
         record.save(&cache, text).unwrap();
+        let started = std::time::Instant::now();
         let summary = sdt::report::write(
             &plan,
             &cache,
@@ -76,6 +77,13 @@ fn quick() -> &'static Quick {
             &ReportOptions::default(),
         )
         .unwrap();
+        eprintln!(
+            "the quick pipeline's report: {} bytes in {} files ({} figures), written in {:.2} s",
+            summary.bytes,
+            summary.files,
+            summary.figures,
+            started.elapsed().as_secs_f64()
+        );
         Quick {
             dir,
             plan,
@@ -166,8 +174,7 @@ fn the_quick_report_is_small_complete_and_fetches_nothing() {
             !r.contains("://") && !r.starts_with("//") && !r.starts_with('/'),
             "`{r}` is not a relative reference"
         );
-        if r.starts_with('#') {
-            let id = &r[1..];
+        if let Some(id) = r.strip_prefix('#') {
             assert!(page.contains(&format!("id=\"{id}\"")), "no anchor {r}");
             continue;
         }
