@@ -28,6 +28,7 @@ pub mod evaluation;
 pub mod frames;
 pub mod inference;
 pub mod latents;
+pub mod lenient;
 pub mod model;
 pub mod projections;
 pub mod split;

@@ -15,5 +15,6 @@ mod golden;
 mod infer;
 mod protocol;
 mod release;
+mod report;
 mod slurm;
 mod structure;
