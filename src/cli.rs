@@ -21,7 +21,8 @@ use clap::Parser;
 use serde_json::json;
 
 pub use args::{
-    CacheArg, CacheCommand, Cli, Command, ExecutorKind, GraphFormat, PlanArgs, ReleaseArgs, RunArgs,
+    CacheArg, CacheCommand, Cli, Command, ExecutorKind, GraphFormat, PlanArgs, ReleaseArgs,
+    ReportArgs, RunArgs,
 };
 pub use output::load_pipeline;
 
@@ -85,6 +86,7 @@ fn dispatch(cli: Cli) -> Result<i32, Error> {
     match cli.command {
         Command::Run(args) => run::run(&args, &registry, cli.quiet),
         Command::Release(args) => run::release(&args, &registry, cli.quiet),
+        Command::Report(args) => run::report(&args, &registry, cli.quiet),
         Command::Plan(args) => plan::plan(&args, &registry),
         Command::Graph {
             pipeline,

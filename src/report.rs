@@ -281,7 +281,8 @@ fn file_name(name: &str) -> String {
         .collect()
 }
 
-/// The headline numbers of `plan`'s cached artifacts (its evaluations), without writing a page:
+/// The headline numbers of `plan`'s cached artifacts (its evaluations and inferences), without
+/// writing a page:
 /// what `sdt run` prints at its end.
 ///
 /// # Errors
@@ -289,7 +290,18 @@ fn file_name(name: &str) -> String {
 pub fn headlines(plan: &Plan, cache: &Cache) -> Result<Vec<Headline>, Error> {
     let (_, artifacts) = open_artifacts(plan, cache);
     let evals = reconstruction::read_all(plan, &artifacts)?;
-    Ok(summary::result_headlines(&evals))
+    let mut out = summary::result_headlines(&evals);
+    for (n, a) in artifacts.iter().enumerate() {
+        if let Some(a) = a
+            && plan.nodes[n].output == inference::TYPE
+        {
+            out.extend(inference::headlines(&inference::view_of(
+                &plan.nodes[n].id,
+                a.attrs(),
+            )?));
+        }
+    }
+    Ok(out)
 }
 
 fn open_artifacts(plan: &Plan, cache: &Cache) -> (Vec<Option<Key>>, Vec<Option<ArtifactReader>>) {

@@ -115,6 +115,8 @@ pub enum Command {
     },
     /// Write a self-contained dataset directory (Zarr v3 + manifest + card) from a pipeline.
     Release(ReleaseArgs),
+    /// Write a static report page (HTML + SVG, no network) of a pipeline's cached results.
+    Report(ReportArgs),
     /// Run one node (used by the Slurm executor's jobs).
     #[command(hide = true)]
     ExecNode {
@@ -156,6 +158,28 @@ pub struct RunArgs {
     /// Where nodes run.
     #[arg(long, value_enum, default_value = "local")]
     pub executor: ExecutorKind,
+    /// Also write the report page (as `sdt report`) into this directory when the run ends.
+    #[arg(long, value_name = "DIR")]
+    pub report: Option<PathBuf>,
+}
+
+/// `sdt report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// Pipeline file (default: the embedded quick pipeline).
+    pub pipeline: Option<PathBuf>,
+    /// The report directory to write (`DIR/index.html`; an earlier report there is replaced).
+    #[arg(long, default_value = "report")]
+    pub out: PathBuf,
+    /// The cache directory.
+    #[command(flatten)]
+    pub cache: CacheArg,
+    /// The run whose nodes the page lists (an id, a unique prefix, `latest` or `previous`).
+    #[arg(long, default_value = "latest")]
+    pub run: String,
+    /// JSON summary of what was written on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `sdt release`.

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use serde_json::json;
 
-use super::args::{ExecutorKind, ReleaseArgs, RunArgs};
+use super::args::{ExecutorKind, ReleaseArgs, ReportArgs, RunArgs};
 use super::output::{plan_of, print_json};
 use super::progress;
 use crate::cache::Cache;
@@ -20,7 +20,87 @@ use crate::{Error, Plan, Registry, executor};
 /// `sdt run`.
 pub(super) fn run(args: &RunArgs, registry: &Registry, quiet: bool) -> Result<i32, Error> {
     let plan = Arc::new(plan_of(args.pipeline.as_deref(), registry)?);
-    run_plan(plan, args, quiet).map(|o| exit_code(o.status()))
+    let outcome = run_plan(plan.clone(), args, quiet)?;
+    let code = exit_code(outcome.status());
+    if args.json {
+        return Ok(code);
+    }
+    let cache = Cache::open(&args.cache.cache)?;
+    if !quiet {
+        // What was learned: the headline numbers of the evaluations and inferences.
+        match crate::report::headlines(&plan, &cache) {
+            Ok(h) if !h.is_empty() => {
+                eprintln!("results:");
+                for l in &h {
+                    let node = l
+                        .node
+                        .as_deref()
+                        .map(|n| format!(" [{n}]"))
+                        .unwrap_or_default();
+                    eprintln!("  {}: {} ({}){node}", l.label, l.value, l.detail);
+                }
+            }
+            Ok(_) => {}
+            Err(e) => eprintln!("results: not read: {e}"),
+        }
+    }
+    match &args.report {
+        Some(out) => {
+            let summary =
+                crate::report::write(&plan, &cache, out, &crate::report::ReportOptions::default())?;
+            if !quiet {
+                eprintln!(
+                    "report: {} ({} figures, {} bytes)",
+                    summary.index.display(),
+                    summary.figures,
+                    summary.bytes
+                );
+            }
+        }
+        None if !quiet => {
+            let pipeline = args
+                .pipeline
+                .as_ref()
+                .map(|p| format!(" {}", p.display()))
+                .unwrap_or_default();
+            let cache_arg = if args.cache.cache == std::path::Path::new("cache") {
+                String::new()
+            } else {
+                format!(" --cache {}", args.cache.cache.display())
+            };
+            eprintln!(
+                "see it: sdt report{pipeline}{cache_arg} --out report  (then open report/index.html)"
+            );
+        }
+        None => {}
+    }
+    Ok(code)
+}
+
+pub(super) fn report(args: &ReportArgs, registry: &Registry, quiet: bool) -> Result<i32, Error> {
+    let plan = plan_of(args.pipeline.as_deref(), registry)?;
+    let cache = Cache::open(&args.cache.cache)?;
+    let options = crate::report::ReportOptions {
+        run: Some(args.run.clone()),
+        ..crate::report::ReportOptions::default()
+    };
+    let summary = crate::report::write(&plan, &cache, &args.out, &options)?;
+    if args.json {
+        print_json(&serde_json::to_value(&summary).map_err(|e| Error::Failed(e.to_string()))?);
+    } else if !quiet {
+        eprintln!(
+            "report: {} ({} sections, {} figures, {} files, {} bytes)",
+            summary.index.display(),
+            summary.sections.len(),
+            summary.figures,
+            summary.files,
+            summary.bytes
+        );
+        for w in &summary.warnings {
+            eprintln!("  warning: {w}");
+        }
+    }
+    Ok(0)
 }
 
 /// 0 ok, 1 a node failed or was skipped, 130 cancelled.
@@ -140,6 +220,7 @@ pub(super) fn release(args: &ReleaseArgs, registry: &Registry, quiet: bool) -> R
         keep_going: false,
         json: false,
         executor: args.executor,
+        report: None,
     };
     let outcome = run_plan(plan.clone(), &run, quiet || args.json)?;
     let code = exit_code(outcome.status());

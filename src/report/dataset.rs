@@ -478,7 +478,7 @@ fn split_figure(cx: &mut Context<'_>, n: NodeIdx, s: &Split) -> String {
     let a = &s.attrs;
     let id = cx.plan.nodes[n].id.clone();
     let link = cx.artifact_link(n, &id);
-    let held = s.indices(true).len();
+    let held = s.indices(crate::schema::split::Group::HeldOut).len();
     let more = if patterns.len() > shown {
         format!(
             " ({shown} of its {} distinct patterns shown)",

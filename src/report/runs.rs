@@ -150,7 +150,7 @@ impl Section for LastRun {
                     "<code>{}</code>: <b>{}</b> · {} ran, {} cached, {} failed, {} skipped · {} \
                      wall time · {} executor, {} jobs · started {} on {}",
                     esc(&r.id),
-                    esc(&r.status),
+                    esc(r.status.as_str()),
                     t.ran,
                     t.cached,
                     t.failed,
@@ -350,7 +350,7 @@ mod tests {
             pipeline_digest: Digest::from_bytes([0; 32]),
             started: String::new(),
             finished: None,
-            status: "ok".into(),
+            status: crate::runs::RunStatus::Ok,
             executor: "local".into(),
             jobs: 1,
             targets: Vec::new(),

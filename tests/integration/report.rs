@@ -39,7 +39,7 @@ fn quick() -> &'static Quick {
             pipeline_digest: plan.spec.digest,
             started: "2025-01-01T12:00:00Z".into(),
             finished: Some("2025-01-01T12:00:12Z".into()),
-            status: "ok".into(),
+            status: sdt::runs::RunStatus::Ok,
             executor: "local".into(),
             jobs: 2,
             targets: Vec::new(),
@@ -223,6 +223,7 @@ fn parse_svg(path: &Path) -> (Vec<Raster>, Vec<String>, usize, usize) {
     let mut texts = Vec::new();
     let mut lines = 0;
     let mut longest = 0;
+    let mut bars = 0;
     for n in doc.descendants() {
         match n.tag_name().name() {
             "image" => {
@@ -261,10 +262,27 @@ fn parse_svg(path: &Path) -> (Vec<Raster>, Vec<String>, usize, usize) {
                 longest = longest.max(points.split_whitespace().count());
             }
             "path" | "line" => lines += 1,
+            "rect" => {
+                // A bar: a coloured rectangle larger than a legend swatch (14 px).
+                let fill = n.attribute("fill").unwrap_or("none").to_ascii_uppercase();
+                let size = |a: &str| n.attribute(a).and_then(|v| v.parse::<f64>().ok());
+                let grey = ["NONE", "#000000", "#FFFFFF", "#E4E4E4", "#C8C8C8", "#3C3C3C"];
+                if !grey.contains(&fill.as_str())
+                    && size("width").is_some_and(|w| w >= 3.0)
+                    && size("height").is_some_and(|h| h > 14.0)
+                {
+                    bars += 1;
+                }
+            }
             _ => {}
         }
     }
-    (rasters, texts, lines, longest)
+    (rasters, texts, lines, longest.max(bars_as_points(bars)))
+}
+
+/// A bar chart counts as a curve through its bars.
+fn bars_as_points(bars: usize) -> usize {
+    bars
 }
 
 fn is_number(t: &str) -> bool {
@@ -307,8 +325,9 @@ fn every_figure_is_drawn_with_its_axes_and_colour_bars() {
             .filter(|r| r.class == "panel" || r.class == "categorical")
             .collect();
         if rasters.is_empty() {
+            // A curve, bars, or a scatter of error bars (two-point lines).
             assert!(
-                longest >= 3,
+                longest >= 3 || lines >= 6,
                 "{name}: a chart without a curve ({lines} line elements)"
             );
         } else {

@@ -9,7 +9,7 @@ use crate::report::Context;
 use crate::report::html::{Cell, Table, esc, num, sig};
 use crate::schema::evaluation::{CaseEntry, Evaluation};
 use crate::schema::projections::Projections;
-use crate::schema::volume::Volume;
+use crate::schema::truth::Truth;
 
 /// Most held-out and training cases drawn as slices.
 const SLICE_CASES: (usize, usize) = (6, 2);
@@ -69,18 +69,19 @@ fn slice_figure(
         .by_id(&e.node, Some(e.digest))
         .ok_or_else(|| format!("its projections {} are not cached", e.node))?;
     let proj = Projections::open(pa).map_err(|x| x.to_string())?;
-    let kappa = proj.attrs.attenuation as f32;
     let time = proj.time().map_err(|x| x.to_string())?;
     let regions = proj.attrs.regions.clone();
     let (_, va) = cx
-        .by_id(&e.volume.node, Some(e.volume.digest))
-        .ok_or_else(|| format!("its ground truth {} is not cached", e.volume.node))?;
-    let vol = Volume::open(va).map_err(|x| x.to_string())?;
-    let grid = vol.attrs.grid;
-    let truth = vol
-        .frame_voxels(t)
+        .by_id(&e.truth.node, Some(e.truth.digest))
+        .ok_or_else(|| format!("its ground truth {} is not cached", e.truth.node))?;
+    let truth = Truth::open(va).map_err(|x| x.to_string())?;
+    let grid = truth.attrs.grid;
+    // The truth artifact holds attenuation already (density × κ).
+    let truth = truth
+        .volume()
         .map_err(|x| x.to_string())?
-        .mapv(|x| x * kappa);
+        .index_axis(Axis(0), t)
+        .to_owned();
     if truth.dim() != recon.dim() {
         return Err(format!(
             "ground truth {:?} and reconstruction {:?} differ in shape",
