@@ -134,6 +134,7 @@
 
 mod evaluate;
 mod finetune;
+mod forecast;
 mod train;
 
 use std::collections::BTreeMap;

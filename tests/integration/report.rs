@@ -538,3 +538,39 @@ fn the_page_renders_in_headless_chromium_with_every_image_and_no_error() {
         "a real screenshot"
     );
 }
+
+/// `evaluate` bound to the quick pipeline's `infer` scores the physics forecast on the field's own
+/// held-out views and support volumes: at the later frames, which no view shows, the forecast is
+/// far better than the field, and its volume score agrees with the one `infer` computed
+/// independently (from the `perturb` volumes, not the `truth` artifact evaluate reads).
+#[test]
+fn evaluate_scores_the_physics_forecast_beside_the_field() {
+    let q = quick();
+    let cache = sdt::cache::Cache::open(&q.dir.path().join("cache")).unwrap();
+    let open = |id: &str| {
+        let key = cache.read_index(&q.plan.spec.name, id).unwrap().key;
+        sdt::artifact::ArtifactReader::open(&cache.artifact_dir(&key)).unwrap()
+    };
+    let eval = open("evaluate");
+    let metrics = &eval.attrs()["metrics"]["held_out"]["sequences"];
+    let infer = open("infer");
+    let inf = sdt::schema::inference::Inference::open(&infer).unwrap();
+    assert!(!inf.attrs.estimates.is_empty());
+    for (id, est) in &inf.attrs.estimates {
+        let f = &metrics[id]["physics_forecast"];
+        assert!(f.is_object(), "{id}: no physics_forecast in {}", metrics[id]);
+        let later = f["later_frames"].as_array().unwrap();
+        assert_eq!(later.len(), 3, "{id}: {f}");
+        let (pf, field) = (
+            f["later_projection_psnr"].as_f64().unwrap(),
+            f["field_later_projection_psnr"].as_f64().unwrap(),
+        );
+        assert!(pf >= 30.0 && pf > field + 10.0, "{id}: forecast {pf} dB, field {field} dB");
+        let v = f["later_volume_psnr"].as_f64().unwrap();
+        let own = est.forecast_volume_psnr.unwrap();
+        // The same volumes and mask; the peaks differ (evaluate: max − min of the truth over
+        // every frame; infer: over the later frames), by a fraction of a dB here.
+        assert!((v - own).abs() < 0.5, "{id}: evaluate {v} dB, infer {own} dB");
+        assert_eq!(f["g"].as_f64(), Some(est.g.value));
+    }
+}

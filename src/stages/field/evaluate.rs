@@ -283,6 +283,13 @@ impl Stage for Evaluate {
                 accepts: &[schema::baseline::TYPE],
                 doc: "every sequence's classical reconstructions (`baseline[*]`), from the views its fit saw",
             },
+            InputSlot {
+                name: "inference",
+                arity: Arity::One,
+                required: false,
+                accepts: &[schema::inference::TYPE],
+                doc: "an `infer` node: its forecasts are scored beside the field on the held-out sequences (`physics_forecast`)",
+            },
         ]
     }
 
@@ -305,6 +312,11 @@ impl Stage for Evaluate {
         let truths = by_sequence_id("truth", ctx.inputs("truth"))?;
         let baselines = by_sequence_id("baselines", ctx.inputs("baselines"))?;
         let with_baselines = !ctx.inputs("baselines").is_empty();
+        let inference = ctx
+            .inputs("inference")
+            .first()
+            .map(|b| schema::inference::Inference::open(&b.artifact))
+            .transpose()?;
 
         let cases = cases(c, &split, &fits, &finetune.node)?;
         let n = cases.len();
@@ -408,7 +420,13 @@ impl Stage for Evaluate {
                     .filter(|&t| mask.row(t).iter().any(|&x| x))
                     .collect()
             };
-            let summary = case_summary(&m, &frames_of, case.group == Group::Training);
+            let mut summary = case_summary(&m, &frames_of, case.group == Group::Training);
+            if let Some(inf) = &inference
+                && case.group == Group::HeldOut
+                && let Some(f) = super::forecast::score(inf, &seq, &truth, &m)?
+            {
+                summary["physics_forecast"] = f;
+            }
             if let Some((_, map)) = summaries.iter_mut().find(|(g, _)| *g == case.group) {
                 map.insert(e.id.clone(), summary);
             }
