@@ -87,7 +87,7 @@ fn infer_error(context: &str, e: sdt_infer::InferError) -> StageError {
 }
 
 /// The artifacts of a `Many` slot by sequence id.
-fn by_id<'a>(inputs: &'a [BoundInput]) -> Result<BTreeMap<String, &'a BoundInput>, StageError> {
+fn by_id(inputs: &[BoundInput]) -> Result<BTreeMap<String, &BoundInput>, StageError> {
     inputs
         .iter()
         .map(|b| Ok((sequence_of(&b.artifact)?.id, b)))

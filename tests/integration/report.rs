@@ -266,7 +266,9 @@ fn parse_svg(path: &Path) -> (Vec<Raster>, Vec<String>, usize, usize) {
                 // A bar: a coloured rectangle larger than a legend swatch (14 px).
                 let fill = n.attribute("fill").unwrap_or("none").to_ascii_uppercase();
                 let size = |a: &str| n.attribute(a).and_then(|v| v.parse::<f64>().ok());
-                let grey = ["NONE", "#000000", "#FFFFFF", "#E4E4E4", "#C8C8C8", "#3C3C3C"];
+                let grey = [
+                    "NONE", "#000000", "#FFFFFF", "#E4E4E4", "#C8C8C8", "#3C3C3C",
+                ];
                 if !grey.contains(&fill.as_str())
                     && size("width").is_some_and(|w| w >= 3.0)
                     && size("height").is_some_and(|h| h > 14.0)
@@ -558,19 +560,29 @@ fn evaluate_scores_the_physics_forecast_beside_the_field() {
     assert!(!inf.attrs.estimates.is_empty());
     for (id, est) in &inf.attrs.estimates {
         let f = &metrics[id]["physics_forecast"];
-        assert!(f.is_object(), "{id}: no physics_forecast in {}", metrics[id]);
+        assert!(
+            f.is_object(),
+            "{id}: no physics_forecast in {}",
+            metrics[id]
+        );
         let later = f["later_frames"].as_array().unwrap();
         assert_eq!(later.len(), 3, "{id}: {f}");
         let (pf, field) = (
             f["later_projection_psnr"].as_f64().unwrap(),
             f["field_later_projection_psnr"].as_f64().unwrap(),
         );
-        assert!(pf >= 30.0 && pf > field + 10.0, "{id}: forecast {pf} dB, field {field} dB");
+        assert!(
+            pf >= 30.0 && pf > field + 10.0,
+            "{id}: forecast {pf} dB, field {field} dB"
+        );
         let v = f["later_volume_psnr"].as_f64().unwrap();
         let own = est.forecast_volume_psnr.unwrap();
         // The same volumes and mask; the peaks differ (evaluate: max − min of the truth over
         // every frame; infer: over the later frames), by a fraction of a dB here.
-        assert!((v - own).abs() < 0.5, "{id}: evaluate {v} dB, infer {own} dB");
+        assert!(
+            (v - own).abs() < 0.5,
+            "{id}: evaluate {v} dB, infer {own} dB"
+        );
         assert_eq!(f["g"].as_f64(), Some(est.g.value));
     }
 }

@@ -51,9 +51,13 @@ pub(crate) fn score(
         .transpose()
         .map_err(|e| fail(id, e))?
         .unwrap_or_default();
-    let lifted =
-        LiftedSequence::from_profiles(seq.grid, inference.profile(k)?, seq.radius, lift.supersample)
-            .map_err(|e| fail(id, e))?;
+    let lifted = LiftedSequence::from_profiles(
+        seq.grid,
+        inference.profile(k)?,
+        seq.radius,
+        lift.supersample,
+    )
+    .map_err(|e| fail(id, e))?;
     let support = Support::new(&seq.grid, seq.radius);
     let kappa = seq.attenuation as f32;
 
@@ -64,7 +68,10 @@ pub(crate) fn score(
         if views.is_empty() {
             continue;
         }
-        let recorded = seq.projections.slice(s![t, .., .., ..]).select(Axis(0), views);
+        let recorded = seq
+            .projections
+            .slice(s![t, .., .., ..])
+            .select(Axis(0), views);
         let predicted = lines
             .slice(s![t, .., ..])
             .broadcast((views.len(), nv, nu))
