@@ -248,7 +248,7 @@ pub struct InferredSequence {
     pub parameters: Vec<Recovered>,
     /// The forecast from the estimate.
     pub forecast: Forecast,
-    /// The forecasts of the baselines, in [`BASELINES`] order (`None`: not run).
+    /// The forecasts of the baselines, in `BASELINES` order (`None`: not run).
     pub baselines: Vec<Option<Forecast>>,
     /// The frames observed (with at least one view fitted).
     pub observed_frames: Vec<usize>,
