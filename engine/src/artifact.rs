@@ -27,7 +27,7 @@ pub use digest::{array_digest, artifact_digest};
 pub use elem::{AnyArray, Elem};
 pub use error::ArtifactError;
 pub use reader::ArtifactReader;
-pub use records::{ArrayRecord, InputRecord, Provenance};
+pub use records::{ArrayRecord, InputRecord, KeyRecipe, Provenance};
 pub use store::{chunk_shape, store_array};
 pub use writer::ArtifactWriter;
 
@@ -54,14 +54,16 @@ mod tests {
             format: ARTIFACT_FORMAT,
             node: "n".into(),
             pipeline: "p".into(),
-            kind: "k".into(),
-            version: 1,
-            schema: 1,
+            recipe: KeyRecipe {
+                kind: "k".into(),
+                version: 1,
+                schema: 1,
+                params: Json::Null,
+                seed: None,
+                inputs: BTreeMap::new(),
+            },
             key: Key::from_bytes([1; 32]),
             digest,
-            params: Json::Null,
-            seed: None,
-            inputs: BTreeMap::new(),
             arrays: arrays.clone(),
             files: files.clone(),
             sdt_version: "0".into(),

@@ -24,7 +24,6 @@ mod inventory;
 
 pub use inventory::{CachedArtifact, DamagedArtifact, VerifyReport, dir_size};
 
-use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -32,7 +31,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::artifact::{ArtifactReader, InputRecord};
+use crate::artifact::{ArtifactReader, KeyRecipe};
 use crate::key::{Digest, Key};
 
 /// A cache directory.
@@ -46,20 +45,11 @@ pub struct Cache {
 pub struct IndexRecord {
     /// Node id.
     pub node: String,
-    /// Stage kind.
-    pub kind: String,
-    /// Stage version.
-    pub version: u32,
-    /// Schema version.
-    pub schema: u32,
+    /// What the key was made of (the same record as the artifact's provenance).
+    #[serde(flatten)]
+    pub recipe: KeyRecipe,
     /// The key.
     pub key: Key,
-    /// Canonical parameters.
-    pub params: serde_json::Value,
-    /// Seed.
-    pub seed: Option<u64>,
-    /// Inputs.
-    pub inputs: BTreeMap<String, Vec<InputRecord>>,
     /// The output digest.
     pub digest: Digest,
 }
@@ -431,13 +421,15 @@ mod tests {
         assert!(cache.indexed_pipelines().unwrap().is_empty());
         let rec = |node: &str, b: u8| IndexRecord {
             node: node.into(),
-            kind: "k".into(),
-            version: 1,
-            schema: 1,
+            recipe: KeyRecipe {
+                kind: "k".into(),
+                version: 1,
+                schema: 1,
+                params: serde_json::Value::Null,
+                seed: None,
+                inputs: std::collections::BTreeMap::new(),
+            },
             key: Key::from_bytes([b; 32]),
-            params: serde_json::Value::Null,
-            seed: None,
-            inputs: BTreeMap::new(),
             digest: Digest::from_bytes([b; 32]),
         };
         cache.write_index("p one", &rec("s[a=1]", 1)).unwrap();

@@ -13,7 +13,9 @@ mod failure;
 
 pub use failure::NodeError;
 
-use crate::artifact::{ARTIFACT_FORMAT, ArtifactReader, ArtifactWriter, InputRecord, Provenance};
+use crate::artifact::{
+    ARTIFACT_FORMAT, ArtifactReader, ArtifactWriter, InputRecord, KeyRecipe, Provenance,
+};
 use crate::cache::{Cache, IndexRecord};
 use crate::key::{Digest, Key};
 use crate::plan::{NodeIdx, Plan};
@@ -168,6 +170,19 @@ pub fn execute_node(
     let t0 = Instant::now();
     progress.started(&node.id);
     log_execution(&node.id, &key);
+    // The key's ingredients as recorded, from the artifacts actually bound: they must hash to
+    // the key the node runs under (one recipe for the key, the index and the provenance).
+    let recipe = plan.recipe(n, records);
+    if recipe.key() != key {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(NodeError::Stage {
+            message: format!(
+                "internal error: the bound inputs hash to key {}, not {}",
+                recipe.key().short(),
+                key.short()
+            ),
+        });
+    }
     let result = (|| -> Result<Provenance, NodeError> {
         let mut writer = ArtifactWriter::create(&tmp)?;
         let coords = plan.named_coords(n);
@@ -216,20 +231,14 @@ pub fn execute_node(
             });
         }
         let wall = t0.elapsed().as_secs_f64();
-        let kind = &stage.kind;
         writer
             .finish(|arrays, files, digest| Provenance {
                 format: ARTIFACT_FORMAT,
                 node: node.id.clone(),
                 pipeline: plan.spec.name.clone(),
-                kind: kind.kind().to_string(),
-                version: kind.version(),
-                schema: kind.schema(),
+                recipe: recipe.clone(),
                 key,
                 digest,
-                params: node.params.clone(),
-                seed: kind.seeded().then_some(node.seed),
-                inputs: records.clone(),
                 arrays: arrays.clone(),
                 files: files.clone(),
                 sdt_version: env!("CARGO_PKG_VERSION").to_string(),
@@ -255,7 +264,7 @@ pub fn execute_node(
         .publish(&tmp, &key)
         .map_err(|e| NodeError::io("publishing the artifact", e))?;
     let _ = std::fs::remove_dir_all(cache.scratch_dir(&key));
-    record_index(engine, n, key, prov.digest, records);
+    record_index(engine, n, key, prov.digest, recipe);
     Ok(Outcome {
         status: Status::Ran,
         digest: prov.digest,
@@ -264,25 +273,13 @@ pub fn execute_node(
 }
 
 /// Remembers that `key` (with `digest`) is the latest artifact of node `n` in this pipeline.
-pub fn record_index(
-    engine: &Engine,
-    n: NodeIdx,
-    key: Key,
-    digest: Digest,
-    inputs: BTreeMap<String, Vec<InputRecord>>,
-) {
+pub fn record_index(engine: &Engine, n: NodeIdx, key: Key, digest: Digest, recipe: KeyRecipe) {
     let plan = &engine.plan;
     let node = &plan.nodes[n];
-    let kind = &plan.stage_of(n).kind;
     let rec = IndexRecord {
         node: node.id.clone(),
-        kind: kind.kind().to_string(),
-        version: kind.version(),
-        schema: kind.schema(),
+        recipe,
         key,
-        params: node.params.clone(),
-        seed: kind.seeded().then_some(node.seed),
-        inputs,
         digest,
     };
     if let Err(e) = engine.cache.write_index(&plan.spec.name, &rec) {

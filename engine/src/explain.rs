@@ -136,30 +136,30 @@ fn why(
         return "its artifact is no longer in the cache (removed by `sdt cache gc`?)".into();
     }
     let mut reasons = Vec::new();
-    if rec.kind != kind.kind() {
+    if rec.recipe.kind != kind.kind() {
         reasons.push(format!(
             "kind changed from `{}` to `{}`",
-            rec.kind,
+            rec.recipe.kind,
             kind.kind()
         ));
     }
-    if rec.version != kind.version() {
+    if rec.recipe.version != kind.version() {
         reasons.push(format!(
             "`{}` implementation version changed {} → {}",
             kind.kind(),
-            rec.version,
+            rec.recipe.version,
             kind.version()
         ));
     }
-    if rec.schema != kind.schema() {
+    if rec.recipe.schema != kind.schema() {
         reasons.push(format!(
             "artifact schema changed {} → {}",
-            rec.schema,
+            rec.recipe.schema,
             kind.schema()
         ));
     }
     let mut changed = Vec::new();
-    diff_json("", &rec.params, &node.params, &mut changed);
+    diff_json("", &rec.recipe.params, &node.params, &mut changed);
     for (p, old, new) in changed.iter().take(8) {
         reasons.push(format!("parameter `{p}` changed {old} → {new}"));
     }
@@ -168,11 +168,11 @@ fn why(
     }
     let seed_now = kind.seeded().then_some(node.seed);
     // Seeds derive from sweep point values, so a changed point explains a changed seed.
-    if rec.seed != seed_now && changed.is_empty() {
+    if rec.recipe.seed != seed_now && changed.is_empty() {
         reasons.push("its seed changed".into());
     }
     for (slot, digests) in inputs {
-        let old = rec.inputs.get(slot);
+        let old = rec.recipe.inputs.get(slot);
         let ups = &node.inputs.iter().find(|(s, _)| s == slot).expect("slot").1;
         match old {
             None => reasons.push(format!("input `{slot}` is new")),
@@ -210,7 +210,7 @@ fn why(
             }
         }
     }
-    for slot in rec.inputs.keys() {
+    for slot in rec.recipe.inputs.keys() {
         if !inputs.iter().any(|(s, _)| s == slot) {
             reasons.push(format!("input `{slot}` was removed"));
         }

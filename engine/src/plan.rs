@@ -218,6 +218,26 @@ impl Plan {
         .key()
     }
 
+    /// The recorded form of node `n`'s key ingredients (its node-index entry and its
+    /// artifact's provenance), given the artifacts bound to its inputs; its
+    /// [`KeyRecipe::key`] is [`Plan::key`] of their digests.
+    pub fn recipe(
+        &self,
+        n: NodeIdx,
+        inputs: BTreeMap<String, Vec<crate::artifact::InputRecord>>,
+    ) -> crate::artifact::KeyRecipe {
+        let node = &self.nodes[n];
+        let kind = &self.stage_of(n).kind;
+        crate::artifact::KeyRecipe {
+            kind: kind.kind().to_string(),
+            version: kind.version(),
+            schema: kind.schema(),
+            params: node.params.clone(),
+            seed: kind.seeded().then_some(node.seed),
+            inputs,
+        }
+    }
+
     /// Input digests of node `n`, if every input's digest is known.
     pub fn input_digests(
         &self,

@@ -197,7 +197,7 @@ pub fn run(
             if let Some(d) = engine.cache.digest_of(&key) {
                 tracing::info!(node = %plan.nodes[n].id, key = %key.short(), "cache hit");
                 let recs = input_records(engine, n, &digests);
-                record_index(engine, n, key, d, recs);
+                record_index(engine, n, key, d, plan.recipe(n, recs));
                 let r = report_of(n, Status::Cached, Some(key), Some(d), 0.0, None, 0);
                 on_done(&r);
                 reports[n] = Some(r);

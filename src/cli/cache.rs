@@ -18,7 +18,7 @@ pub(super) fn ls(json: bool, cache_dir: &Path) -> Result<i32, Error> {
         let rows: Vec<_> = listed
             .iter()
             .map(|a| match &a.provenance {
-                Ok(p) => json!({ "key": a.key, "node": p.node, "kind": p.kind, "pipeline": p.pipeline, "size_bytes": a.size_bytes, "made": p.finished, "path": a.path }),
+                Ok(p) => json!({ "key": a.key, "node": p.node, "kind": p.recipe.kind, "pipeline": p.pipeline, "size_bytes": a.size_bytes, "made": p.finished, "path": a.path }),
                 Err(e) => json!({ "key": a.key, "error": e, "size_bytes": a.size_bytes, "path": a.path }),
             })
             .collect();
@@ -27,7 +27,7 @@ pub(super) fn ls(json: bool, cache_dir: &Path) -> Result<i32, Error> {
     }
     for a in &listed {
         let (pipeline, kind, node) = match &a.provenance {
-            Ok(p) => (p.pipeline.as_str(), p.kind.as_str(), p.node.as_str()),
+            Ok(p) => (p.pipeline.as_str(), p.recipe.kind.as_str(), p.node.as_str()),
             Err(e) => ("?", "?", e.as_str()),
         };
         println!(

@@ -44,7 +44,7 @@ fn print_text(s: &Shown) {
     println!("  path      {}", s.path().display());
     println!(
         "  kind      {} (version {}, schema {})",
-        p.kind, p.version, p.schema
+        p.recipe.kind, p.recipe.version, p.recipe.schema
     );
     println!("  key       {}", p.key);
     println!("  digest    {}", p.digest);
@@ -56,12 +56,12 @@ fn print_text(s: &Shown) {
     println!("  size      {} bytes", s.size_bytes);
     println!(
         "  params    {}",
-        serde_json::to_string(&p.params).expect("json")
+        serde_json::to_string(&p.recipe.params).expect("json")
     );
-    if let Some(seed) = p.seed {
+    if let Some(seed) = p.recipe.seed {
         println!("  seed      {seed}");
     }
-    for (slot, ins) in &p.inputs {
+    for (slot, ins) in &p.recipe.inputs {
         for i in ins {
             println!("  input     {slot} ← {} ({})", i.node, i.digest.short());
         }

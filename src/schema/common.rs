@@ -141,7 +141,7 @@ pub(crate) fn read_attrs<T: DeserializeOwned>(a: &ArtifactReader) -> Result<T, S
         StageError::failed(format!(
             "input {} (from stage kind `{}`, read as {family}):{what} {}",
             a.provenance().node,
-            a.provenance().kind,
+            a.provenance().recipe.kind,
             e.into_inner()
         ))
     })

@@ -269,10 +269,16 @@ mod tests {
 
     #[test]
     fn other_missing_fields_and_wrong_types_are_errors_that_name_the_path() {
+        // One missing field at a time: which of several is reported first depends on the map's
+        // key order (serde_json's `preserve_order` may be on in the workspace).
         let v = json!({ "method": "fbp", "psnr": 1.0, "per_frame": [], "front": 2.0,
-                        "views": [], "nested": { "ssim": 0.5 } });
+                        "views": [], "nested": { "ssim": 0.5, "elapsed_s": 0 } });
         let e = from_value::<Row>(&v, &[]).unwrap_err();
         assert!(e.to_string().contains("seconds"), "{e}");
+        let v = json!({ "method": "fbp", "psnr": 1.0, "per_frame": [], "front": 2.0,
+                        "views": [], "seconds": 1.0, "nested": { "ssim": 0.5 } });
+        let e = from_value::<Row>(&v, &[]).unwrap_err();
+        assert!(e.to_string().contains("nested") && e.to_string().contains("elapsed_s"), "{e}");
         let v = json!({ "method": "fbp", "psnr": "x", "per_frame": [], "front": 2.0,
                         "views": [], "seconds": 1.0, "nested": { "ssim": 0.5, "elapsed_s": 0 } });
         let e = from_value::<Row>(&v, &[]).unwrap_err();

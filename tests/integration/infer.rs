@@ -188,7 +188,7 @@ fn estimates_are_bit_identical_when_the_unseen_data_are_noise() {
     let copies = tempfile::tempdir().unwrap();
     let mut bound: Vec<(String, Vec<BoundInput>)> = Vec::new();
     let mut replaced = 0;
-    for (slot, records) in &original.provenance().inputs {
+    for (slot, records) in &original.provenance().recipe.inputs {
         let mut v = Vec::new();
         for r in records {
             let mut artifact = open(dir.path(), &report, &r.node);
@@ -210,7 +210,7 @@ fn estimates_are_bit_identical_when_the_unseen_data_are_noise() {
     assert_eq!(replaced, masks.len());
 
     let config: InferStageConfig =
-        serde_json::from_value(original.provenance().params.clone()).unwrap();
+        serde_json::from_value(original.provenance().recipe.params.clone()).unwrap();
     let out = copies.path().join("infer");
     let mut writer = ArtifactWriter::create(&out).unwrap();
     let progress = |_: f64, _: &str| {};
@@ -218,7 +218,7 @@ fn estimates_are_bit_identical_when_the_unseen_data_are_noise() {
     let mut ctx = StageContext::new(
         "infer",
         &[],
-        original.provenance().seed.unwrap_or(0),
+        original.provenance().recipe.seed.unwrap_or(0),
         &bound,
         &mut writer,
         copies.path().join("scratch"),

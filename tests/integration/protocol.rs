@@ -239,7 +239,7 @@ fn run_stage<S: Stage>(
         let mut ctx = StageContext::new(
             &template.node,
             &[],
-            template.seed.unwrap_or(0),
+            template.recipe.seed.unwrap_or(0),
             inputs,
             &mut w,
             dir.join("scratch").join(&template.node),
@@ -357,7 +357,7 @@ fn fits_read_only_the_samples_their_role_allows() {
         ("projections".to_string(), spoilt(&[role::TRAIN], 1)),
         ("split".to_string(), vec![split_input()]),
     ];
-    let params = engine_model.provenance().params.clone();
+    let params = engine_model.provenance().recipe.params.clone();
     let model = run_stage(
         &sdt::stages::field::Train,
         params,
@@ -382,7 +382,7 @@ fn fits_read_only_the_samples_their_role_allows() {
         ];
         let fit = run_stage(
             &sdt::stages::field::Finetune,
-            engine_fit.provenance().params.clone(),
+            engine_fit.provenance().recipe.params.clone(),
             engine_fit.provenance(),
             &inputs,
             dir.path(),
@@ -417,7 +417,7 @@ fn fits_read_only_the_samples_their_role_allows() {
         .unwrap();
     let bl = run_stage(
         &sdt::stages::baseline::Baselines,
-        engine_bl.provenance().params.clone(),
+        engine_bl.provenance().recipe.params.clone(),
         engine_bl.provenance(),
         &[
             ("projections".to_string(), vec![project]),

@@ -29,6 +29,45 @@ pub struct InputRecord {
     pub digest: Digest,
 }
 
+/// A node's key ingredients as recorded: the node index and every artifact's provenance hold
+/// this one record (flattened: the same JSON fields as before), and [`KeyRecipe::key`] hashes
+/// it with the one recipe of [`crate::key::KeyInputs`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KeyRecipe {
+    /// The stage kind.
+    pub kind: String,
+    /// The stage implementation version.
+    pub version: u32,
+    /// The artifact schema version.
+    pub schema: u32,
+    /// Canonical parameters.
+    pub params: Json,
+    /// The node's seed, for seeded stages.
+    pub seed: Option<u64>,
+    /// Input slot → bound artifacts.
+    pub inputs: BTreeMap<String, Vec<InputRecord>>,
+}
+
+impl KeyRecipe {
+    /// The key these ingredients hash to.
+    pub fn key(&self) -> Key {
+        let inputs: Vec<(String, Vec<Digest>)> = self
+            .inputs
+            .iter()
+            .map(|(slot, v)| (slot.clone(), v.iter().map(|r| r.digest).collect()))
+            .collect();
+        crate::key::KeyInputs {
+            kind: &self.kind,
+            version: self.version,
+            schema: self.schema,
+            params: &self.params,
+            seed: self.seed,
+            inputs: &inputs,
+        }
+        .key()
+    }
+}
+
 /// The provenance record stored as the `sdt` attribute of every artifact.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
@@ -38,22 +77,13 @@ pub struct Provenance {
     pub node: String,
     /// The pipeline's name.
     pub pipeline: String,
-    /// The stage kind.
-    pub kind: String,
-    /// The stage implementation version.
-    pub version: u32,
-    /// The artifact schema version.
-    pub schema: u32,
+    /// What the key was made of.
+    #[serde(flatten)]
+    pub recipe: KeyRecipe,
     /// The node's key.
     pub key: Key,
     /// The content digest.
     pub digest: Digest,
-    /// Canonical parameters.
-    pub params: Json,
-    /// The node's seed, for seeded stages.
-    pub seed: Option<u64>,
-    /// Input slot → bound artifacts.
-    pub inputs: BTreeMap<String, Vec<InputRecord>>,
     /// Arrays.
     pub arrays: BTreeMap<String, ArrayRecord>,
     /// Attached files and their digests.

@@ -106,6 +106,14 @@ impl Cache {
                             a.provenance().key.short()
                         ));
                     }
+                    let recomputed = a.provenance().recipe.key();
+                    if recomputed != key {
+                        p.push(format!(
+                            "its recorded kind, version, parameters, seed and inputs hash to key {}, not {}",
+                            recomputed.short(),
+                            key.short()
+                        ));
+                    }
                     p
                 }
                 Err(e) => vec![e.to_string()],
