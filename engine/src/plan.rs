@@ -167,6 +167,27 @@ impl Plan {
         expand::param_error(s, st, &self.axes, &param_axes, &self.nodes[n].coords, &e, 0)
     }
 
+    /// A diagnostic that points at input slot `slot` of node `n`'s stage in the pipeline file,
+    /// for an input a stage rejected while running (a failure whose message names
+    /// ``input `SLOT` ``); `None` when the stage binds no such slot.
+    pub fn input_diagnostic(&self, n: NodeIdx, slot: &str, message: &str) -> Option<SpecError> {
+        let s = &*self.spec;
+        let ps = self.stage_of(n);
+        let st = s.stages.iter().find(|st| st.name.value == ps.name)?;
+        let input = st.inputs.iter().find(|i| i.slot.value == slot)?;
+        Some(
+            SpecError::new(
+                &s.source,
+                Some(input.stage.span.clone()),
+                format!(
+                    "stage `{}` (node `{}`): {message}",
+                    ps.name, self.nodes[n].id
+                ),
+            )
+            .label("this input"),
+        )
+    }
+
     /// The node with this id.
     pub fn node_by_id(&self, id: &str) -> Option<NodeIdx> {
         self.by_id.get(id).copied()

@@ -83,14 +83,23 @@ pub fn resolve_targets(plan: &Plan, names: &[String]) -> Result<Vec<NodeIdx>, Er
     Ok(out)
 }
 
-/// For a node that failed because its stage rejected a parameter, a diagnostic that points at
-/// that parameter in the pipeline file (file:line:column); `None` for any other report.
+/// For a node that failed because its stage rejected a parameter, or an input its message names
+/// (``input `SLOT` ``), a diagnostic that points at that parameter or input in the pipeline file
+/// (file:line:column); `None` for any other report.
 pub fn failure_diagnostic(plan: &Plan, node: &NodeReport) -> Option<SpecError> {
-    let Some(NodeError::BadParameter { parameter, message }) = &node.failure else {
-        return None;
-    };
     let n = plan.node_by_id(&node.id)?;
-    Some(plan.parameter_diagnostic(n, parameter, message))
+    match node.failure.as_ref()? {
+        NodeError::BadParameter { parameter, message } => {
+            Some(plan.parameter_diagnostic(n, parameter, message))
+        }
+        // A stage's message that names the input it rejects: point at that input.
+        NodeError::Stage { message } => {
+            let rest = message.split_once("input `")?.1;
+            let slot = rest.split_once('`')?.0;
+            plan.input_diagnostic(n, slot, message)
+        }
+        _ => None,
+    }
 }
 
 impl std::fmt::Debug for Session {

@@ -278,7 +278,10 @@ mod tests {
         let v = json!({ "method": "fbp", "psnr": 1.0, "per_frame": [], "front": 2.0,
                         "views": [], "seconds": 1.0, "nested": { "ssim": 0.5 } });
         let e = from_value::<Row>(&v, &[]).unwrap_err();
-        assert!(e.to_string().contains("nested") && e.to_string().contains("elapsed_s"), "{e}");
+        assert!(
+            e.to_string().contains("nested") && e.to_string().contains("elapsed_s"),
+            "{e}"
+        );
         let v = json!({ "method": "fbp", "psnr": "x", "per_frame": [], "front": 2.0,
                         "views": [], "seconds": 1.0, "nested": { "ssim": 0.5, "elapsed_s": 0 } });
         let e = from_value::<Row>(&v, &[]).unwrap_err();

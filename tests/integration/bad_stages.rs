@@ -9,7 +9,8 @@
 //!   that one node failed with a bad-parameter error, and `sdt run` prints a diagnostic at the
 //!   line of the stage's table that sets `NAME`;
 //! - `input SLOT`: the stage rejects what is bound to `SLOT` while running: exit code 1, that one
-//!   node failed, and its message names the input.
+//!   node failed, its message names the input, and `sdt run` prints a diagnostic at the line of
+//!   the stage's table that binds `SLOT`.
 //!
 //! In every case the failing node left nothing behind: no artifact under its key, no node-index
 //! entry, no temporary directory; every artifact in the cache is one of a node that ran. Each
@@ -231,6 +232,11 @@ fn check_case(kind: &str, path: &Path) -> String {
             assert!(
                 error.contains(&format!("input `{slot}`")),
                 "{rel}: the failure does not name input `{slot}`: {error}"
+            );
+            let line = in_section("the input diagnostic");
+            assert!(
+                text.lines().nth(line - 1).unwrap().contains(slot.as_str()),
+                "{rel}: line {line} does not bind `{slot}`:\n{rendered}"
             );
         }
         Expect::Plan => unreachable!(),
