@@ -241,7 +241,7 @@ impl Plan {
 
     /// The recorded form of node `n`'s key ingredients (its node-index entry and its
     /// artifact's provenance), given the artifacts bound to its inputs; its
-    /// [`KeyRecipe::key`] is [`Plan::key`] of their digests.
+    /// [`KeyRecipe::key`](crate::artifact::KeyRecipe::key) is [`Plan::key`] of their digests.
     pub fn recipe(
         &self,
         n: NodeIdx,
