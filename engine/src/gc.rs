@@ -108,25 +108,10 @@ mod tests {
     use super::*;
     use crate::Registry;
     use crate::schedule::RunReport;
-    use crate::testing::{plan_text, register, run_text};
+    use crate::testing::{plan_text, register, run_text, sum_pipeline};
 
     fn pipeline(values: &str) -> String {
-        format!(
-            r#"
-[pipeline]
-name = "gc"
-[stages.params]
-kind = "sweep"
-sweep.grid.value = {values}
-[stages.src]
-kind = "test.source"
-foreach = "params"
-params = {{ len = 3 }}
-[stages.total]
-kind = "test.sum"
-inputs = {{ xs = "src[*]" }}
-"#
-        )
+        sum_pipeline("gc", values)
     }
 
     fn registry() -> Registry {

@@ -249,25 +249,10 @@ fn natural_cmp(a: &str, b: &str) -> Ordering {
 mod tests {
     use super::*;
     use crate::Registry;
-    use crate::testing::{plan_text, register, run_text};
+    use crate::testing::{plan_text, register, run_text, sum_pipeline};
 
     fn pipeline(name: &str, values: &str, extra: bool) -> String {
-        let mut s = format!(
-            r#"
-[pipeline]
-name = "{name}"
-[stages.params]
-kind = "sweep"
-sweep.grid.value = {values}
-[stages.src]
-kind = "test.source"
-foreach = "params"
-params = {{ len = 3 }}
-[stages.total]
-kind = "test.sum"
-inputs = {{ xs = "src[*]" }}
-"#
-        );
+        let mut s = sum_pipeline(name, values);
         if extra {
             s.push_str("[stages.extra]\nkind = \"test.map\"\ninputs = { x = \"src\" }\n");
         }

@@ -20,6 +20,27 @@ use serde::{Deserialize, Serialize};
 use crate::registry::Registry;
 use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
 
+/// A small test pipeline named `name`: a sweep over `value = VALUES` (a TOML list), one
+/// `test.source` node per point, and a `test.sum` over all of them (for tests).
+pub fn sum_pipeline(name: &str, values: &str) -> String {
+    format!(
+        r#"
+[pipeline]
+name = "{name}"
+[stages.params]
+kind = "sweep"
+sweep.grid.value = {values}
+[stages.src]
+kind = "test.source"
+foreach = "params"
+params = {{ len = 3 }}
+[stages.total]
+kind = "test.sum"
+inputs = {{ xs = "src[*]" }}
+"#
+    )
+}
+
 /// Parses and plans pipeline text (panics with the rendered diagnostic: for tests).
 pub fn plan_text(text: &str, registry: &Registry) -> crate::Plan {
     let spec = crate::PipelineSpec::parse(crate::spec::Source::new("test.toml", text), "test")

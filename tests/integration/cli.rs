@@ -5,22 +5,7 @@ use serde_json::Value;
 use crate::fixture::{sdt, write};
 
 fn pipeline(values: &str) -> String {
-    format!(
-        r#"
-[pipeline]
-name = "cli"
-[stages.params]
-kind = "sweep"
-sweep.grid.value = {values}
-[stages.src]
-kind = "test.source"
-foreach = "params"
-params = {{ len = 3 }}
-[stages.total]
-kind = "test.sum"
-inputs = {{ xs = "src[*]" }}
-"#
-    )
+    sdt::testing::sum_pipeline("cli", values)
 }
 
 fn json(args: &[&str], cache: &std::path::Path, file: &std::path::Path) -> Value {
