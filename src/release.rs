@@ -11,6 +11,7 @@
 //!   manifest.json     every array's dtype, shape, dims and digest; the keys behind each group
 //!   pipeline.toml     the pipeline text that made it
 //!   README.md         the dataset card
+//!   verify.py         re-computes every digest (numpy + zarr + blake3; no sdt)
 //! ```
 //! The layout, axes, units and attributes are specified in `docs/dataset-format.md`.
 //!
@@ -138,6 +139,21 @@ pub struct Manifest {
     /// The other files, by name → blake3 of their bytes.
     pub files: BTreeMap<String, String>,
 }
+
+/// `verify.py`, written into every release: re-computes every digest with numpy, zarr and blake3
+/// (no sdt needed).
+pub const VERIFY_PY: &str = include_str!("release/verify.py");
+
+/// The digest recipe in one paragraph, as `manifest.json`'s `digest_recipe` (specified in full in
+/// `docs/dataset-format.md`, "Digests").
+pub const DIGEST_RECIPE: &str = "integers are little-endian; len(x) is a u64 byte count; \
+each array: blake3(b\"sdt-array\\0\" + len(name) + name (last path component) + data_type (no length) + \
+u64(ndim) + u64 per axis + (len(dim) + dim) per dimension name + len(A) + A + elements (little-endian, \
+C order)), where A is the canonical encoding of the array's zarr.json attributes: null n; bool b + 1 byte; \
+integer u + u64 (>= 0) or i + i64 (< 0); other numbers f + f64 bits (-0.0 as 0.0); string s + len + UTF-8; \
+list a + u64(count) + items; object m + u64(count) + (len(key) + key + value) sorted by key bytes. \
+dataset_digest: blake3(b\"sdt-release\\0\" + u32(format) + (len(path) + path + 32 digest bytes) per array \
+in path order). files: blake3 of each file's bytes. verify.py recomputes them all.";
 
 fn io(context: impl Into<String>) -> impl FnOnce(std::io::Error) -> Error {
     let context = context.into();
@@ -392,6 +408,7 @@ fn write_release(
         command: &opts.command,
     });
     std::fs::write(dir.join("README.md"), &readme).map_err(io("writing README.md"))?;
+    std::fs::write(dir.join("verify.py"), VERIFY_PY).map_err(io("writing verify.py"))?;
     let files = BTreeMap::from([
         (
             "README.md".to_string(),
@@ -401,17 +418,16 @@ fn write_release(
             "pipeline.toml".to_string(),
             blake3::hash(pipeline_text).to_hex().to_string(),
         ),
+        (
+            "verify.py".to_string(),
+            blake3::hash(VERIFY_PY.as_bytes()).to_hex().to_string(),
+        ),
     ]);
     let manifest = Manifest {
         format: RELEASE_FORMAT,
         sdt_version: env!("CARGO_PKG_VERSION").into(),
         pipeline: json!({ "name": plan.spec.name, "file": "pipeline.toml", "digest": plan.spec.digest }),
-        digest_recipe: "each array: blake3 of b\"sdt-array\\0\", its name (last path component), \
-                        dtype, shape, dimension names, canonical attributes and little-endian C-order \
-                        bytes, as sdt's artifact array records (`origin: copied` arrays equal their \
-                        artifact's); dataset_digest: blake3 of b\"sdt-release\\0\", the format and \
-                        every (path, digest) in path order"
-            .into(),
+        digest_recipe: DIGEST_RECIPE.into(),
         dataset_digest,
         groups,
         arrays: arrays.clone(),

@@ -299,6 +299,18 @@ pub fn render(c: &CardInputs<'_>) -> String {
          table = xr.open_zarr(\"data.zarr\", group=\"samples\").to_dataframe()\n```\n"
     );
 
+    // Checking it.
+    let _ = writeln!(s, "## Checking it\n");
+    let _ = writeln!(
+        s,
+        "```sh\npip install numpy zarr blake3\npython verify.py    # re-computes every digest in \
+         manifest.json; exit 0 when all match\n```\n\n`verify.py` needs no sdt: it recomputes each \
+         array's digest from its `zarr.json` and its elements, the digests of `README.md`, \
+         `pipeline.toml` and itself, and the dataset digest `{}`. The recipe is \
+         `digest_recipe` in `manifest.json` (specified in sdt's `docs/dataset-format.md`).\n",
+        c.dataset_digest
+    );
+
     // Provenance.
     let _ = writeln!(s, "## How it was made\n");
     let _ = writeln!(

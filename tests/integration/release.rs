@@ -230,21 +230,22 @@ fn write_expectations(cache: &Path, out: &Path, manifest: &Json, expect: &Path) 
     n
 }
 
-/// The Python to check with, or `None` (with the reason printed) when it cannot import zarr ≥ 3
-/// and numpy; with `SDT_REQUIRE_PYTHON=1` that is a failure.
+/// The Python to check with, or `None` (with the reason printed) when it cannot import zarr ≥ 3,
+/// numpy, blake3 (for the release's `verify.py`) and xarray; with `SDT_REQUIRE_PYTHON=1` that is a
+/// failure.
 fn python() -> Option<PathBuf> {
     let py = std::env::var_os("SDT_PYTHON").map_or_else(|| PathBuf::from("python3"), PathBuf::from);
     let require = std::env::var("SDT_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
     let probe = Command::new(&py)
         .args([
             "-c",
-            "import numpy, zarr, sys; sys.exit(0 if int(zarr.__version__.split('.')[0]) >= 3 else 3)",
+            "import numpy, zarr, blake3, xarray, sys; sys.exit(0 if int(zarr.__version__.split('.')[0]) >= 3 else 3)",
         ])
         .output();
     let why = match probe {
         Ok(o) if o.status.success() => return Some(py),
         Ok(o) => format!(
-            "{} cannot import numpy and zarr >= 3 ({}): {}",
+            "{} cannot import numpy, zarr >= 3, blake3 and xarray ({}): {}",
             py.display(),
             o.status,
             String::from_utf8_lossy(&o.stderr).trim()
@@ -253,11 +254,11 @@ fn python() -> Option<PathBuf> {
     };
     assert!(
         !require,
-        "SDT_REQUIRE_PYTHON=1 but {why}; .ci/run makes a venv with `pip install zarr numpy`"
+        "SDT_REQUIRE_PYTHON=1 but {why}; .ci/run makes a venv with `pip install zarr numpy blake3 xarray`"
     );
     eprintln!(
-        "SKIPPING the zarr-python check: {why} (set SDT_PYTHON to a Python with zarr >= 3 and \
-         numpy; SDT_REQUIRE_PYTHON=1 makes this a failure)"
+        "SKIPPING the Python checks: {why} (set SDT_PYTHON to a Python with zarr >= 3, numpy, \
+         blake3 and xarray; SDT_REQUIRE_PYTHON=1 makes this a failure)"
     );
     None
 }
@@ -505,4 +506,173 @@ params = {{ train_views = 2 }}
             String::from_utf8_lossy(&o.stderr)
         );
     }
+}
+
+/// Runs `py script args…` and returns (success, stdout + stderr).
+fn run_python(py: &Path, script: &Path, args: &[&Path]) -> (bool, String) {
+    let o = Command::new(py).arg(script).args(args).output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    (o.status.success(), text)
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_dir(&e.path(), &dst);
+        } else {
+            std::fs::copy(e.path(), dst).unwrap();
+        }
+    }
+}
+
+/// Flips the lowest bit of the byte at `offset` (from the end when negative) of `file`.
+fn flip_byte(file: &Path, offset: i64) {
+    let mut b = std::fs::read(file).unwrap();
+    let i = if offset < 0 {
+        b.len() - offset.unsigned_abs() as usize
+    } else {
+        offset as usize
+    };
+    b[i] ^= 1;
+    std::fs::write(file, b).unwrap();
+}
+
+/// The release's own `verify.py` (numpy + zarr + blake3, no sdt) passes on a release and fails,
+/// naming what changed, on copies with one byte flipped: in a chunk file, in one decoded element
+/// (rewritten through zarr-python, so the chunk still decodes), in an array's attributes, in
+/// `pipeline.toml` and in the manifest's dataset digest. The card's Python examples run as
+/// written, and `xr.open_zarr` opens every group with the manifest's dimension names and zarr's
+/// values (`tests/python/check_card.py`).
+#[test]
+fn verify_py_checks_every_digest_and_xarray_opens_the_release() {
+    let tmp = tempfile::tempdir().unwrap();
+    let pipeline = write(tmp.path(), "tiny.toml", TINY);
+    let cache = tmp.path().join("cache");
+    let rel = tmp.path().join("rel");
+    release(&pipeline, &cache, &rel, &[]);
+    let verify = rel.join("verify.py");
+    assert_eq!(
+        std::fs::read_to_string(&verify).unwrap(),
+        sdt::release::VERIFY_PY,
+        "every release ships verify.py"
+    );
+    let manifest: Json =
+        serde_json::from_slice(&std::fs::read(rel.join("manifest.json")).unwrap()).unwrap();
+    assert_eq!(
+        manifest["files"]["verify.py"],
+        blake3::hash(sdt::release::VERIFY_PY.as_bytes())
+            .to_hex()
+            .to_string()
+    );
+    assert_eq!(manifest["digest_recipe"], sdt::release::DIGEST_RECIPE);
+    let card = std::fs::read_to_string(rel.join("README.md")).unwrap();
+    for needle in ["python verify.py", "xr.open_zarr", "zarr.open_consolidated"] {
+        assert!(card.contains(needle), "the card shows {needle}");
+    }
+    let Some(py) = python() else { return };
+
+    let narrays = manifest["arrays"].as_object().unwrap().len();
+    let (ok, text) = run_python(&py, &verify, &[]);
+    assert!(ok, "verify.py fails on a fresh release:\n{text}");
+    assert!(
+        text.contains(&format!("verify: OK, {narrays} arrays and 3 files match")),
+        "{text}"
+    );
+
+    let array = "projections/params0_perturb0/projections";
+    let chunk = {
+        let mut d = rel.join("data.zarr").join(array).join("c");
+        while d.is_dir() {
+            let mut names: Vec<_> = std::fs::read_dir(&d)
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .collect();
+            names.sort();
+            d = names.remove(0);
+        }
+        d.strip_prefix(&rel).unwrap().to_path_buf()
+    };
+    let rewrite_element = format!(
+        "import zarr, numpy as np, sys\n\
+         a = zarr.open_array(sys.argv[1] + '/data.zarr', path='{array}', mode='r+')\n\
+         x = a[...]\nx.view(np.uint8).reshape(-1)[12345] ^= 1\na[...] = x\n"
+    );
+    type Tamper<'a> = (&'a str, &'a str, Box<dyn Fn(&Path) + 'a>);
+    let cases: Vec<Tamper> = vec![
+        (
+            "a byte of a compressed chunk",
+            array,
+            Box::new(|d: &Path| flip_byte(&d.join(&chunk), 40)),
+        ),
+        (
+            "one bit of one decoded element",
+            "params0_perturb0/projections: digest",
+            Box::new(|d: &Path| {
+                let o = Command::new(&py)
+                    .args(["-c", &rewrite_element])
+                    .arg(d)
+                    .output()
+                    .unwrap();
+                assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            }),
+        ),
+        (
+            "an array's attributes",
+            "projections/params0_perturb0/u: digest",
+            Box::new(|d: &Path| {
+                let f = d.join("data.zarr/projections/params0_perturb0/u/zarr.json");
+                let text = std::fs::read_to_string(&f).unwrap();
+                let at = text.find("\"long_name\"").expect("u has a long_name") + 14;
+                flip_byte(&f, at as i64);
+            }),
+        ),
+        (
+            "pipeline.toml",
+            "pipeline.toml",
+            Box::new(|d: &Path| flip_byte(&d.join("pipeline.toml"), 10)),
+        ),
+        (
+            "the dataset digest",
+            "dataset_digest",
+            Box::new(|d: &Path| {
+                let f = d.join("manifest.json");
+                let text = std::fs::read_to_string(&f).unwrap();
+                let at = text.find("\"dataset_digest\": \"").unwrap() + 19;
+                let c = text.as_bytes()[at];
+                let mut b = text.into_bytes();
+                b[at] = if c == b'0' { b'1' } else { b'0' };
+                std::fs::write(&f, b).unwrap();
+            }),
+        ),
+    ];
+    for (i, (what, names, tamper)) in cases.iter().enumerate() {
+        let copy = tmp.path().join(format!("tampered{i}"));
+        copy_dir(&rel, &copy);
+        tamper(&copy);
+        let (ok, text) = run_python(&py, &copy.join("verify.py"), &[]);
+        assert!(!ok, "verify.py passes with {what} flipped:\n{text}");
+        assert!(
+            text.contains("verify: FAILED") && text.contains(names),
+            "with {what} flipped, verify.py names {names}:\n{text}"
+        );
+        eprintln!(
+            "{what}: {}",
+            text.lines()
+                .find(|l| l.starts_with("MISMATCH"))
+                .unwrap_or("")
+        );
+    }
+
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_card.py");
+    let (ok, text) = run_python(&py, &script, &[&rel]);
+    assert!(ok, "check_card.py failed:\n{text}");
+    assert!(text.contains(" passed, 0 failed"), "{text}");
+    eprintln!("{}", text.trim());
 }
