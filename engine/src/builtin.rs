@@ -25,12 +25,13 @@ pub const SWEEP_TABLE: ArtifactType = ArtifactType::new("sweep_table");
 pub struct Sweep;
 
 /// The expanded table (filled in by the planner from the `sweep` table).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SweepTable {
-    /// Column names.
+    /// Column names: the swept parameters (filled in by the planner from the stage's `sweep`
+    /// table — `grid`, `zip`, `points`, `random`, `lhs` — not written in the pipeline file).
     pub columns: Vec<String>,
-    /// Rows of values.
+    /// Rows of values, one a point, one value a column (filled in by the planner).
     pub rows: Vec<Vec<Json>>,
 }
 

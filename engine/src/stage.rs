@@ -131,8 +131,10 @@ impl StageError {
 
 /// A stage kind.
 pub trait Stage: Send + Sync + 'static {
-    /// Typed parameters (`#[serde(deny_unknown_fields)]`, defaults filled in).
-    type Config: DeserializeOwned + Serialize + Send + Sync;
+    /// Typed parameters (`#[serde(deny_unknown_fields)]`, defaults filled in). Its JSON schema
+    /// (doc comments, defaults, `#[schemars(range(..))]`) is the kind's parameter reference
+    /// (`sdt kinds KIND`, [`crate::kinds::parameters`]).
+    type Config: DeserializeOwned + Serialize + schemars::JsonSchema + Send + Sync;
     /// The kind's name in pipeline files.
     const KIND: &'static str;
     /// The implementation version: part of every key, bumped when outputs change.
@@ -307,6 +309,9 @@ pub trait DynStage: Send + Sync {
     fn inputs(&self) -> &'static [InputSlot];
     /// Outputs.
     fn outputs(&self) -> &'static [&'static str];
+    /// The JSON schema (draft 2020-12) of its configuration, with every nested type under
+    /// `$defs`: the source of its parameter reference ([`crate::kinds::parameters`]).
+    fn config_schema(&self) -> Json;
     /// Deserialises, validates and re-serialises parameters into canonical form.
     fn canonicalize(&self, params: Json) -> Result<Json, ConfigError>;
     /// Runs on canonical parameters.
@@ -367,6 +372,11 @@ impl<S: Stage> DynStage for S {
     }
     fn outputs(&self) -> &'static [&'static str] {
         Stage::outputs(self)
+    }
+    fn config_schema(&self) -> Json {
+        schemars::SchemaGenerator::new(schemars::generate::SchemaSettings::draft2020_12())
+            .into_root_schema_for::<S::Config>()
+            .to_value()
     }
     fn canonicalize(&self, params: Json) -> Result<Json, ConfigError> {
         let mut config: S::Config = serde_path_to_error::deserialize(params).map_err(|e| {

@@ -169,7 +169,7 @@ fn write_x(ctx: &mut StageContext<'_>, x: Vec<f64>) -> Result<(), StageError> {
 /// `test.source`.
 pub struct Source;
 /// Parameters of `test.source`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
     /// First value.
@@ -178,8 +178,9 @@ pub struct SourceConfig {
     /// Increment.
     #[serde(default)]
     pub step: f64,
-    /// Length (1..=1000000).
+    /// Length.
     #[serde(default = "four")]
+    #[schemars(range(min = 1, max = 1_000_000))]
     pub len: usize,
     /// Amplitude of seeded noise.
     #[serde(default)]
@@ -262,7 +263,7 @@ impl Stage for Source {
 /// `test.map`.
 pub struct Map;
 /// Parameters of `test.map`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MapConfig {
     /// Factor.
@@ -271,8 +272,9 @@ pub struct MapConfig {
     /// Offset.
     #[serde(default)]
     pub offset: f64,
-    /// Round to multiples of this (> 0).
+    /// Round to multiples of this.
     #[serde(default)]
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub quantum: Option<f64>,
     /// Sleep this long first.
     #[serde(default)]
@@ -350,7 +352,7 @@ impl Stage for Map {
 /// `test.sum`.
 pub struct Sum;
 /// Parameters of `test.sum`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SumConfig {
     /// Sleep this long first.
