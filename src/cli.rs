@@ -125,7 +125,7 @@ fn dispatch(cli: Cli) -> Result<i32, Error> {
         },
         Command::Runs { json, cache } => runs::runs(json, &cache.cache),
         Command::Diff { a, b, json, cache } => runs::diff(&a, &b, json, &cache.cache),
-        Command::Kinds { kind } => kinds::kinds(kind.as_deref(), &registry),
+        Command::Kinds { kind, markdown } => kinds::kinds(kind.as_deref(), markdown, &registry),
         Command::ExecNode {
             pipeline,
             nodes,

@@ -332,6 +332,8 @@ mod tests {
             "Cut e.g. here and there."
         );
         assert_eq!(first_sentence("No period"), "No period");
+        assert_eq!(first_sentence("More (e.g. this). Not"), "More (e.g. this).");
+        assert_eq!(first_sentence("See [`crate::X`]. Not"), "See `crate::X`.");
         assert_eq!(first_sentence(""), "");
         assert_eq!(fmt_num(1e6), "1e6");
         assert_eq!(fmt_num(0.25), "0.25");

@@ -108,10 +108,13 @@ pub enum Command {
         #[command(flatten)]
         cache: CacheArg,
     },
-    /// List stage kinds, or describe one.
+    /// List stage kinds, or describe one: its inputs, outputs and every parameter.
     Kinds {
         /// A kind to describe.
         kind: Option<String>,
+        /// Print the reference of every kind as Markdown (`docs/stages.md` is this output).
+        #[arg(long, conflicts_with = "kind")]
+        markdown: bool,
     },
     /// Write a self-contained dataset directory (Zarr v3 + manifest + card) from a pipeline.
     Release(ReleaseArgs),

@@ -1,49 +1,227 @@
-//! `sdt kinds [KIND]`: the registry's kinds, or one described ([`crate::kinds::describe`]).
+//! `sdt kinds [KIND]`: the registry's kinds, or one described ([`crate::kinds::describe`]) with
+//! its parameter table; `sdt kinds --markdown`: every kind's reference as Markdown
+//! (`docs/stages.md`).
 
-use crate::kinds::describe;
-use crate::stage::Arity;
+use std::fmt::Write as _;
+
+use serde_json::Value as Json;
+
+use crate::kinds::{KindDescription, ParamDoc, describe, describe_stage};
+use crate::stage::{Arity, InputSlot};
 use crate::{Error, Registry};
 
+/// The command that regenerates `docs/stages.md`.
+pub const REGENERATE: &str = "cargo run --release -- kinds --markdown > docs/stages.md";
+
 /// `sdt kinds`.
-pub(super) fn kinds(kind: Option<&str>, registry: &Registry) -> Result<i32, Error> {
+pub(super) fn kinds(kind: Option<&str>, markdown: bool, registry: &Registry) -> Result<i32, Error> {
+    if markdown {
+        print!("{}", reference_markdown(registry));
+        return Ok(0);
+    }
     let Some(name) = kind else {
         for k in registry.iter() {
             println!("{:<12} v{:<3} {}", k.kind(), k.version(), k.summary());
         }
         return Ok(0);
     };
-    let d = describe(registry, name)?;
+    print!("{}", describe_text(&describe(registry, name)?));
+    Ok(0)
+}
+
+fn input_form(s: &InputSlot) -> &'static str {
+    if s.arity == Arity::Many {
+        "\"STAGE[*]\""
+    } else {
+        "\"STAGE\""
+    }
+}
+
+fn header(d: &KindDescription) -> String {
     let k = &d.stage;
-    println!(
-        "{} (version {}, schema {}{})",
-        k.kind(),
+    format!(
+        "version {}, schema {}{}",
         k.version(),
         k.schema(),
         if k.seeded() { ", seeded" } else { "" }
-    );
-    println!("  {}", k.summary());
+    )
+}
+
+/// A default as the table shows it: `required`, `unset` (an optional parameter), `—` (a table:
+/// see its fields) or its JSON value.
+fn default_cell(p: &ParamDoc) -> String {
+    match &p.default {
+        _ if p.required => "required".into(),
+        Some(Json::Null) => "unset".into(),
+        None if p.ty == "table" || p.ty.starts_with("array of table") => "—".into(),
+        None => "unset".into(),
+        Some(v) => v.to_string(),
+    }
+}
+
+fn doc_cell(p: &ParamDoc) -> String {
+    match &p.when {
+        Some(w) => format!("(when {w}) {}", p.doc),
+        None => p.doc.clone(),
+    }
+}
+
+/// Longest default the terminal table shows in full (the Markdown reference shows all).
+const DEFAULT_WIDTH: usize = 24;
+
+fn describe_text(d: &KindDescription) -> String {
+    let k = &d.stage;
+    let mut out = String::new();
+    let _ = writeln!(out, "{} ({})", k.kind(), header(d));
+    let _ = writeln!(out, "  {}", k.summary());
     for s in k.inputs() {
-        let form = if s.arity == Arity::Many {
-            "\"STAGE[*]\""
-        } else {
-            "\"STAGE\""
-        };
-        println!(
-            "  input  {} = {form}{}  {}",
+        let _ = writeln!(
+            out,
+            "  input  {} = {}{}  {}",
             s.name,
+            input_form(s),
             if s.required { "" } else { " (optional)" },
             s.doc
         );
     }
     for o in k.outputs() {
-        println!("  output {o}");
+        let _ = writeln!(out, "  output {o}");
     }
-    match &d.defaults {
-        Ok(defaults) => println!(
-            "  defaults {}",
-            serde_json::to_string_pretty(defaults).expect("json")
-        ),
-        Err(e) => println!("  (has required parameters: {e})"),
+    if d.parameters.is_empty() {
+        let _ = writeln!(out, "  no parameters");
+        return out;
     }
-    Ok(0)
+    let rows: Vec<[String; 5]> = d
+        .parameters
+        .iter()
+        .map(|p| {
+            let mut default = default_cell(p);
+            if default.chars().count() > DEFAULT_WIDTH {
+                default = default.chars().take(DEFAULT_WIDTH - 1).collect::<String>() + "…";
+            }
+            [
+                p.path.clone(),
+                p.ty.clone(),
+                default,
+                p.allowed().unwrap_or_default(),
+                doc_cell(p),
+            ]
+        })
+        .collect();
+    let head = ["parameter", "type", "default", "allowed", "doc"].map(String::from);
+    let width = |i: usize| {
+        std::iter::once(&head)
+            .chain(&rows)
+            .map(|r| r[i].chars().count())
+            .max()
+            .unwrap_or(0)
+    };
+    let widths = [width(0), width(1), width(2), width(3)];
+    let _ = writeln!(out, "  parameters:");
+    for r in std::iter::once(&head).chain(&rows) {
+        let mut line = String::from("   ");
+        for (cell, w) in r.iter().zip(widths) {
+            let pad = w - cell.chars().count();
+            let _ = write!(line, " {cell}{}", " ".repeat(pad));
+        }
+        let _ = write!(line, " {}", r[4]);
+        let _ = writeln!(out, "{}", line.trim_end());
+    }
+    out
+}
+
+/// A Markdown table cell: `|` escaped, on one line.
+fn md(text: &str) -> String {
+    text.replace('|', "\\|").replace('\n', " ")
+}
+
+fn md_code(text: &str) -> String {
+    if text.is_empty() {
+        String::new()
+    } else {
+        format!("`{}`", md(text))
+    }
+}
+
+/// Every kind of `registry` with its inputs, outputs and parameters, as Markdown.
+pub fn reference_markdown(registry: &Registry) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "# Stage kinds and their parameters\n");
+    let _ = writeln!(
+        out,
+        "<!-- Generated by `sdt kinds --markdown` from the stage kinds' typed configurations: do not \
+         edit. Regenerate with `{REGENERATE}`; a test fails when this file is stale. -->\n"
+    );
+    let _ = writeln!(
+        out,
+        "Every stage kind, its inputs and outputs, and every parameter of its `params` table \
+         (`sdt kinds KIND` prints the same in a terminal). A dotted name is a nested table \
+         (`noise.i0` is `params = {{ noise = {{ i0 = … }} }}`), `[]` the tables of an array, `*` \
+         the entries of a map. *required* parameters have no default; *unset* ones may be left \
+         out. A parameter marked *when* `tag = \"value\"` belongs to that variant of a tagged \
+         table. Ranges and combinations the table cannot state are checked when the pipeline is \
+         planned, with an error that names the parameter.\n"
+    );
+    for k in registry.iter() {
+        let d = describe_stage(k.clone());
+        let _ = writeln!(out, "## `{}`\n", k.kind());
+        let _ = writeln!(out, "{} ({}).\n", k.summary(), header(&d));
+        if !k.inputs().is_empty() {
+            let _ = writeln!(out, "| Input | Binds | Required | Description |");
+            let _ = writeln!(out, "|---|---|---|---|");
+            for s in k.inputs() {
+                let _ = writeln!(
+                    out,
+                    "| `{}` | `{}` | {} | {} |",
+                    s.name,
+                    input_form(s),
+                    if s.required { "yes" } else { "no" },
+                    md(s.doc)
+                );
+            }
+            out.push('\n');
+        }
+        if !k.outputs().is_empty() {
+            let names: Vec<String> = k.outputs().iter().map(|o| format!("`{o}`")).collect();
+            let types: Vec<String> = k.outputs_types().iter().map(|t| format!("`{t}`")).collect();
+            let _ = writeln!(
+                out,
+                "Writes {} ({}).\n",
+                types.join(" or "),
+                names.join(", ")
+            );
+        }
+        if d.parameters.is_empty() {
+            let _ = writeln!(out, "No parameters.\n");
+            continue;
+        }
+        let _ = writeln!(
+            out,
+            "| Parameter | Type | Default | Allowed | Description |"
+        );
+        let _ = writeln!(out, "|---|---|---|---|---|");
+        for p in &d.parameters {
+            let default = match default_cell(p).as_str() {
+                "required" => "*required*".to_string(),
+                "unset" => "*unset*".to_string(),
+                "—" => "—".to_string(),
+                v => md_code(v),
+            };
+            let doc = match &p.when {
+                Some(w) => format!("*when* `{}`: {}", md(&w.to_string()), md(&p.doc)),
+                None => md(&p.doc),
+            };
+            let _ = writeln!(
+                out,
+                "| `{}` | {} | {} | {} | {} |",
+                md(&p.path),
+                md(&p.ty),
+                default,
+                md_code(&p.allowed().unwrap_or_default()),
+                doc
+            );
+        }
+        out.push('\n');
+    }
+    out
 }

@@ -44,19 +44,22 @@ use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageConte
 pub struct Baselines;
 
 /// Parameters of `baseline`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct BaselineParams {
     /// The methods (default every one: `fbp`, `fbp_support`, `sirt`, `sirt_support`, `cgls`,
     /// `cgls_support`, `abel`).
     pub methods: Vec<Baseline>,
     /// Iterations of SIRT and CGLS (default 30, allowed 1..=10000).
+    #[schemars(range(min = 1, max = 10_000))]
     pub iterations: usize,
     /// Regularisation λ of the Abel inversion (default 1e-3, allowed [0, 1e6]).
+    #[schemars(range(min = 0.0, max = 1e6))]
     pub abel_lambda: f64,
     /// Views per frame of a held-out or validation sequence, the first of its fine-tuning
     /// views (default: all of them); match `finetune`'s `num_views`.
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 1))]
     pub num_views: Option<usize>,
     /// The groups whose sequences are reconstructed (default all: `held_out`, `validation`,
     /// `training`).

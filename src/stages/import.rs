@@ -39,7 +39,7 @@ use crate::stage::{ArtifactType, ParamError, Stage, StageContext, StageError};
 pub struct Import;
 
 /// What the data holds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Layout {
     /// 2D axisymmetric frames `[t, z, r]`.
@@ -49,7 +49,7 @@ pub enum Layout {
 }
 
 /// Parameters of `import`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ImportConfig {
     /// A `.npy` file or a Zarr array (or group, with `array`).
@@ -61,9 +61,11 @@ pub struct ImportConfig {
     pub layout: Layout,
     /// Frames: the radius R of the domain.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub radius: Option<f64>,
     /// Frames: the height of the domain.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub height: Option<f64>,
     /// Volumes: voxel spacing `[dz, dy, dx]`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -76,6 +78,7 @@ pub struct ImportConfig {
     pub times: Option<Vec<f64>>,
     /// Time between frames when `times` is not given (default 1).
     #[serde(default = "one")]
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub dt: f64,
     /// (g, A, a0) of the data, recorded as metadata (default zeros: unknown).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -49,7 +49,7 @@ use crate::stage::{Arity, BoundInput, InputSlot, ParamError, Stage, StageContext
 pub struct Infer;
 
 /// Parameters of `infer`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InferStageConfig {
     /// The inference's settings.

@@ -27,29 +27,35 @@ use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageConte
 pub struct Lift;
 
 /// Parameters of `lift`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LiftConfig {
     /// Voxels along each axis unless `nx`/`ny`/`nz` override it (default 64, allowed 1..=4096).
     #[serde(default = "default_size")]
+    #[schemars(range(min = 1, max = 4096))]
     pub size: usize,
     /// Voxels along x.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 1, max = 4096))]
     pub nx: Option<usize>,
     /// Voxels along y.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 1, max = 4096))]
     pub ny: Option<usize>,
     /// Voxels along z.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 1, max = 4096))]
     pub nz: Option<usize>,
     /// `"pchip"` (default) or `"linear"`.
     #[serde(default = "default_interp")]
     pub interpolation: Interpolation,
     /// Radial nodes of the lifted profile per frame cell (default 4, allowed 1..=64).
     #[serde(default = "default_oversample")]
+    #[schemars(range(min = 1, max = 64))]
     pub radial_oversample: usize,
     /// Sub-samples per voxel along x and y when materialising (default 3, allowed 1..=16).
     #[serde(default = "default_supersample")]
+    #[schemars(range(min = 1, max = 16))]
     pub supersample: usize,
     /// Also store the voxels (default false).
     #[serde(default)]

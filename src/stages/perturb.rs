@@ -33,7 +33,7 @@ use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageConte
 pub struct Perturb;
 
 /// Parameters of `perturb` (those of `sdt_volume::PerturbParams`, plus `materialize`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PerturbConfig {
     /// Which perturbations (default `"identity"`).
@@ -53,6 +53,7 @@ pub struct PerturbConfig {
     pub per_frame: bool,
     /// Margin that defines the mixing region (default 0.05).
     #[serde(default = "margin")]
+    #[schemars(extend("minimum" = 0.0, "exclusiveMaximum" = 0.5))]
     pub mixing_margin: f64,
     /// Extra seed mixed into the node seed (default 0).
     #[serde(default)]

@@ -40,7 +40,9 @@ use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageConte
 pub struct Split;
 
 /// How training views are chosen.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ViewSelection {
     /// Evenly spread over the distinct directions, the same in every frame (default).
@@ -51,7 +53,7 @@ pub enum ViewSelection {
 }
 
 /// Parameters of `split`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SplitConfig {
     /// How many (g, A, a0) points to hold out at random (default 0).
@@ -69,9 +71,11 @@ pub struct SplitConfig {
     pub validation: Vec<String>,
     /// Fraction of the last frames held out of training (default 0, allowed [0, 1)).
     #[serde(default)]
+    #[schemars(extend("minimum" = 0.0, "exclusiveMaximum" = 1.0))]
     pub hold_out_time_fraction: f64,
     /// Training views per frame (default 3, allowed ≥ 1).
     #[serde(default = "three")]
+    #[schemars(range(min = 1))]
     pub train_views: usize,
     /// Explicit training view indices (override `train_views` and `view_selection`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -84,6 +88,7 @@ pub struct SplitConfig {
     pub test_views: Option<usize>,
     /// Views a fine-tuning of a held-out sequence may see per frame (default 1).
     #[serde(default = "one")]
+    #[schemars(range(min = 1))]
     pub finetune_views: usize,
     /// Extra seed mixed into the node seed (default 0).
     #[serde(default)]

@@ -34,7 +34,7 @@ use crate::stage::{Arity, ArtifactType, InputSlot, Stage, StageContext, StageErr
 pub struct Truth;
 
 /// Parameters of `truth`: none.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TruthConfig {}
 

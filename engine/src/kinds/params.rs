@@ -140,11 +140,21 @@ fn join(prefix: &str, name: &str) -> String {
 /// The first sentence of a description, on one line.
 pub fn first_sentence(text: &str) -> String {
     let para = text.split("\n\n").next().unwrap_or("");
-    let line = para.split_whitespace().collect::<Vec<_>>().join(" ");
+    // Rustdoc links (`[`x`]`) read as code in a terminal or a table.
+    let line = para
+        .split_whitespace()
+        .collect::<Vec<_>>()
+        .join(" ")
+        .replace("[`", "`")
+        .replace("`]", "`");
     let mut from = 0;
     while let Some(i) = line[from..].find(". ") {
         let end = from + i;
-        let word = line[..end].rsplit(' ').next().unwrap_or("");
+        let word = line[..end]
+            .rsplit(' ')
+            .next()
+            .unwrap_or("")
+            .trim_start_matches(['(', '[', '`']);
         // "e.g. ", "i.e. ", "vs. ": not the end of a sentence.
         if !matches!(word, "e.g" | "i.e" | "vs" | "cf" | "etc" | "approx") {
             return line[..=end].to_string();
@@ -381,7 +391,20 @@ impl Walker<'_> {
             if let Some(tag) = self.tag_of(&alts) {
                 self.tagged(&alts, &tag, path, row("table".into()), default.as_ref());
             } else {
-                let r = row(self.type_name(&s));
+                // Untagged: the choices of every alternative (`"a"` or `["a", "b"]`).
+                let mut r = row(self.type_name(&s));
+                for a in &alts {
+                    let items = a.get("items").map(|i| self.strip_null(i));
+                    for c in self
+                        .choices(a)
+                        .or_else(|| items.and_then(|i| self.choices(&i)))
+                        .unwrap_or_default()
+                    {
+                        if !r.choices.contains(&c) {
+                            r.choices.push(c);
+                        }
+                    }
+                }
                 self.push(r);
             }
             return;

@@ -45,7 +45,9 @@ fn check_nonneg(name: &str, v: f64, hi: f64) -> Result<(), ParamError> {
 }
 
 /// Which field model to train.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ModelKind {
     /// MedNeRF-style positional-encoding MLP rendered by sampling along the rays (paper parity).
@@ -56,33 +58,44 @@ pub enum ModelKind {
 }
 
 /// Settings of the paper-parity MLP (`[paper]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PaperConfig {
     /// Hidden width (MedNeRF: 256). Default 64, range 8..=1024.
+    #[schemars(range(min = 8, max = 1024))]
     pub width: usize,
     /// Hidden layers (MedNeRF: 8). Default 4, range 2..=16; a skip connection re-enters the input
     /// at the middle layer.
+    #[schemars(range(min = 2, max = 16))]
     pub depth: usize,
     /// Positional-encoding frequencies per coordinate (MedNeRF: 10). Default 6, range 0..=16.
+    #[schemars(range(min = 0, max = 16))]
     pub frequencies: usize,
     /// Samples per ray (MedNeRF: 64). Default 32, range 2..=1024.
+    #[schemars(range(min = 2, max = 1024))]
     pub samples_per_ray: usize,
     /// Samples per ray when rendering images for scores and outputs (midpoints, no jitter);
     /// 0 = `samples_per_ray`. Default 0, range 0..=4096.
+    #[schemars(range(min = 0, max = 4096))]
     pub render_samples: usize,
     /// Side of the square pixel patch rendered per image (the SSIM term needs ≥ 11). Default 16,
     /// range 11..=512; clipped to the detector.
+    #[schemars(range(min = 11, max = 512))]
     pub patch: usize,
     /// Images (sequence, frame, view) per batch. Default 2, range 1..=256.
+    #[schemars(range(min = 1, max = 256))]
     pub images_per_batch: usize,
     /// Shape latent size (MedNeRF: 128). Default 32, range 1..=1024.
+    #[schemars(range(min = 1, max = 1024))]
     pub shape_latent: usize,
     /// Appearance latent size (MedNeRF: 128). Default 32, range 1..=1024.
+    #[schemars(range(min = 1, max = 1024))]
     pub appearance_latent: usize,
     /// Adam learning rate of the network. Default 1e-3, range (0, 1].
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1.0))]
     pub lr_network: f64,
     /// Adam learning rate of the latent codes. Default 1e-2, range (0, 10].
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 10.0))]
     pub lr_latent: f64,
 }
 
@@ -134,33 +147,42 @@ impl PaperConfig {
 }
 
 /// Settings of sdt's physics-informed field (`[physics]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicsConfig {
     /// Radial nodes of the axisymmetric profile; 0 = `nx/2 + 1` (one per voxel pitch). Range
     /// 0 or 2..=4096.
+    #[schemars(range(min = 0, max = 4096))]
     pub radial_nodes: usize,
     /// Time nodes of the field; 0 = one per distinct training frame time (at most 256). Range
     /// 0..=256 (1 = static).
+    #[schemars(range(min = 0, max = 256))]
     pub time_nodes: usize,
     /// Coarsening of the 3D residual grid relative to the volume grid; 0 disables the residual.
     /// Default 2, range 0..=16.
+    #[schemars(range(min = 0, max = 16))]
     pub residual_stride: usize,
     /// Appearance latent size. Default 8, range 1..=1024.
+    #[schemars(range(min = 1, max = 1024))]
     pub appearance_latent: usize,
     /// Weight of the residual's L2 penalty (keeps it to what symmetry cannot explain). Default
     /// 1e-3, range [0, 1e6].
+    #[schemars(range(min = 0.0, max = 1e6))]
     pub residual_weight: f64,
     /// Frames (sequence, frame) per batch, each with all its usable views. Default 4, range
     /// 1..=4096.
+    #[schemars(range(min = 1, max = 4096))]
     pub frames_per_batch: usize,
     /// Adam learning rate of the shared network (base field, appearance decoder, sharpness).
     /// Default 0.05, range (0, 10].
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 10.0))]
     pub lr_network: f64,
     /// Adam learning rate of the latent codes. Default 0.1, range (0, 10].
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 10.0))]
     pub lr_latent: f64,
     /// Ray-marching step for cone beams, as a fraction of the smallest voxel size. Default 0.5,
     /// range (0, 2].
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 2.0))]
     pub step_fraction: f64,
     /// Compact dense inclusions per sequence (balls whose density replaces the fluid's, fixed in
     /// time: centre, radius and density are latent codes). A quarter of the way through training
@@ -169,6 +191,7 @@ pub struct PhysicsConfig {
     /// switched on at each maximum whose excess mean residual along its rays exceeds 2% of the
     /// projection peak; from then on it is fitted with the other latents. Needs ≥ 2 view
     /// directions (see [`ResidualMode`]). Default 1, range 0..=8 (0 disables them).
+    #[schemars(range(min = 0, max = 8))]
     pub inclusions: usize,
 }
 
@@ -211,27 +234,33 @@ impl PhysicsConfig {
 }
 
 /// The `train` stage.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     /// `"paper"` or `"default"` (physics-informed). Default `"default"`.
     pub model: ModelKind,
     /// Optimisation steps. Default 300, range 1..=10_000_000.
+    #[schemars(range(min = 1, max = 10_000_000))]
     pub iterations: usize,
     /// Seed of every random choice (initialisation, batches, ray jitter). Default 0.
     pub seed: u64,
     /// Weight of the MSE term (on projections normalised by the training peak). Default 1,
     /// range [0, 1e6].
+    #[schemars(range(min = 0.0, max = 1e6))]
     pub mse_weight: f64,
     /// Weight of the `1 − SSIM` term. Default 0.01, range [0, 1e6].
+    #[schemars(range(min = 0.0, max = 1e6))]
     pub ssim_weight: f64,
     /// Write a checkpoint every this many iterations (with a scratch directory). Default 100,
     /// range 1..=10_000_000.
+    #[schemars(range(min = 1, max = 10_000_000))]
     pub checkpoint_every: usize,
     /// Report progress every this many iterations. Default 10, range 1..=10_000_000.
+    #[schemars(range(min = 1, max = 10_000_000))]
     pub report_every: usize,
     /// Learning-rate decay: both learning rates fall exponentially to this fraction of their
     /// value by the last iteration (NeRF's schedule; 1 = constant). Default 1, range (0, 1].
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1.0))]
     pub lr_decay: f64,
     /// Paper-parity model settings.
     pub paper: PaperConfig,
@@ -298,7 +327,9 @@ impl TrainConfig {
 
 /// What fine-tuning does with the default model's symmetry-breaking latents, the 3D residual and
 /// the inclusions (`residual`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum ResidualMode {
     /// `"freeze"` unless every fitted frame has at least 2 distinct view directions (θ mod π for
@@ -315,21 +346,26 @@ pub enum ResidualMode {
 }
 
 /// The `finetune` stage: fit only the latent codes of a new sequence, network frozen.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FinetuneConfig {
     /// Optimisation steps. Default 300, range 1..=1_000_000.
+    #[schemars(range(min = 1, max = 1_000_000))]
     pub iterations: usize,
     /// Views per frame used (the first usable ones, in view order). Default 1, range 1..=100_000.
+    #[schemars(range(min = 1, max = 100_000))]
     pub num_views: usize,
     /// Adam learning rate of the latents; 0 = the model's training `lr_latent`. Default 0, range
     /// [0, 10].
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub lr: f64,
     /// Weight of the `|z|²/2` penalty on the latent codes (MedNeRF's fine-tuning prior).
     /// Default 1e-4, range [0, 1e6].
+    #[schemars(range(min = 0.0, max = 1e6))]
     pub latent_penalty: f64,
     /// Record PSNR/SSIM of the fitted views every this many iterations. Default 10, range
     /// 1..=1_000_000.
+    #[schemars(range(min = 1, max = 1_000_000))]
     pub record_every: usize,
     /// Seed (ray jitter, patches). Default 0.
     pub seed: u64,
@@ -345,7 +381,9 @@ pub struct FinetuneConfig {
 }
 
 /// Which held-out sequences of a split a fine-tuning fits (`sequences`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum FitSequences {
     /// The test sequences (the split's `held_out` group; roles 4 and 5): score them once.
@@ -398,7 +436,7 @@ impl FinetuneConfig {
 /// reconstruction, SIRT and CGLS are constrained to it inside their iterations (they solve for
 /// the voxels inside only, through the projector restricted to them). The Abel inversion is
 /// axisymmetric up to `R` by construction.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Baseline {
     /// Filtered back-projection (parallel beam) or FDK (cone beam), Ram–Lak filter.
@@ -419,7 +457,7 @@ pub enum Baseline {
 }
 
 /// The `evaluate` stage.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvaluateConfig {
     /// Angles (degrees) of the angular table; each row uses the nearest view. Default
@@ -427,10 +465,13 @@ pub struct EvaluateConfig {
     pub angles_deg: Vec<f64>,
     /// Most held-out views rendered per frame (evenly subsampled; the angular table's views are
     /// always included). Default 72, range 1..=100_000.
+    #[schemars(range(min = 1, max = 100_000))]
     pub max_views: usize,
     /// Region radius as a multiple of each perturbation's radius. Default 1.5, range (0, 100].
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 100.0))]
     pub region_scale: f64,
     /// Threshold ε of the bubble and spike fronts. Default 0.05, range (0, 0.5).
+    #[schemars(extend("exclusiveMinimum" = 0.0, "exclusiveMaximum" = 0.5))]
     pub descriptor_epsilon: f64,
     /// Produce SVG figures. Default true.
     pub figures: bool,

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::FieldError;
 
 /// The physical parameters of a Rayleigh–Taylor sequence.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PhysicalParams {
     /// Gravity g.
     pub gravity: f64,

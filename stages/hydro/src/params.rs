@@ -24,7 +24,9 @@ pub const MAX_A0_WAVELENGTHS: f64 = 0.25;
 pub const MAX_A0_DEPTH_FRACTION: f64 = 0.5;
 
 /// Geometry of the (r, z) plane.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Geometry {
     /// Axisymmetric (r, z): r-weighted fluxes, geometric pressure source, reflecting axis at r = 0.
@@ -35,7 +37,9 @@ pub enum Geometry {
 }
 
 /// Unit in which `t_end` is given.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum TimeUnit {
     /// Simulation time units.
@@ -50,35 +54,44 @@ pub enum TimeUnit {
 ///
 /// `atwood`, `g` and `t_end` must be given; every other field has a default (see each field).
 /// Give at most one of `a0` and `ka0`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SimParams {
     /// `"cylindrical"` (default) or `"planar"`.
     #[serde(default)]
     pub geometry: Geometry,
     /// Gravitational acceleration (along −z), 0 < g ≤ 1e6. Required.
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1e6))]
     pub g: f64,
     /// Atwood number (ρ_h − ρ_l)/(ρ_h + ρ_l), 0 < atwood < 1. Required.
+    #[schemars(extend("exclusiveMinimum" = 0.0, "exclusiveMaximum" = 1.0))]
     pub atwood: f64,
     /// Amplitude of the interface displacement (length units). Default: `ka0` = 0.05.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 0.0))]
     pub a0: Option<f64>,
     /// Dimensionless amplitude k·a0, an alternative to `a0`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schemars(range(min = 0.0))]
     pub ka0: Option<f64>,
     /// Radius R of the cylinder (cylindrical) or width of the slab (planar). Default 1.
     #[serde(default = "default_radius")]
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1e6))]
     pub radius: f64,
     /// Height of the domain, z ∈ [0, height]. Default 4.
     #[serde(default = "default_height")]
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1e6))]
     pub height: f64,
     /// Cells across the radius (or width), 4 ≤ nr ≤ 4096. Default 32.
     #[serde(default = "default_nr")]
+    #[schemars(range(min = 4, max = 4096))]
     pub nr: usize,
     /// Cells along z, 4 ≤ nz ≤ 16384. Default 128.
     #[serde(default = "default_nz")]
+    #[schemars(range(min = 4, max = 16384))]
     pub nz: usize,
     /// End time, in the unit given by `time_unit`. Required.
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub t_end: f64,
     /// `"physical"` (default) or `"growth"` (t_end in units of 1/sqrt(A g k)).
     #[serde(default)]
@@ -86,9 +99,11 @@ pub struct SimParams {
     /// Number of output frames at uniformly spaced times from 0 to t_end inclusive, 2 ≤ frames ≤ 100000.
     /// Default 21.
     #[serde(default = "default_frames")]
+    #[schemars(range(min = 2, max = 100_000))]
     pub frames: usize,
     /// Ratio of specific heats, 1 < gamma ≤ 3. Default 1.4.
     #[serde(default = "default_gamma")]
+    #[schemars(extend("exclusiveMinimum" = 1.0, "maximum" = 3.0))]
     pub gamma: f64,
     /// Pressure at the initial interface height. Default: ρ_h·g·(10·R + height − interface height),
     /// so that the pressure at the top is 10·ρ_h·g·R (low Mach number). Must exceed
@@ -98,6 +113,7 @@ pub struct SimParams {
     /// Number of perturbation modes, 1 ≤ modes ≤ min(64, nr/8). Default 1 (the single mode
     /// J0(k r) or cos(k x)). More modes get seeded random phases.
     #[serde(default = "default_modes")]
+    #[schemars(range(min = 1, max = 64))]
     pub modes: usize,
     /// Seed of the random phases of a multimode perturbation. Default 0.
     #[serde(default)]
@@ -107,6 +123,7 @@ pub struct SimParams {
     pub velocities: bool,
     /// Courant number of the time step, summed over both directions, 0 < cfl ≤ 0.9. Default 0.8.
     #[serde(default = "default_cfl")]
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 0.9))]
     pub cfl: f64,
     /// Height of the unperturbed interface, between 10% and 90% of `height`. Default height/2.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -114,6 +131,7 @@ pub struct SimParams {
     /// Half-width of the tanh interface profile in cells (Δz), 0.25 ≤ interface_cells ≤ 8.
     /// Default 1 (10–90% width about 2.2 cells).
     #[serde(default = "default_interface_cells")]
+    #[schemars(range(min = 0.25, max = 8.0))]
     pub interface_cells: f64,
 }
 

@@ -8,7 +8,7 @@ use crate::optim::{LmOptions, NmOptions};
 use crate::params::{Bounds, PhysParams};
 
 /// How each level refines its start.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "method", rename_all = "snake_case")]
 pub enum Refine {
     /// Levenberg–Marquardt on the Gauss–Newton (Fisher) model of the misfit, with a Jacobian of
@@ -26,7 +26,7 @@ impl Default for Refine {
 }
 
 /// The global start: candidates around the linear-theory estimate, plus any given.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct StartConfig {
     /// Factors applied to the linear-theory g (default `[0.6, 1, 1.6]`).
@@ -64,11 +64,12 @@ impl Default for StartConfig {
 /// assert_eq!(bad.validate().unwrap_err().to_string(),
 ///     "parameter `levels` = 4 is out of range: allowed 8..=4096");
 /// ```
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct InferConfig {
     /// Solver resolutions (cells across the radius, square cells), coarse to fine; the start is
     /// chosen on the first, each level refines the previous optimum (default `[16, 32]`).
+    #[schemars(inner(range(min = 8, max = 4096)))]
     pub levels: Vec<usize>,
     /// Extrapolate the last two levels' optima in resolution to the data's resolution
     /// ([`crate::FlowSetup::data_nr`]; the continuum when unknown), assuming an error ∝ h^order
@@ -76,20 +77,25 @@ pub struct InferConfig {
     pub extrapolate: bool,
     /// Order of the resolution error in the extrapolation (default 1: the interface's numerical
     /// diffusion).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub extrapolation_order: f64,
     /// Systematic standard deviation of an extrapolated estimate, as a fraction of the
     /// extrapolation's shift (default 0.5).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub extrapolation_trust: f64,
     /// A finer resolution used sparingly: its prediction at the current estimate corrects the
     /// last level's additively (output space mapping), and the last level is refined again;
     /// `correction_iterations` times. Default none.
+    #[schemars(range(min = 8, max = 4096))]
     pub correction: Option<usize>,
     /// Correction rounds (default 1).
     pub correction_iterations: usize,
     /// Systematic standard deviation of a corrected estimate, as a fraction of the last
     /// correction's shift (default 0.5).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub correction_trust: f64,
     /// Resolution of the forecast (default: `correction`, else the last level).
+    #[schemars(range(min = 8, max = 4096))]
     pub forecast_nr: Option<usize>,
     /// Loss on each pixel's deviance (default the deviance itself).
     pub loss: Loss,
@@ -106,10 +112,13 @@ pub struct InferConfig {
     /// Finite-difference steps in the coordinates (default `[2e-3, 1e-2, 2e-2]`).
     pub fd_step: [f64; 3],
     /// Half-width of the intervals in standard deviations (default 1.96).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub interval_z: f64,
     /// σ assumed for noise-free records (default 1e-3; the dispersion rescales it).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub nominal_sigma: f64,
     /// Forward evaluations kept in memory within a fit (default 48).
+    #[schemars(range(min = 8))]
     pub cache_entries: usize,
 }
 

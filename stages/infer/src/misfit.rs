@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::InferError;
 
 /// The loss applied to each pixel's deviance `d` (a squared, noise-normalised residual).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Loss {
     /// `ρ(d) = d`: the likelihood itself.
@@ -20,11 +20,13 @@ pub enum Loss {
     /// Huber on the deviance residual `r = ±√d`: `d` for `√d ≤ c`, `2c√d − c²` beyond.
     Huber {
         /// Threshold in standard deviations, > 0.
+        #[schemars(extend("exclusiveMinimum" = 0.0))]
         c: f64,
     },
     /// Cauchy: `c² ln(1 + d/c²)`; large residuals lose their influence entirely.
     Cauchy {
         /// Scale in standard deviations, > 0.
+        #[schemars(extend("exclusiveMinimum" = 0.0))]
         c: f64,
     },
 }
@@ -84,10 +86,11 @@ impl Loss {
 /// The mask depends on the observed images only, so the misfit stays one fixed function of the
 /// parameters. It needs `offset_u = 0` (otherwise it is not applied), and cannot see a
 /// perturbation centred on the axis.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SymmetryMask {
     /// Detection threshold in standard deviations (default 5).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub threshold: f64,
     /// Dilation of the flagged pixels, in pixels (default 2).
     pub dilate: usize,

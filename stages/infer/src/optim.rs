@@ -32,7 +32,7 @@ pub struct Minimum {
 }
 
 /// Options of [`levenberg_marquardt`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LmOptions {
     /// Accepted steps at most (default 8).
@@ -209,7 +209,7 @@ pub fn levenberg_marquardt<E>(
 }
 
 /// Options of [`nelder_mead`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct NmOptions {
     /// Objective evaluations at most (default 60).

@@ -8,7 +8,7 @@ use crate::error::InferError;
 pub const PARAMETER_NAMES: [&str; 3] = ["atwood", "g", "ka0"];
 
 /// The physical parameters of one Rayleigh–Taylor sequence that the inference estimates.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PhysParams {
     /// Atwood number (ρ_h − ρ_l)/(ρ_h + ρ_l).
@@ -56,7 +56,7 @@ impl PhysParams {
 }
 
 /// The search box of the inference (inclusive).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Bounds {
     /// Atwood number range, inside (0, 1). Default [0.02, 0.98].

@@ -17,12 +17,14 @@ use crate::params::PhysParams;
 /// that sets `t_end` in e-folding times 1/sqrt(A g k) encodes σ in its time grid); only the
 /// physical frame times of the observation are used. The flow resolution is not setup but a
 /// choice of the forward model ([`Fidelity`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FlowSetup {
     /// Radius R of the cylinder (default 1). The single mode is J0(k r), k = j₁,₁/R.
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub radius: f64,
     /// Height of the domain (default 4).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub height: f64,
     /// Height of the unperturbed interface (default: height/2).
     pub interface_height: Option<f64>,
@@ -34,8 +36,10 @@ pub struct FlowSetup {
     /// Half-width of the initial tanh interface profile in length units (default 1/64: one cell
     /// of a 256-cell column of height 4). The forward model keeps this physical width at every
     /// resolution (clamped to what the solver allows, 0.25 to 8 cells).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub interface_width: f64,
     /// Courant number of the solver (default 0.8).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub cfl: f64,
     /// Cells across the radius of the simulation that made the data, when the data come from
     /// `sdt-hydro` (a resolution option of the data's setup; default none, as for real data).

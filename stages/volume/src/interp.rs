@@ -3,7 +3,9 @@
 use serde::{Deserialize, Serialize};
 
 /// How samples between data points are interpolated.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Interpolation {
     /// Piecewise linear between data points.

@@ -17,23 +17,29 @@ use crate::validate::validate_frames;
 /// assert_eq!(p.shape(), [32, 32, 32]);
 /// p.validate().unwrap();
 /// ```
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct LiftParams {
     /// Voxels along each axis unless `nx`/`ny`/`nz` override it. Default 64, allowed 1..=4096.
+    #[schemars(range(min = 1, max = 4096))]
     pub size: usize,
     /// Voxels along x (default `size`).
+    #[schemars(range(min = 1, max = 4096))]
     pub nx: Option<usize>,
     /// Voxels along y (default `size`).
+    #[schemars(range(min = 1, max = 4096))]
     pub ny: Option<usize>,
     /// Voxels along z (default `size`).
+    #[schemars(range(min = 1, max = 4096))]
     pub nz: Option<usize>,
     /// Radial and axial interpolation of the frame: `"pchip"` (default) or `"linear"`.
     pub interpolation: Interpolation,
     /// Radial nodes of the lifted profile per frame cell (default 4, allowed 1..=64).
+    #[schemars(range(min = 1, max = 64))]
     pub radial_oversample: usize,
     /// Sub-samples per voxel along x and y when materialising (default 3, allowed 1..=16);
     /// averages out the staircase of the cylinder wall.
+    #[schemars(range(min = 1, max = 16))]
     pub supersample: usize,
 }
 

@@ -14,7 +14,7 @@ use crate::error::{ParamError, VolumeError, check_positive, check_range};
 use crate::lift::{LiftedSequence, ProfileView, Radial};
 
 /// One kind of perturbation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Variant {
     /// No perturbation (the symmetric family).
@@ -28,7 +28,7 @@ pub enum Variant {
 }
 
 /// `variant = "sphere"` or `variant = ["sphere", "noise"]`.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum VariantSpec {
     /// One variant.
@@ -49,14 +49,17 @@ impl VariantSpec {
 }
 
 /// Sphere parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SphereParams {
     /// Number of spheres per frame (default 1, allowed 1..=64).
+    #[schemars(range(min = 1, max = 64))]
     pub count: usize,
     /// Radius as a fraction of the domain radius R (default 0.08, allowed (0, 0.5]).
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 0.5))]
     pub radius: f64,
     /// Density inside the sphere; it replaces the fluid's (default 3.0, allowed ≥ 0).
+    #[schemars(range(min = 0.0))]
     pub density: f64,
     /// Fixed centre `[x, y, z]` in domain units; default: random in the mixing region.
     pub centre: Option<[f64; 3]>,
@@ -74,18 +77,22 @@ impl Default for SphereParams {
 }
 
 /// Deformation parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DeformationParams {
     /// Largest displacement as a fraction of R (default 0.03, allowed (0, 0.5]).
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 0.5))]
     pub amplitude: f64,
     /// Shortest wavelength of the displacement field as a fraction of R (default 0.5, allowed
     /// [0.05, 100]); the field is band-limited below it.
+    #[schemars(range(min = 0.05, max = 100.0))]
     pub min_wavelength: f64,
     /// Number of random Fourier modes (default 6, allowed 1..=64).
+    #[schemars(range(min = 1, max = 64))]
     pub modes: usize,
     /// Radius of the support ball as a fraction of R, centred in the mixing region; `None`
     /// (default) deforms the whole domain.
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub support_radius: Option<f64>,
 }
 
@@ -101,18 +108,22 @@ impl Default for DeformationParams {
 }
 
 /// Correlated density-noise parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseParams {
     /// Relative standard deviation: `ρ' = ρ·(1 + amplitude·n)`, n of unit variance (default 0.05,
     /// allowed [0, 1]).
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub amplitude: f64,
     /// Correlation length as a fraction of R (default 0.1, allowed [0.01, 10]).
+    #[schemars(range(min = 0.01, max = 10.0))]
     pub correlation_length: f64,
     /// Number of random Fourier modes (default 32, allowed 1..=512).
+    #[schemars(range(min = 1, max = 512))]
     pub modes: usize,
     /// Radius of the support ball as a fraction of R, centred in the mixing region; `None`
     /// (default) covers the whole domain.
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub support_radius: Option<f64>,
 }
 

@@ -7,7 +7,9 @@ use crate::error::ParamError;
 use crate::geometry::{ConeBeam, Detector, Geometry, ParallelBeam, even_angles};
 
 /// Which beam.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum GeometryKind {
     /// Parallel beam (default).
@@ -18,16 +20,20 @@ pub enum GeometryKind {
 }
 
 /// Detector size and placement; every field defaults from the volume grid.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DetectorSpec {
     /// Columns (default `nx`).
+    #[schemars(range(min = 1, max = 65536))]
     pub nu: Option<usize>,
     /// Rows (default `nz`).
+    #[schemars(range(min = 1, max = 65536))]
     pub nv: Option<usize>,
     /// Column pitch (default `dx`, times the magnification in cone beam).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub du: Option<f64>,
     /// Row pitch (default `dz`, times the magnification in cone beam).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub dv: Option<f64>,
     /// Shift along u (default 0).
     pub offset_u: f64,
@@ -38,7 +44,7 @@ pub struct DetectorSpec {
 }
 
 /// Detector noise model, applied after the line integrals.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "model", rename_all = "lowercase", deny_unknown_fields)]
 pub enum NoiseModel {
     /// Noise-free (default).
@@ -47,17 +53,21 @@ pub enum NoiseModel {
     /// Photon counting: `N ~ Poisson(I0·e^{−p})`.
     Poisson {
         /// Unattenuated photons per pixel, > 0.
+        #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1e15))]
         i0: f64,
     },
     /// Additive Gaussian noise of standard deviation `sigma` on the output quantity.
     Gaussian {
         /// Standard deviation, ≥ 0.
+        #[schemars(range(min = 0.0))]
         sigma: f64,
     },
 }
 
 /// What the projections hold.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Output {
     /// `p = ∫ μ dl` (default); with Poisson noise, `−ln(max(N, 1)/I0)`.
@@ -68,7 +78,9 @@ pub enum Output {
 }
 
 /// How projections are computed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
     /// The cheapest exact-enough path per frame (default): Abel / superposition / local ray march.
@@ -92,31 +104,37 @@ pub enum Method {
 /// assert_eq!(bad.validate().unwrap_err().to_string(),
 ///     "parameter `num_views` = 0 is out of range: allowed 1..=100000");
 /// ```
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProjectParams {
     /// `"parallel"` (default) or `"cone"`.
     pub geometry: GeometryKind,
     /// Views evenly over 360° (default 72, allowed 1..=100000); ignored when `angles_deg` is set.
+    #[schemars(range(min = 1, max = 100_000))]
     pub num_views: usize,
     /// Explicit view angles in degrees.
     pub angles_deg: Option<Vec<f64>>,
     /// Detector.
     pub detector: DetectorSpec,
     /// Cone beam: source to axis (default 4 × the volume's half width).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub source_distance: Option<f64>,
     /// Cone beam: axis to detector (default 2 × the volume's half width).
+    #[schemars(range(min = 0.0))]
     pub detector_distance: Option<f64>,
     /// κ in μ = κ·ρ (default 1, allowed ≥ 0).
+    #[schemars(range(min = 0.0))]
     pub attenuation: f64,
     /// Noise model (default none).
     pub noise: NoiseModel,
     /// Detector blur: Gaussian standard deviation in pixels, applied to intensities (default 0,
     /// allowed [0, 100]).
+    #[schemars(range(min = 0.0, max = 100.0))]
     pub blur: f64,
     /// `"line_integral"` (default) or `"intensity"`.
     pub output: Output,
     /// Ray-march step in domain units (default: half the smallest voxel size).
+    #[schemars(extend("exclusiveMinimum" = 0.0))]
     pub step: Option<f64>,
     /// `"auto"` (default), `"ray_march"` or `"voxel"`.
     pub method: Method,
