@@ -13,6 +13,7 @@ mod field_stages;
 mod fuzz_corpus;
 mod golden;
 mod infer;
+mod kinds;
 mod protocol;
 mod release;
 mod report;
