@@ -226,7 +226,7 @@ impl Stage for Infer {
     type Config = InferStageConfig;
     const KIND: &'static str = "infer";
     const OUTPUTS: &'static [ArtifactType] = &[schema::inference::TYPE];
-    const VERSION: u32 = 1;
+    const VERSION: u32 = 2;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits (A, g, k·a0) of held-out sequences to their radiographs by simulation, and forecasts every frame";
 

@@ -6,6 +6,7 @@ use crate::error::InferError;
 use crate::misfit::{Loss, SymmetryMask};
 use crate::optim::{LmOptions, NmOptions};
 use crate::params::{Bounds, PhysParams};
+use crate::setup::FlowSetup;
 
 /// How each level refines its start.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -88,6 +89,10 @@ pub struct InferConfig {
     /// `correction_iterations` times. Default none.
     #[schemars(range(min = 8, max = 4096))]
     pub correction: Option<usize>,
+    /// With `correction` unset: one correction round at the data's resolution when the setup
+    /// knows it (`data_nr`, data made by `sdt-hydro`) and it is finer than the last level
+    /// (default true; chosen on validation sequences, BENCHMARKS.md "infer").
+    pub correct_at_data_resolution: bool,
     /// Correction rounds (default 1).
     pub correction_iterations: usize,
     /// Systematic standard deviation of a corrected estimate, as a fraction of the last
@@ -130,6 +135,7 @@ impl Default for InferConfig {
             extrapolation_order: 1.0,
             extrapolation_trust: 0.5,
             correction: None,
+            correct_at_data_resolution: true,
             correction_iterations: 1,
             correction_trust: 0.5,
             forecast_nr: None,
@@ -148,6 +154,31 @@ impl Default for InferConfig {
 }
 
 impl InferConfig {
+    /// The correction resolution a fit of data made with `flow` uses: `correction` when set,
+    /// else the data's resolution when [`InferConfig::correct_at_data_resolution`] is on and
+    /// the data are finer than the last level, else none.
+    ///
+    /// ```
+    /// use sdt_infer::{FlowSetup, InferConfig};
+    /// let c = InferConfig::default(); // levels [16, 32]
+    /// let data = |n| FlowSetup { data_nr: Some(n), ..FlowSetup::default() };
+    /// assert_eq!(c.correction_for(&data(64)), Some(64));
+    /// assert_eq!(c.correction_for(&data(32)), None);           // the last level is the data's
+    /// assert_eq!(c.correction_for(&FlowSetup::default()), None); // real data: unknown
+    /// let off = InferConfig { correct_at_data_resolution: false, ..InferConfig::default() };
+    /// assert_eq!(off.correction_for(&data(64)), None);
+    /// let set = InferConfig { correction: Some(48), ..InferConfig::default() };
+    /// assert_eq!(set.correction_for(&data(64)), Some(48));
+    /// ```
+    #[must_use]
+    pub fn correction_for(&self, flow: &FlowSetup) -> Option<usize> {
+        self.correction.or_else(|| {
+            let last = *self.levels.last()?;
+            flow.data_nr
+                .filter(|&n| self.correct_at_data_resolution && n > last && n <= sdt_hydro::MAX_NR)
+        })
+    }
+
     /// Checks every setting.
     ///
     /// # Errors

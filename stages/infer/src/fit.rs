@@ -74,7 +74,8 @@ pub fn infer(
         results.push(r.clone());
     }
     let mut delta: Option<Array3<f32>> = None;
-    if let Some(nc) = config.correction {
+    let correction = config.correction_for(&setup.flow);
+    if let Some(nc) = correction {
         for _ in 0..config.correction_iterations {
             let (r, d) = correct(
                 &mut fit,
@@ -109,7 +110,7 @@ pub fn infer(
     });
 
     let estimate = PhysParams::from_coords(&x);
-    let nr = config.forecast_nr.or(config.correction).unwrap_or_else(|| {
+    let nr = config.forecast_nr.or(correction).unwrap_or_else(|| {
         match (extrapolated.is_some(), setup.flow.data_nr) {
             (true, Some(n)) => n,
             (true, None) => 2 * config.levels[last],

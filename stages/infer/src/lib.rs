@@ -103,9 +103,13 @@
 //! g comes out ~10% high and k·a0 ~15% low). The error is close to first order in the cell
 //! size, so the optima of the last two levels are extrapolated (Richardson, order 1 by default)
 //! to the data's resolution when the setup knows it ([`FlowSetup::data_nr`], a resolution option
-//! of synthetic data) and to the continuum otherwise. Optionally a finer *correction*
-//! resolution is used a few times: its prediction at the current estimate corrects the last
-//! level's additively (output space mapping) and the last level is refined again. The forecast
+//! of synthetic data) and to the continuum otherwise. A finer *correction* resolution is then
+//! used a few times (by default once, at the data's resolution, when the setup knows it and it
+//! is finer than the last level: [`InferConfig::correction_for`]): its prediction at the current
+//! estimate corrects the last level's additively (output space mapping) and the last level is
+//! refined again. On 8 validation sequences simulated at twice the last level's resolution
+//! this took the k·a0 error from 18 % to 2 % (mean) for ~10 % more time (BENCHMARKS.md,
+//! "infer"). The forecast
 //! is simulated at the correction resolution, else at the data's when extrapolating to it,
 //! else at the last level.
 //!

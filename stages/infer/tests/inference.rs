@@ -24,10 +24,21 @@ struct Case {
 /// A 12 × 48 run to 5 e-folding times (9 frames), lifted onto 24³, 4 views with photon noise;
 /// the first 7 frames are observed through view 0 (and view 1 when `two_views`).
 fn case(truth: PhysParams, sphere: Option<[f64; 3]>, i0: f64, two_views: bool) -> Case {
+    case_at(NR, truth, sphere, i0, two_views)
+}
+
+/// [`case`] with the data simulated at `nr` cells across the radius.
+fn case_at(
+    nr: usize,
+    truth: PhysParams,
+    sphere: Option<[f64; 3]>,
+    i0: f64,
+    two_views: bool,
+) -> Case {
     let mut sp = SimParams::new(truth.atwood, truth.g, 5.0);
     sp.ka0 = Some(truth.ka0);
-    sp.nr = NR;
-    sp.nz = 4 * NR;
+    sp.nr = nr;
+    sp.nz = 4 * nr;
     sp.time_unit = TimeUnit::Growth;
     sp.frames = 9;
     let sim = sdt_hydro::simulate(&sp, &mut |_| {}).unwrap();
@@ -109,6 +120,39 @@ fn recovers_the_parameters_of_a_tiny_case_and_covers_them() {
     )
     .unwrap();
     assert!(psnr > 35.0, "{psnr}");
+}
+
+/// Data simulated at twice the fit's resolution: by default the fit corrects its last level once
+/// at the data's resolution (the setup knows it), which removes most of the resolution bias
+/// that the fit without it keeps, and forecasts at that resolution.
+#[test]
+fn the_default_corrects_at_the_data_resolution() {
+    let truth = PhysParams::new(0.6, 1.5, 0.08);
+    let c = case_at(2 * NR, truth, None, 1e5, false);
+    assert_eq!(config().correction_for(&c.setup.flow), Some(2 * NR));
+    let corrected = infer(&c.setup, &c.observation, &config(), &[]).unwrap();
+    let plain_config = InferConfig {
+        correct_at_data_resolution: false,
+        ..config()
+    };
+    let plain = infer(&c.setup, &c.observation, &plain_config, &[]).unwrap();
+    assert!(corrected.history.iter().any(|h| h.fidelity.nr == 2 * NR));
+    assert!(plain.history.iter().all(|h| h.fidelity.nr == NR));
+    assert_eq!(corrected.forecast.frames.density.dim(), (9, 8 * NR, 2 * NR));
+    // Error in (ln g, ln k·a0): the correction must shrink it.
+    let err = |e: &PhysParams| {
+        let dg = (e.g / truth.g).ln();
+        let dk = (e.ka0 / truth.ka0).ln();
+        (dg * dg + dk * dk).sqrt()
+    };
+    let (ec, ep) = (err(&corrected.estimate), err(&plain.estimate));
+    assert!(
+        ec < 0.5 * ep,
+        "corrected {:?} ({ec:.4}) vs plain {:?} ({ep:.4})",
+        corrected.estimate,
+        plain.estimate
+    );
+    assert!(corrected.g.contains(truth.g) && corrected.ka0.contains(truth.ka0));
 }
 
 #[test]
