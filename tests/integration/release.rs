@@ -374,19 +374,8 @@ fn release_is_complete_reproducible_and_readable_by_zarr_python() {
     let n = write_expectations(&cache, &a, &manifest, &expect);
     assert_eq!(n, arrays.len());
     if let Some(py) = python() {
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_release.py");
-        let o = Command::new(&py)
-            .arg(&script)
-            .arg(&a)
-            .arg(&expect)
-            .output()
-            .unwrap();
-        let text = format!(
-            "{}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        );
-        assert!(o.status.success(), "check_release.py failed:\n{text}");
+        let (ok, text) = run_python(&py, &python_script("check_release.py"), &[&a, &expect]);
+        assert!(ok, "check_release.py failed:\n{text}");
         assert!(text.contains(" passed, 0 failed"), "{text}");
         eprintln!("{}", text.trim());
     }
@@ -497,15 +486,16 @@ params = {{ train_views = 2 }}
         .collect();
     assert_eq!(frame, t, "without 2D frames, a sample's frame is its t");
     if let Some(py) = python() {
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_release.py");
-        let o = Command::new(&py).arg(&script).arg(&out).output().unwrap();
-        assert!(
-            o.status.success(),
-            "check_release.py failed:\n{}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        );
+        let (ok, text) = run_python(&py, &python_script("check_release.py"), &[&out]);
+        assert!(ok, "check_release.py failed:\n{text}");
     }
+}
+
+/// `tests/python/NAME`.
+fn python_script(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/python")
+        .join(name)
 }
 
 /// Runs `py script args…` and returns (success, stdout + stderr).
@@ -670,8 +660,7 @@ fn verify_py_checks_every_digest_and_xarray_opens_the_release() {
         );
     }
 
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_card.py");
-    let (ok, text) = run_python(&py, &script, &[&rel]);
+    let (ok, text) = run_python(&py, &python_script("check_card.py"), &[&rel]);
     assert!(ok, "check_card.py failed:\n{text}");
     assert!(text.contains(" passed, 0 failed"), "{text}");
     eprintln!("{}", text.trim());
