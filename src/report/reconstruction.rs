@@ -176,7 +176,16 @@ pub fn method_scores(
         volume_psnr: mean(cases.iter().map(|c| c.2.volume.fitted_frames.psnr)),
         volume_ssim: mean(cases.iter().map(|c| c.2.volume.fitted_frames.ssim)),
         box_psnr: mean(cases.iter().map(|c| c.2.volume.fitted_frames_box.psnr)),
-        region_psnr: mean(cases.iter().map(|c| regions(&c.2.volume.region_psnr))),
+        // Over the fitted frames, as the volume scores and the baselines (evaluations made
+        // before `region_psnr_fitted` existed have only the mean over every frame).
+        region_psnr: mean(cases.iter().map(|c| {
+            let v = &c.2.volume;
+            regions(if v.region_psnr_fitted.is_empty() {
+                &v.region_psnr
+            } else {
+                &v.region_psnr_fitted
+            })
+        })),
         view_psnr: mean(cases.iter().map(|c| c.2.heldout.psnr)),
     }];
     let mut methods: Vec<sdt_field::Baseline> = Vec::new();

@@ -120,7 +120,9 @@
 //! per sequence `projection_psnr`/`projection_ssim` (held-out samples), `fitted_psnr`,
 //! `volume_psnr`/`volume_ssim` (mean over frames, inside the support: the cylinder of radius R,
 //! full height; peak = max − min of the ground truth), `volume_psnr_box`/`volume_ssim_box` (the
-//! same over the whole box), `region_psnr`, the `angular` table and the `baselines`
+//! same over the whole box), `volume_psnr_fitted`/`volume_ssim_fitted` (the support scores over
+//! the frames with fitted views only: the frames the baselines reconstruct, so these are the
+//! numbers to set beside theirs), `region_psnr` (and `region_psnr_fitted`, over the fitted frames), the `angular` table and the `baselines`
 //! (`volume_psnr`, `volume_ssim`, `volume_psnr_box`, `volume_ssim_box`, `projection_psnr` of
 //! held-out views reprojected; `*_support` methods are constrained to the support), and for
 //! training sequences `test_view_psnr` and `test_time_psnr`.

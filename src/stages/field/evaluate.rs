@@ -183,7 +183,12 @@ fn case_summary(m: &CaseMetrics, frames_of: &dyn Fn(u8) -> Vec<usize>, training:
         "volume_ssim": m.volume.mean.ssim,
         "volume_psnr_box": m.volume.mean_box.psnr,
         "volume_ssim_box": m.volume.mean_box.ssim,
+        // The frames with fitted views: the frames the baselines reconstruct, so the numbers
+        // to set beside theirs (`volume_psnr` also averages frames no view saw).
+        "volume_psnr_fitted": m.volume.fitted_frames.psnr,
+        "volume_ssim_fitted": m.volume.fitted_frames.ssim,
         "region_psnr": m.volume.region_psnr,
+        "region_psnr_fitted": m.volume.region_psnr_fitted,
         "angular": m.angular.iter().map(|a| json!({
             "angle_deg": a.angle_deg, "psnr": a.scores.psnr, "ssim": a.scores.ssim,
         })).collect::<Vec<_>>(),
@@ -234,7 +239,10 @@ impl Stage for Evaluate {
     type Config = EvaluateConfig;
     const KIND: &'static str = "evaluate";
     const OUTPUTS: &'static [ArtifactType] = &[schema::evaluation::TYPE];
-    const VERSION: u32 = 3;
+    /// 4: the physics field of `train` version 2 (an inclusion's voxels are the 27-point average
+    /// of its ball, as the lift's are); `volume_psnr_fitted` and `region_psnr_fitted` beside
+    /// `volume_psnr` and `region_psnr`.
+    const VERSION: u32 = 4;
     const METRICS: bool = true;
     const SUMMARY: &'static str =
         "scores the field on held-out views and ground-truth volumes, beside classical baselines";

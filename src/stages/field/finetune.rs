@@ -39,7 +39,8 @@ impl Stage for Finetune {
     type Config = FinetuneConfig;
     const KIND: &'static str = "finetune";
     const OUTPUTS: &'static [ArtifactType] = &[schema::latents::TYPE];
-    const VERSION: u32 = 1;
+    /// 2: the physics field of `train` version 2.
+    const VERSION: u32 = 2;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (or validation) sequences to their fine-tuning views, network frozen";

@@ -26,7 +26,9 @@ impl Stage for Train {
     type Config = TrainConfig;
     const KIND: &'static str = "train";
     const OUTPUTS: &'static [ArtifactType] = &[schema::model::TYPE];
-    const VERSION: u32 = 1;
+    /// 2: the displacement, the static and smoothed residual, time nodes only where views are, an
+    /// inclusion edge that follows non-cubic voxels.
+    const VERSION: u32 = 2;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "trains a 4D field (network + one latent code per sequence) from the split's training views";

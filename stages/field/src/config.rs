@@ -166,9 +166,36 @@ pub struct PhysicsConfig {
     #[schemars(range(min = 1, max = 1024))]
     pub appearance_latent: usize,
     /// Weight of the residual's L2 penalty (keeps it to what symmetry cannot explain). Default
-    /// 1e-3, range [0, 1e6].
+    /// 3 (chosen on `pipelines/recon64.toml`'s validation sequences; 1e-3 before), range
+    /// [0, 1e6].
     #[schemars(range(min = 0.0, max = 1e6))]
     pub residual_weight: f64,
+    /// Weight of the residual's smoothness prior: the mean square difference of neighbouring
+    /// residual cells (scale units), so that the residual is a correlated field rather than
+    /// photon noise. Default 0, range [0, 1e6].
+    #[schemars(range(min = 0.0, max = 1e6))]
+    pub residual_smoothness: f64,
+    /// One residual per sequence for all its frames (`true`), or one per time node,
+    /// interpolated in time (`false`). A symmetry breaking fixed in the material (the
+    /// `perturb` stage's default, `per_frame = false`) is then seen by every frame's views at
+    /// once. Default false.
+    pub residual_static: bool,
+    /// A relative residual (`true`): the residual multiplies the axisymmetric attenuation,
+    /// `μ = μ_axi·(1 + R)`, as a density fluctuation of the material does, so that a static
+    /// residual holds while the fluids move; or an additive one (`false`), `μ = μ_axi + m·R`.
+    /// Default false.
+    pub residual_relative: bool,
+    /// Coarsening of the displacement grid relative to the volume grid; 0 disables it. The
+    /// displacement `u` (in voxels, one vector per cell, one grid per sequence for all its
+    /// frames) moves the axisymmetric profile: `μ(x) ≈ μ_axi(x) − u(x)·∇μ_axi(x)`, to first
+    /// order, which is what a slight deformation of the material does to it. It is fitted and
+    /// frozen with the residual (see [`ResidualMode`]). Default 0, range 0..=64.
+    #[schemars(range(min = 0, max = 64))]
+    pub displacement_stride: usize,
+    /// Weight of the displacement's L2 penalty (mean square, in voxels). Default 1e-3, range
+    /// [0, 1e6].
+    #[schemars(range(min = 0.0, max = 1e6))]
+    pub displacement_weight: f64,
     /// Frames (sequence, frame) per batch, each with all its usable views. Default 4, range
     /// 1..=4096.
     #[schemars(range(min = 1, max = 4096))]
@@ -202,7 +229,12 @@ impl Default for PhysicsConfig {
             time_nodes: 0,
             residual_stride: 2,
             appearance_latent: 8,
-            residual_weight: 1e-3,
+            residual_weight: 3.0,
+            residual_smoothness: 0.0,
+            residual_static: false,
+            residual_relative: false,
+            displacement_stride: 0,
+            displacement_weight: 1e-3,
             frames_per_batch: 4,
             lr_network: 0.05,
             lr_latent: 0.1,
@@ -225,6 +257,14 @@ impl PhysicsConfig {
         check_range("physics.residual_stride", self.residual_stride, 0, 16)?;
         check_range("physics.appearance_latent", self.appearance_latent, 1, 1024)?;
         check_nonneg("physics.residual_weight", self.residual_weight, 1e6)?;
+        check_nonneg("physics.residual_smoothness", self.residual_smoothness, 1e6)?;
+        check_range(
+            "physics.displacement_stride",
+            self.displacement_stride,
+            0,
+            64,
+        )?;
+        check_nonneg("physics.displacement_weight", self.displacement_weight, 1e6)?;
         check_range("physics.frames_per_batch", self.frames_per_batch, 1, 4096)?;
         check_pos("physics.lr_network", self.lr_network, 10.0)?;
         check_pos("physics.lr_latent", self.lr_latent, 10.0)?;
@@ -239,7 +279,7 @@ impl PhysicsConfig {
 pub struct TrainConfig {
     /// `"paper"` or `"default"` (physics-informed). Default `"default"`.
     pub model: ModelKind,
-    /// Optimisation steps. Default 300, range 1..=10_000_000.
+    /// Optimisation steps. Default 400, range 1..=10_000_000.
     #[schemars(range(min = 1, max = 10_000_000))]
     pub iterations: usize,
     /// Seed of every random choice (initialisation, batches, ray jitter). Default 0.
@@ -272,7 +312,7 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             model: ModelKind::Default,
-            iterations: 300,
+            iterations: 400,
             seed: 0,
             mse_weight: 1.0,
             ssim_weight: 0.01,

@@ -111,6 +111,10 @@ pub struct VolumeMetrics {
     pub fitted_frames_box: Scores,
     /// PSNR inside each perturbation region (mean over the reconstructed frames), same peak.
     pub region_psnr: Vec<f64>,
+    /// The same over the frames with fitted views only (the frames the baselines reconstruct:
+    /// the numbers to set beside theirs). Empty in evaluations made before it existed.
+    #[serde(default)]
+    pub region_psnr_fitted: Vec<f64>,
     /// Mean PSNR of held-out views reprojected from this volume (baselines only; NaN otherwise).
     pub heldout_psnr: f64,
 }
@@ -350,14 +354,20 @@ fn volume_metrics(
     let nt = truth.dim().0;
     let (mut inside, mut whole) = (FrameScores::new(nt), FrameScores::new(nt));
     let mut region = vec![0.0; masks.len()];
+    let mut region_fitted = vec![0.0; masks.len()];
     let n = frames.len() as f64;
+    let n_fitted = fitted.iter().filter(|t| frames.contains(t)).count() as f64;
     for &t in frames {
         let (a, b) = (truth.index_axis(Axis(0), t), recon.index_axis(Axis(0), t));
         inside.psnr[t] = support.psnr(a, b, peak)?;
         whole.psnr[t] = psnr(a.into_dyn(), b.into_dyn(), peak)?;
         (inside.ssim[t], whole.ssim[t]) = support.ssim(a, b, peak)?;
         for (k, m) in masks.iter().enumerate() {
-            region[k] += masked_psnr(a.into_dyn(), b.into_dyn(), m.view().into_dyn(), peak)? / n;
+            let p = masked_psnr(a.into_dyn(), b.into_dyn(), m.view().into_dyn(), peak)?;
+            region[k] += p / n;
+            if fitted.contains(&t) {
+                region_fitted[k] += p / n_fitted;
+            }
         }
     }
     let (mean, fitted_frames) = inside.means(frames, fitted);
@@ -372,6 +382,11 @@ fn volume_metrics(
         mean_box,
         fitted_frames_box,
         region_psnr: region,
+        region_psnr_fitted: if n_fitted > 0.0 {
+            region_fitted
+        } else {
+            vec![f64::NAN; masks.len()]
+        },
         heldout_psnr: f64::NAN,
     })
 }

@@ -227,6 +227,32 @@ impl Sampler for AxisymmetricSampler {
     }
 }
 
+/// The central difference of another sampler along one axis: the field's derivative
+/// `(f(p + h·e_axis) − f(p − h·e_axis)) / (2h)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DifferenceSampler<S> {
+    /// The differentiated sampler.
+    pub inner: S,
+    /// 0, 1 or 2 for x, y, z.
+    pub axis: usize,
+    /// Half the difference's span.
+    pub h: f64,
+}
+
+impl<S: Sampler> Sampler for DifferenceSampler<S> {
+    fn domain_len(&self) -> usize {
+        self.inner.domain_len()
+    }
+    fn weights(&self, p: [f64; 3], scale: f64, out: &mut Vec<(u32, f32)>) {
+        let (mut hi, mut lo) = (p, p);
+        hi[self.axis] += self.h;
+        lo[self.axis] -= self.h;
+        let s = scale / (2.0 * self.h);
+        self.inner.weights(hi, s, out);
+        self.inner.weights(lo, -s, out);
+    }
+}
+
 /// Trilinear interpolation of a (possibly coarser) `[z, y, x]` grid covering the same box as
 /// `grid`; constant up to the box faces, zero outside the box.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -17,14 +17,30 @@ pub struct TimeAxis {
 }
 
 impl TimeAxis {
-    /// `nodes` nodes (0: one per distinct frame time, at most 256) over the frame times of
-    /// `set`.
+    /// `nodes` nodes (0: one per distinct frame time, at most 256) over the times of the
+    /// frames of `set` that have a usable view (all its frames when none has one).
+    ///
+    /// Nodes only span times some view constrains: a node at a time no training view saw would
+    /// keep its initial value (a uniform half-heavy field) for ever, and every later frame
+    /// would be rendered from it. Past the last node the field holds its last state.
     pub(crate) fn covering(set: &TrainingSet, nodes: usize) -> Self {
+        let seen = |s: &crate::Sequence, t: usize| !s.usable_views(t).is_empty();
         let mut times: Vec<f64> = set
             .sequences
             .iter()
-            .flat_map(|s| s.times.iter().copied())
+            .flat_map(|s| {
+                (0..s.num_frames())
+                    .filter(move |&t| seen(s, t))
+                    .map(|t| s.times[t])
+            })
             .collect();
+        if times.is_empty() {
+            times = set
+                .sequences
+                .iter()
+                .flat_map(|s| s.times.iter().copied())
+                .collect();
+        }
         times.sort_by(f64::total_cmp);
         times.dedup();
         let n = if nodes == 0 {

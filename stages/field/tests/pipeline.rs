@@ -466,13 +466,16 @@ fn bad_configuration_names_the_key() {
 #[test]
 fn a_symmetric_sequence_fitted_from_one_view_stays_symmetric() {
     // One direction cannot place anything along its rays: by default the residual is not fitted
-    // from a single view, so a held-out view at 90° is as good as the fitted 0° one.
+    // from a single view, so a held-out view at 90° is as good as the fitted 0° one. A weak
+    // residual penalty (1e-3, the default before 3) shows what a residual forced onto one view
+    // does.
     let set = training_set(16);
-    let cfg = TrainConfig {
+    let mut cfg = TrainConfig {
         iterations: 60,
         report_every: 60,
         ..TrainConfig::quick(ModelKind::Default)
     };
+    cfg.physics.residual_weight = 1e-3;
     let model = train(&cfg, &set, None, &mut quiet).unwrap();
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
     let ecfg = EvaluateConfig {

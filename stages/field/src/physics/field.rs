@@ -112,6 +112,14 @@ impl FieldModel for PhysicsLayout {
         if residual_weight > 0.0 && self.residual_cells.is_some() {
             total = total + render::residual_penalty(lat) * residual_weight;
         }
+        if cfg.physics.displacement_weight > 0.0 && self.displacement_cells.is_some() {
+            total =
+                total + lat.displacement.val().square().mean() * cfg.physics.displacement_weight;
+        }
+        let smoothness = cfg.physics.residual_smoothness;
+        if let (true, Some(cells)) = (smoothness > 0.0, self.residual_cells) {
+            total = total + render::residual_roughness(lat, cells) * smoothness;
+        }
         if objective.latent_penalty > 0.0 {
             let pen = lat.shape.val().square().mean() + lat.appearance.val().square().mean();
             total = total + pen * (0.5 * objective.latent_penalty);
@@ -167,6 +175,7 @@ impl FieldModel for PhysicsLayout {
             appearance: row(&latents.appearance, i),
             residual: row(&latents.residual, i),
             inclusion: row(&latents.inclusion, i),
+            displacement: row(&latents.displacement, i),
         }
     }
 
@@ -177,6 +186,16 @@ impl FieldModel for PhysicsLayout {
             shape: mean_row(&training.shape),
             appearance: mean_row(&training.appearance),
             residual: mean_row(&training.residual),
+            // A new sequence's deformation is its own: start undeformed.
+            displacement: param(
+                training
+                    .displacement
+                    .val()
+                    .narrow(0, 0, 1)
+                    .zeros_like()
+                    .detach(),
+                training.displacement.id.val(),
+            ),
             inclusion: param(
                 training
                     .inclusion
@@ -205,14 +224,17 @@ impl FieldModel for PhysicsLayout {
         let [rows, nodes, _] = start.residual.val().dims();
         let zero = Tensor::<3>::zeros([rows, nodes, 1], &start.residual.val().device());
         let off = start.inclusion.val().zeros_like();
+        let still = Tensor::<3>::zeros([rows, 3, 1], &start.displacement.val().device());
         let latents = PhysicsLatents {
             residual: param(zero, start.residual.id.val()),
             inclusion: param(off, start.inclusion.id.val()),
+            displacement: param(still, start.displacement.id.val()),
             ..start
         };
         let layout = PhysicsLayout {
             residual_cells: None,
             inclusions: 0,
+            displacement_cells: None,
             ..*self
         };
         (layout, latents)
@@ -220,16 +242,16 @@ impl FieldModel for PhysicsLayout {
 
     /// A fit without a residual stores a zero residual of this layout's size.
     fn stored_latents(&self, fitted: &Self, latents: PhysicsLatents) -> PhysicsLatents {
-        if fitted.residual_cells.is_some() {
+        if fitted.residual_cells.is_some() || fitted.displacement_cells.is_some() {
             return latents;
         }
         let [rows, nodes, _] = latents.residual.val().dims();
-        let zero = Tensor::<3>::zeros(
-            [rows, nodes, self.residual_len()],
-            &latents.residual.val().device(),
-        );
+        let device = latents.residual.val().device();
+        let zero = Tensor::<3>::zeros([rows, nodes, self.residual_len()], &device);
+        let still = Tensor::<3>::zeros([rows, 3, self.displacement_len()], &device);
         PhysicsLatents {
             residual: param(zero, latents.residual.id.val()),
+            displacement: param(still, latents.displacement.id.val()),
             ..latents
         }
     }

@@ -33,6 +33,9 @@ pub struct PhysicsLatents {
     pub appearance: Param<Tensor<2>>,
     /// Residual latent `[sequence, time node, cells]` (one unused cell when disabled).
     pub residual: Param<Tensor<3>>,
+    /// Displacement latent `[sequence, 3, cells]` (components x, y, z in voxels; one unused
+    /// cell when disabled).
+    pub displacement: Param<Tensor<3>>,
     /// Inclusion latent `[sequence, max(inclusions, 1), 6]`: centre `(x, y, z)` in voxels from
     /// the box centre, radius in voxels, density in units of the scale `m`, and an on/off flag
     /// (set by detection, never by gradients).
@@ -41,12 +44,15 @@ pub struct PhysicsLatents {
 
 /// Columns of an inclusion latent.
 pub const INCLUSION_COLUMNS: usize = 6;
-/// Edge width of an inclusion's soft indicator, in voxels: its spread (π/√3·0.15 = 0.27 voxel)
-/// matches the partial-volume ramp of a voxel (1/√12 = 0.29). With 0.25 the fitted balls came
+/// Edge width of an inclusion's soft indicator, in voxels along the ball's normal: its spread
+/// (π/√3·0.15 = 0.27 voxel) matches the partial-volume ramp of a voxel (1/√12 = 0.29); on a grid
+/// whose voxels are not cubes the width follows the voxel's extent along the normal
+/// (`edge_width` in `render`). With 0.25 the fitted balls came
 /// out 0.07 voxel small and the region PSNR 2–4 dB lower (BENCHMARKS.md, `## field`).
 pub const INCLUSION_EDGE: f64 = 0.15;
-/// How far past its surface an inclusion acts, in voxels (33 edge widths: the soft indicator is
-/// below 1e-14 there, and a ball moves a fraction of a voxel per step).
+/// How far past its surface an inclusion acts, in the grid's largest voxel side (33 edge widths
+/// on a cubic grid: the soft indicator is below 1e-14 there, and a ball moves a fraction of a
+/// voxel per step).
 pub const INCLUSION_REACH: f64 = 5.0;
 
 /// Sizes and constants of a physics field (serialised with the model).
@@ -71,12 +77,34 @@ pub struct PhysicsLayout {
     /// Inclusions per sequence (0: none).
     #[serde(default)]
     pub inclusions: usize,
+    /// One residual per sequence for all times (models trained before this existed: `false`).
+    #[serde(default)]
+    pub residual_static: bool,
+    /// The residual multiplies the axisymmetric attenuation (models trained before this
+    /// existed: `false`, additive).
+    #[serde(default)]
+    pub residual_relative: bool,
+    /// Displacement grid cells `[z, y, x]`, or `None`.
+    #[serde(default)]
+    pub displacement_cells: Option<[usize; 3]>,
 }
 
 impl PhysicsLayout {
     /// Values per profile.
     pub fn profile_len(&self) -> usize {
         self.grid.nz * self.nr
+    }
+    /// Residual grids per sequence: 1 when static, else one per time node.
+    pub fn residual_nodes(&self) -> usize {
+        if self.residual_static {
+            1
+        } else {
+            self.time.nodes
+        }
+    }
+    /// Cells per displacement component (1 when disabled).
+    pub fn displacement_len(&self) -> usize {
+        self.displacement_cells.map_or(1, |c| c.iter().product())
     }
     /// Values per residual grid (1 when disabled).
     pub fn residual_len(&self) -> usize {
@@ -105,10 +133,13 @@ impl PhysicsLayout {
         } else {
             cfg.radial_nodes
         };
-        let residual_cells = (cfg.residual_stride > 0).then(|| {
-            let c = |n: usize| n.div_ceil(cfg.residual_stride).max(2);
-            [c(grid.nz), c(grid.ny), c(grid.nx)]
-        });
+        let coarse = |stride: usize| {
+            (stride > 0).then(|| {
+                let c = |n: usize| n.div_ceil(stride).max(2);
+                [c(grid.nz), c(grid.ny), c(grid.nx)]
+            })
+        };
+        let residual_cells = coarse(cfg.residual_stride);
         // A cylinder of attenuation m projects to at most 2·R·m: scale so the peak is reached.
         let mu_scale = (peak / (2.0 * s0.radius)).max(1e-12);
         Self {
@@ -121,6 +152,9 @@ impl PhysicsLayout {
             appearance_latent: cfg.appearance_latent,
             step_fraction: cfg.step_fraction,
             inclusions: cfg.inclusions,
+            residual_static: cfg.residual_static,
+            residual_relative: cfg.residual_relative,
+            displacement_cells: coarse(cfg.displacement_stride),
         }
     }
 
@@ -155,10 +189,11 @@ impl PhysicsLayout {
                 1002,
             ),
             residual: param(
-                Tensor::zeros([n, self.time.nodes, self.residual_len()], device),
+                Tensor::zeros([n, self.residual_nodes(), self.residual_len()], device),
                 1003,
             ),
             inclusion: param(self.inclusions_off(n, device), 1004),
+            displacement: param(Tensor::zeros([n, 3, self.displacement_len()], device), 1005),
         }
     }
 

@@ -13,8 +13,8 @@ use super::layout::{INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents, PhysicsLayo
 use crate::FieldError;
 use crate::data::distance;
 use crate::operator::{
-    AxisymmetricSampler, Composed, GridSampler, Sampler, SharedOperator, SparseOperator,
-    ray_operator, voxel_operator,
+    AxisymmetricSampler, Composed, DifferenceSampler, GridSampler, Sampler, SharedOperator,
+    SparseOperator, ray_operator, voxel_operator,
 };
 use crate::project_op::{OperatorBatch, project};
 
@@ -41,10 +41,24 @@ impl std::fmt::Debug for ViewOps {
     }
 }
 
+/// The operators of the displacement: the profile's gradient at the voxel centres (x, y, z,
+/// per voxel) and the displacement grid's trilinear upsampling to voxels.
+pub(crate) struct DisplacementOps {
+    gradient: [SharedOperator; 3],
+    upsample: SharedOperator,
+}
+
+/// The operators of a relative residual: the profile at the voxel centres.
+pub(crate) struct RelativeOps {
+    lift: SharedOperator,
+}
+
 /// Operator cache of a physics layout (built lazily, shared across threads).
 pub(crate) struct PhysicsOps {
     pub(super) layout: PhysicsLayout,
     upsample: Option<SharedOperator>,
+    displacement: Option<DisplacementOps>,
+    relative: Option<RelativeOps>,
     views: Mutex<HashMap<(String, u64), ViewOps>>,
 }
 
@@ -72,9 +86,35 @@ impl PhysicsOps {
                 },
             )) as SharedOperator
         });
+        let displacement = layout.displacement_cells.map(|cells| {
+            let g = layout.grid;
+            let profile = AxisymmetricSampler::new(&g, layout.nr, layout.radius);
+            let h = [g.dx, g.dy, g.dz];
+            // Per voxel of displacement: the derivative per domain unit times the voxel side.
+            let gradient = [0, 1, 2].map(|axis| {
+                let d = DifferenceSampler {
+                    inner: ScaledSampler(profile, h[axis]),
+                    axis,
+                    h: 0.5 * h[axis],
+                };
+                Arc::new(voxel_operator(&g, &d)) as SharedOperator
+            });
+            DisplacementOps {
+                gradient,
+                upsample: Arc::new(voxel_operator(&g, &GridSampler { grid: g, cells })),
+            }
+        });
+        let relative = (layout.residual_relative && layout.residual_cells.is_some()).then(|| {
+            let profile = AxisymmetricSampler::new(&layout.grid, layout.nr, layout.radius);
+            RelativeOps {
+                lift: Arc::new(voxel_operator(&layout.grid, &profile)) as SharedOperator,
+            }
+        });
         Self {
             layout,
             upsample,
+            displacement,
+            relative,
             views: Mutex::new(HashMap::new()),
         }
     }
@@ -108,7 +148,8 @@ impl PhysicsOps {
                 Arc::new(ray_operator(&single, &l.grid, 0, &sampler, l.step_fraction))
             }
         };
-        let volume: Option<SharedOperator> = if self.upsample.is_some() || l.inclusions > 0 {
+        let voxels = l.inclusions > 0 || self.displacement.is_some() || self.relative.is_some();
+        let volume: Option<SharedOperator> = if self.upsample.is_some() || voxels {
             Some(Arc::new(
                 VolumeProjector::new(l.grid, &single)
                     .map_err(|e| FieldError::Data(e.to_string()))?,
@@ -117,6 +158,8 @@ impl PhysicsOps {
             None
         };
         let residual = match (&self.upsample, &volume) {
+            // A relative residual goes through the voxels (see `relative_volumes`).
+            (Some(_), Some(_)) if self.relative.is_some() => None,
             (Some(up), Some(proj)) => Some(Arc::new(Composed {
                 outer: proj.clone(),
                 inner: up.clone(),
@@ -126,7 +169,7 @@ impl PhysicsOps {
         let ops = ViewOps {
             profile,
             residual,
-            volume: (l.inclusions > 0).then_some(volume).flatten(),
+            volume: voxels.then_some(volume).flatten(),
         };
         self.views
             .lock()
@@ -139,6 +182,67 @@ impl PhysicsOps {
     pub(crate) fn upsample(&self) -> Option<&SharedOperator> {
         self.upsample.as_ref()
     }
+}
+
+/// A sampler whose weights are multiplied by a constant.
+#[derive(Debug, Clone, Copy)]
+struct ScaledSampler<S>(S, f64);
+
+impl<S: Sampler> Sampler for ScaledSampler<S> {
+    fn domain_len(&self) -> usize {
+        self.0.domain_len()
+    }
+    fn weights(&self, p: [f64; 3], scale: f64, out: &mut Vec<(u32, f32)>) {
+        self.0.weights(p, scale * self.1, out);
+    }
+}
+
+/// The first-order change of the frames' profiles `[frames, z·r]` (attenuation units) under
+/// the displacements of their latent rows: `−u·∇μ_axi` on the voxels, `[frames, voxels]`, or
+/// `None` without a displacement.
+fn displacement_volumes(
+    ops: &PhysicsOps,
+    lat: &PhysicsLatents,
+    profile: Tensor<2>,
+    latents: &[usize],
+    device: &Device,
+) -> Option<Tensor<2>> {
+    let d = ops.displacement.as_ref()?;
+    let f = latents.len();
+    let n = ops.layout.displacement_len();
+    let rows = int_tensor(latents.iter().map(|&r| r as i64).collect(), device);
+    let u = lat.displacement.val().select(0, rows);
+    let mut acc: Option<Tensor<2>> = None;
+    for (axis, grad) in d.gradient.iter().enumerate() {
+        let ua = u
+            .clone()
+            .slice([0..f, axis..axis + 1, 0..n])
+            .reshape([f, n]);
+        let ua = project(ua, &OperatorBatch::new(vec![d.upsample.clone(); f]));
+        let ga = project(profile.clone(), &OperatorBatch::new(vec![grad.clone(); f]));
+        let term = ua * ga;
+        acc = Some(match acc {
+            None => term,
+            Some(a) => a + term,
+        });
+    }
+    acc.map(|a| -a)
+}
+
+/// A relative residual's change of the frames' attenuation, `μ_axi·Up(R)` on the voxels
+/// (`[frames, voxels]`), from the frames' profiles and residuals `[frames, cells]` (scale
+/// units, so divided by the scale here), or `None` unless the residual is relative.
+fn relative_volumes(
+    ops: &PhysicsOps,
+    profile: Tensor<2>,
+    residual: Tensor<2>,
+) -> Option<Tensor<2>> {
+    let rel = ops.relative.as_ref()?;
+    let up = ops.upsample.as_ref()?;
+    let f = profile.dims()[0];
+    let mu = project(profile, &OperatorBatch::new(vec![rel.lift.clone(); f]));
+    let r = project(residual, &OperatorBatch::new(vec![up.clone(); f]));
+    Some(mu * r / (ops.layout.mu_scale as f32))
 }
 
 fn int_tensor(v: Vec<i64>, device: &Device) -> Tensor<1, Int> {
@@ -198,10 +302,17 @@ pub(crate) fn fields(
         return (profile, Tensor::zeros([requests.len(), 1], device));
     }
     let rl = layout.residual_len();
-    let res = lat.residual.val().reshape([n_lat * nodes, rl]);
-    let residual = (res.clone().select(0, int_tensor(s0, device)) * w0
-        + res.select(0, int_tensor(s1, device)) * w1)
-        * m;
+    let [_, rnodes, _] = lat.residual.val().dims();
+    let res = lat.residual.val().reshape([n_lat * rnodes, rl]);
+    let residual = if rnodes == 1 {
+        // Static: one grid per sequence for every time.
+        let rows: Vec<i64> = requests.iter().map(|&(s, _)| s as i64).collect();
+        res.select(0, int_tensor(rows, device)) * m
+    } else {
+        (res.clone().select(0, int_tensor(s0, device)) * w0
+            + res.select(0, int_tensor(s1, device)) * w1)
+            * m
+    };
     (profile, residual)
 }
 
@@ -241,7 +352,7 @@ fn inclusion_support(
                 continue;
             }
             let (c, r, _) = layout.inclusion_ball(p);
-            let d = r + INCLUSION_REACH * g.dx;
+            let d = r + INCLUSION_REACH * g.dx.max(g.dy).max(g.dz);
             let (i0, i1) = reach(c[0], d, g.x_centre(0), g.dx, g.nx);
             let (j0, j1) = reach(c[1], d, g.y_centre(0), g.dy, g.ny);
             let (k0, k1) = reach(c[2], d, g.z_centre(0), g.dz, g.nz);
@@ -310,7 +421,7 @@ fn inclusion_volumes(
         int_tensor(latents.iter().map(|&r| r as i64).collect(), device),
     );
     let zmid = g.z_mid();
-    let w = (INCLUSION_EDGE * g.dx) as f32;
+    let (hx, hy, hz) = (g.dx as f32, g.dy as f32, g.dz as f32);
     let mut acc: Option<Tensor<2>> = None;
     for k in active {
         let p = inc
@@ -321,7 +432,15 @@ fn inclusion_volumes(
         let dx = x.clone() - c(0) * (g.dx as f32);
         let dy = y.clone() - c(1) * (g.dy as f32);
         let dz = z.clone() - (c(2) * (g.dz as f32) + zmid as f32);
+        // The edge's width along the ball's normal, `INCLUSION_EDGE·|(Δ·h)| / d` (a box voxel's
+        // partial-volume ramp across a plane of that normal).
+        let spread = ((dx.clone() * hx).square()
+            + (dy.clone() * hy).square()
+            + (dz.clone() * hz).square()
+            + 1e-24)
+            .sqrt();
         let d = (dx.square() + dy.square() + dz.square() + 1e-12).sqrt();
+        let w = spread / d.clone() * (INCLUSION_EDGE as f32);
         let r = c(3).abs() * (g.dx as f32);
         let m = sigmoid((r - d) / w) * c(5).detach();
         let rho = c(4) * (layout.mu_scale as f32);
@@ -366,11 +485,23 @@ pub(crate) fn render(
         }
     }
     let latents: Vec<usize> = frames.iter().map(|f| f.latent).collect();
-    let inclusions = if vops.len() == rows.len() {
-        inclusion_volumes(ops, lat, profile.clone(), &latents, device)
+    let (inclusions, moved) = if vops.len() == rows.len() {
+        (
+            inclusion_volumes(ops, lat, profile.clone(), &latents, device),
+            displacement_volumes(ops, lat, profile.clone(), &latents, device),
+        )
+    } else {
+        (None, None)
+    };
+    let relative = if vops.len() == rows.len() {
+        relative_volumes(ops, profile.clone(), residual.clone())
     } else {
         None
     };
+    let inclusions = [inclusions, moved, relative]
+        .into_iter()
+        .flatten()
+        .reduce(|a, b| a + b);
     let rows = int_tensor(rows, device);
     let mut out = project(profile.select(0, rows.clone()), &OperatorBatch::new(pops));
     if !rops.is_empty() {
@@ -394,16 +525,42 @@ pub(crate) fn volume(
     let layout = &ops.layout;
     let (profile, residual) = fields(layout, net, lat, &[(latent, t)], device);
     let prof: Vec<f32> = profile
+        .clone()
         .into_data()
         .convert::<f32>()
         .try_into_vec::<f32>()
         .map_err(|e| FieldError::Data(format!("{e:?}")))?;
     let profiles = ndarray::Array3::from_shape_vec((1, layout.grid.nz, layout.nr), prof)
         .map_err(|e| FieldError::Data(e.to_string()))?;
-    let lifted = sdt_volume::LiftedSequence::from_profiles(layout.grid, profiles, layout.radius, 3)
-        .map_err(|e| FieldError::Data(e.to_string()))?;
+    let lifted = sdt_volume::LiftedSequence::from_profiles(
+        layout.grid,
+        profiles,
+        layout.radius,
+        VOXEL_SUBSAMPLES,
+    )
+    .map_err(|e| FieldError::Data(e.to_string()))?;
     let mut vol = lifted.materialize(0);
-    if let Some(up) = ops.upsample() {
+    let moved = displacement_volumes(ops, lat, profile.clone(), &[latent], device);
+    if let Some(moved) = moved {
+        let moved: Vec<f32> = moved
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .map_err(|e| FieldError::Data(format!("{e:?}")))?;
+        for (a, b) in vol.iter_mut().zip(moved) {
+            *a += b;
+        }
+    }
+    if let Some(rel) = relative_volumes(ops, profile.clone(), residual.clone()) {
+        let rel: Vec<f32> = rel
+            .into_data()
+            .convert::<f32>()
+            .try_into_vec::<f32>()
+            .map_err(|e| FieldError::Data(format!("{e:?}")))?;
+        for (a, b) in vol.iter_mut().zip(rel) {
+            *a += b;
+        }
+    } else if let Some(up) = ops.upsample() {
         let res: Vec<f32> = residual
             .into_data()
             .convert::<f32>()
@@ -418,7 +575,6 @@ pub(crate) fn volume(
     // Inclusions replace what is inside them: μ ← (1 − m)·μ + m·ρ.
     let (values, [_, k_max, cols]) = inclusion_values(lat);
     let g = layout.grid;
-    let w = INCLUSION_EDGE * g.dx;
     for k in 0..k_max {
         let p = &values[(latent * k_max + k) * cols..(latent * k_max + k + 1) * cols];
         if layout.inclusions == 0 || p[5] == 0.0 {
@@ -426,21 +582,81 @@ pub(crate) fn volume(
         }
         let (c, r, rho) = layout.inclusion_ball(p);
         for (v, a) in vol.iter_mut().enumerate() {
-            let d = distance(g.voxel_centre(v), c);
-            if d > r + INCLUSION_REACH * g.dx {
+            let p = g.voxel_centre(v);
+            let d = distance(p, c);
+            if d > r + INCLUSION_REACH * g.dx.max(g.dy).max(g.dz) {
                 continue;
             }
-            let arg = (r - d) / w;
-            let m = 1.0 / (1.0 + (-arg).exp());
+            let m = ball_occupancy(&g, p, c, r);
             *a = ((1.0 - m) * f64::from(*a) + m * rho) as f32;
         }
     }
     Ok(vol)
 }
 
+/// Sub-samples per axis of a voxel in [`volume`]: the lift's voxelisation of the profile (and
+/// of the `perturb` stage's spheres) averages the same `3³` points.
+const VOXEL_SUBSAMPLES: usize = 3;
+
+/// The fraction of the voxel centred at `p` inside the ball `(c, r)`: the mean of the ball's
+/// indicator over `VOXEL_SUBSAMPLES³` points, as the volume's voxels are averages. (Rendering
+/// for the fit uses the soft edge of [`inclusion_volumes`] instead, which has gradients.)
+fn ball_occupancy(g: &sdt_xray::VolumeGrid, p: [f64; 3], c: [f64; 3], r: f64) -> f64 {
+    let s = VOXEL_SUBSAMPLES;
+    let off = |a: usize, h: f64| ((a as f64 + 0.5) / s as f64 - 0.5) * h;
+    let mut inside = 0usize;
+    for a in 0..s {
+        for b in 0..s {
+            for e in 0..s {
+                let q = [
+                    p[0] + off(e, g.dx),
+                    p[1] + off(b, g.dy),
+                    p[2] + off(a, g.dz),
+                ];
+                inside += usize::from(distance(q, c) <= r);
+            }
+        }
+    }
+    inside as f64 / (s * s * s) as f64
+}
+
+/// The logistic scale of an inclusion's soft edge at offset `delta` from its centre (the
+/// scalar form of what [`inclusion_volumes`] computes on tensors):
+/// `INCLUSION_EDGE · |(n_x·dx, n_y·dy, n_z·dz)|` for the unit normal `n = delta/|delta|`. A box
+/// voxel cut by a plane of normal `n` has a partial-volume ramp of spread `|(n·h)|/√12`, which
+/// the logistic matches (its spread is `π/√3` times its scale); on a cubic grid this is
+/// `INCLUSION_EDGE · dx` in every direction, and on a grid with `dz = 2·dx` the edge is twice
+/// as wide across the poles as across the equator, as the voxel average of the truth is.
+#[cfg(test)]
+fn edge_width(g: &sdt_xray::VolumeGrid, delta: [f64; 3]) -> f64 {
+    let d = (delta[0].powi(2) + delta[1].powi(2) + delta[2].powi(2)).sqrt();
+    if d < 1e-12 {
+        return INCLUSION_EDGE * g.dx;
+    }
+    let s =
+        ((delta[0] * g.dx).powi(2) + (delta[1] * g.dy).powi(2) + (delta[2] * g.dz).powi(2)).sqrt();
+    INCLUSION_EDGE * s / d
+}
+
 /// L2 penalty of the residual latents (mean square, in scale units).
 pub(crate) fn residual_penalty(lat: &PhysicsLatents) -> Tensor<1> {
     lat.residual.val().square().mean()
+}
+
+/// Smoothness penalty of the residual latents on a grid of `cells` `[z, y, x]`: the mean over
+/// the three axes of the mean square difference of neighbouring cells (scale units).
+pub(crate) fn residual_roughness(lat: &PhysicsLatents, cells: [usize; 3]) -> Tensor<1> {
+    let [rows, nodes, _] = lat.residual.val().dims();
+    let [cz, cy, cx] = cells;
+    let r = lat.residual.val().reshape([rows * nodes, cz, cy, cx]);
+    let n = rows * nodes;
+    let dz = r.clone().slice([0..n, 1..cz, 0..cy, 0..cx])
+        - r.clone().slice([0..n, 0..cz - 1, 0..cy, 0..cx]);
+    let dy = r.clone().slice([0..n, 0..cz, 1..cy, 0..cx])
+        - r.clone().slice([0..n, 0..cz, 0..cy - 1, 0..cx]);
+    let dx =
+        r.clone().slice([0..n, 0..cz, 0..cy, 1..cx]) - r.slice([0..n, 0..cz, 0..cy, 0..cx - 1]);
+    (dz.square().mean() + dy.square().mean() + dx.square().mean()) / 3.0
 }
 
 #[cfg(test)]
@@ -467,6 +683,9 @@ mod tests {
             appearance_latent: 2,
             step_fraction: 0.5,
             inclusions: 1,
+            residual_static: false,
+            residual_relative: false,
+            displacement_cells: None,
         };
         let geometry = Geometry::Parallel(ParallelBeam {
             angles: even_angles(8),
@@ -514,6 +733,136 @@ mod tests {
         let [r, c] = y.dims();
         let w: Vec<f32> = (0..r * c).map(|i| ((i * 31 % 17) as f32) / 17.0).collect();
         (y.square() * Tensor::<2>::from_data(TensorData::new(w, [r, c]), device)).sum()
+    }
+
+    /// The fraction of voxel `(k, j, i)` inside the ball `(c, r)`, from 12³ point samples.
+    fn occupancy(g: &VolumeGrid, k: usize, j: usize, i: usize, c: [f64; 3], r: f64) -> f64 {
+        let n = 12;
+        let mut inside = 0;
+        for a in 0..n {
+            for b in 0..n {
+                for e in 0..n {
+                    let off = |q: usize| (q as f64 + 0.5) / n as f64 - 0.5;
+                    let p = [
+                        g.x_centre(i) + off(e) * g.dx,
+                        g.y_centre(j) + off(b) * g.dy,
+                        g.z_centre(k) + off(a) * g.dz,
+                    ];
+                    inside += usize::from(distance(p, c) <= r);
+                }
+            }
+        }
+        inside as f64 / (n * n * n) as f64
+    }
+
+    #[test]
+    fn the_soft_edge_follows_the_voxel_average_on_a_grid_of_non_cubic_voxels() {
+        // dz = 2·dx, as in a 64³ box of height 2·width: the ball's poles cross voxels twice as
+        // tall as its equator crosses voxels wide.
+        let g = VolumeGrid::covering(1.0, 4.0, 16, 16, 16);
+        assert!((g.dz - 2.0 * g.dx).abs() < 1e-12);
+        assert!(
+            (edge_width(&g, [0.0, 0.0, 1.0]) - 2.0 * edge_width(&g, [1.0, 0.0, 0.0])).abs() < 1e-12
+        );
+        let cubic = VolumeGrid::covering(1.0, 2.0, 16, 16, 16);
+        for n in [[1.0, 0.0, 0.0], [0.3, -0.5, 0.8], [0.0, 0.0, -1.0]] {
+            assert!((edge_width(&cubic, n) - INCLUSION_EDGE * cubic.dx).abs() < 1e-12);
+        }
+        let (c, r) = ([0.013, -0.021, g.z_mid() + 0.037], 2.6 * g.dx);
+        let (mut err_aniso, mut err_iso, mut n) = (0.0, 0.0, 0);
+        for k in 0..g.nz {
+            for j in 0..g.ny {
+                for i in 0..g.nx {
+                    let p = [g.x_centre(i), g.y_centre(j), g.z_centre(k)];
+                    let d = distance(p, c);
+                    if (d - r).abs() > 2.0 * g.dz {
+                        continue;
+                    }
+                    let truth = occupancy(&g, k, j, i, c, r);
+                    let delta = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+                    let soft = |w: f64| 1.0 / (1.0 + (-(r - d) / w).exp());
+                    err_aniso += (soft(edge_width(&g, delta)) - truth).powi(2);
+                    err_iso += (soft(INCLUSION_EDGE * g.dx) - truth).powi(2);
+                    n += 1;
+                }
+            }
+        }
+        let (aniso, iso) = ((err_aniso / n as f64).sqrt(), (err_iso / n as f64).sqrt());
+        assert!(n > 100, "{n} voxels near the surface");
+        assert!(aniso < 0.06, "rms occupancy error {aniso}");
+        assert!(aniso < 0.7 * iso, "anisotropic {aniso} vs isotropic {iso}");
+    }
+
+    #[test]
+    fn a_displacement_moves_the_profile_to_first_order() {
+        let device = Device::flex();
+        let grid = VolumeGrid::covering(1.0, 2.0, 24, 24, 24);
+        let layout = PhysicsLayout {
+            grid,
+            nr: 13,
+            radius: 1.0,
+            time: TimeAxis {
+                t_min: 0.0,
+                t_max: 1.0,
+                nodes: 1,
+            },
+            residual_cells: None,
+            mu_scale: 1.0,
+            appearance_latent: 2,
+            step_fraction: 0.5,
+            inclusions: 0,
+            residual_static: false,
+            residual_relative: false,
+            displacement_cells: Some([3, 3, 3]),
+        };
+        let ops = PhysicsOps::new(layout);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let net = layout.init_net(&mut rng, &device);
+        let mut lat = layout.init_latents(1, &mut rng, &device);
+        // A smooth heavy blob: logit 4·(0.5 − (r² + (z − 1)²)) over many voxels.
+        let p = layout.profile_len();
+        let dr = layout.radius / (layout.nr - 1) as f64;
+        let shape: Vec<f32> = (0..p)
+            .map(|q| {
+                let (k, j) = (q / layout.nr, q % layout.nr);
+                let (r, z) = (j as f64 * dr, grid.z_centre(k));
+                (4.0 * (0.5 - r * r - (z - 1.0).powi(2))) as f32
+            })
+            .collect();
+        lat.shape = param(
+            Tensor::from_data(TensorData::new(shape, [1, 1, p]), &device),
+            1001,
+        );
+        let still = volume(&ops, &net, &lat, 0, 0.0, &device).unwrap();
+        // One voxel along +x everywhere: the exact result is the volume moved by one voxel.
+        let n = layout.displacement_len();
+        let mut u = vec![0.0f32; 3 * n];
+        u[..n].fill(1.0);
+        lat.displacement = param(
+            Tensor::from_data(TensorData::new(u, [1, 3, n]), &device),
+            1005,
+        );
+        let moved = volume(&ops, &net, &lat, 0, 0.0, &device).unwrap();
+        let (mut e_moved, mut e_still, mut change) = (0.0, 0.0, 0.0);
+        for k in 2..grid.nz - 2 {
+            for j in 2..grid.ny - 2 {
+                for i in 3..grid.nx - 2 {
+                    // Inside the material: the cylinder's wall is a jump, not first-order.
+                    if grid.x_centre(i).hypot(grid.y_centre(j)) > layout.radius - 3.0 * grid.dx {
+                        continue;
+                    }
+                    let exact = f64::from(still[[k, j, i - 1]]);
+                    e_moved += (f64::from(moved[[k, j, i]]) - exact).powi(2);
+                    e_still += (f64::from(still[[k, j, i]]) - exact).powi(2);
+                    change += (f64::from(moved[[k, j, i]]) - f64::from(still[[k, j, i]])).abs();
+                }
+            }
+        }
+        assert!(change > 0.0);
+        assert!(
+            e_moved < 0.1 * e_still,
+            "first order: {e_moved} against {e_still} unmoved"
+        );
     }
 
     #[test]
@@ -582,7 +931,8 @@ mod tests {
         }
         assert!(inside > 0 && outside > 0);
         // The rendered projection is that of the voxel volume, up to the point-sampled
-        // (rendering) vs supersampled (volume) background under the soft edge.
+        // (rendering) vs supersampled (volume) background and the soft edge (rendering) vs the
+        // 27-point voxel average of the hard ball (volume).
         let views = vec![ops.view(&geometry, 2).unwrap()];
         let req = [FrameRequest {
             latent: 0,
@@ -606,6 +956,6 @@ mod tests {
             .zip(&expect)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0f32, f32::max);
-        assert!(worst < 0.03 * peak, "render vs volume: {worst} of {peak}");
+        assert!(worst < 0.04 * peak, "render vs volume: {worst} of {peak}");
     }
 }
