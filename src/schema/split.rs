@@ -241,17 +241,14 @@ impl Split {
         self.attrs.sequences.iter().position(|e| e.id == id)
     }
 
-    /// Per frame, the views a fit of sequence `s` sees: those with its group's fit role, the
-    /// first `num_views` of them in view order (all of them with `None`), as `finetune` and
-    /// `train` pick them.
+    /// Per frame, the views a fit of sequence `s` sees: those with its group's fit role,
+    /// `num_views` of them spread evenly in view order (`sdt_field::spread_views`; all of them
+    /// with `None`), as `finetune` and `train` pick them.
     pub fn fit_views(&self, s: usize, num_views: Option<usize>) -> Vec<Vec<usize>> {
         let role = self.attrs.sequences[s].group().fit_role();
         self.views(s, &[role])
             .into_iter()
-            .map(|mut v| {
-                v.truncate(num_views.unwrap_or(usize::MAX));
-                v
-            })
+            .map(|v| sdt_field::spread_views(&v, num_views.unwrap_or(usize::MAX)))
             .collect()
     }
 }

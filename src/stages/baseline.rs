@@ -10,7 +10,7 @@
 //! ```
 //! It fans out with `projections` (one node per sequence). The views, per frame, are those of
 //! the sequence's group's fit role in the split: for a held-out or validation sequence its
-//! fine-tuning views (roles 4 or 6), the first `num_views` of them as `finetune` picks them
+//! fine-tuning views (roles 4 or 6), `num_views` of them spread evenly as `finetune` picks them
 //! (default: all of them, the split's `finetune_views`); for a training sequence its training
 //! views (role 1), as `train` saw them. `evaluate` checks that they are the views its fit saw.
 //! A sequence whose group is not in `groups` gets an artifact with no method (cheap), so that a
@@ -94,7 +94,9 @@ impl Stage for Baselines {
     type Config = BaselineParams;
     const KIND: &'static str = "baseline";
     const OUTPUTS: &'static [ArtifactType] = &[schema::baseline::TYPE];
-    const VERSION: u32 = 1;
+    /// 2: `num_views` of the split's views spread through them, as `finetune` (version 2)
+    /// picks them, instead of the first.
+    const VERSION: u32 = 2;
     const SUMMARY: &'static str = "classical reconstructions (FBP, SIRT, CGLS, Abel) of one sequence from the views its fit sees";
 
     fn inputs(&self) -> &'static [InputSlot] {

@@ -58,8 +58,8 @@
 //!   the split: neither held out nor validation) to its `train` samples (role 1), and reads
 //!   nothing else of any sequence.
 //! - `finetune` fits, network frozen, one latent code per test sequence (group `held_out`), or
-//!   with `sequences = "validation"` per validation sequence, to the first `num_views` of its
-//!   fine-tuning views (role 4, or 6) in every frame that has some, and reads nothing else.
+//!   with `sequences = "validation"` per validation sequence, to `num_views` of its
+//!   fine-tuning views (role 4, or 6; spread evenly through them, `sdt_field::spread_views`) in every frame that has some, and reads nothing else.
 //! - `evaluate` scores each sequence `finetune` fitted (its fine-tuned code) on its
 //!   `test_sequence` samples (role 5) or `validation_test` samples (role 7), reported as group
 //!   `held_out` or `validation`, and, with `training_sequences = true`, each training sequence

@@ -39,7 +39,8 @@ impl Stage for Finetune {
     type Config = FinetuneConfig;
     const KIND: &'static str = "finetune";
     const OUTPUTS: &'static [ArtifactType] = &[schema::latents::TYPE];
-    /// 2: the physics field of `train` version 2.
+    /// 2: the physics field of `train` version 2; `num_views` of the split's views spread
+    /// through them (`sdt_field::spread_views`) instead of the first.
     const VERSION: u32 = 2;
     const SEEDED: bool = true;
     const METRICS: bool = true;

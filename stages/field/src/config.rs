@@ -392,7 +392,9 @@ pub struct FinetuneConfig {
     /// Optimisation steps. Default 300, range 1..=1_000_000.
     #[schemars(range(min = 1, max = 1_000_000))]
     pub iterations: usize,
-    /// Views per frame used (the first usable ones, in view order). Default 1, range 1..=100_000.
+    /// Views per frame used: this many of the usable ones, spread evenly through them in view
+    /// order (`sdt_field::spread_views`: 1 is the first; 2 of 8 directions 22.5° apart are 0°
+    /// and 90°). Default 1, range 1..=100_000.
     #[schemars(range(min = 1, max = 100_000))]
     pub num_views: usize,
     /// Adam learning rate of the latents; 0 = the model's training `lr_latent`. Default 0, range

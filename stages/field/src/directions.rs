@@ -51,3 +51,21 @@ pub fn fits_residual(mode: ResidualMode, sequence: &Sequence, views: &[Vec<usize
             .all(|v| unique_directions(&sequence.geometry, v) >= 2),
     }
 }
+
+/// `k` of `views` spread evenly through them (positions `⌊i·n/k⌋`, `i < k`): the first alone for
+/// `k = 1`, all of them for `k ≥ n`. A split's fitting views are spread over the half-circle of
+/// distinct directions, so a sparser fit keeps its views as far apart as the split allows (2 of
+/// 0°, 20°, 45°, …, 155° are 0° and 90°) instead of bunching them at the start.
+/// ```
+/// assert_eq!(sdt_field::spread_views(&[0, 4, 9, 13, 18, 22, 27, 31], 4), vec![0, 9, 18, 27]);
+/// assert_eq!(sdt_field::spread_views(&[0, 4, 9, 13, 18, 22, 27, 31], 2), vec![0, 18]);
+/// assert_eq!(sdt_field::spread_views(&[3, 5], 1), vec![3]);
+/// assert_eq!(sdt_field::spread_views(&[3, 5], 9), vec![3, 5]);
+/// ```
+pub fn spread_views(views: &[usize], k: usize) -> Vec<usize> {
+    let n = views.len();
+    if k >= n {
+        return views.to_vec();
+    }
+    (0..k).map(|i| views[i * n / k]).collect()
+}

@@ -154,8 +154,8 @@ pub(crate) fn view_scores(
     Ok((p / n as f64, s / n as f64))
 }
 
-/// Fit the latent codes of `sequence` (network frozen) to the first `num_views` usable views of
-/// each of its frames (see [`finetune_with`]; this one cannot be cancelled).
+/// Fit the latent codes of `sequence` (network frozen) to `num_views` usable views of each of
+/// its frames, spread through them ([`crate::spread_views`]) (see [`finetune_with`]; this one cannot be cancelled).
 ///
 /// # Errors
 /// Invalid configuration or data, or a non-finite loss.
@@ -220,13 +220,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
     let trained = model.trained::<M>()?;
     let device = device();
     let views: Vec<Vec<usize>> = (0..sequence.num_frames())
-        .map(|t| {
-            sequence
-                .usable_views(t)
-                .into_iter()
-                .take(cfg.num_views)
-                .collect()
-        })
+        .map(|t| crate::spread_views(&sequence.usable_views(t), cfg.num_views))
         .collect();
     let problem = Problem {
         sequences: vec![sequence],

@@ -133,7 +133,7 @@ mod trained;
 pub use baseline::{BaselineConfig, BaselineVolumes, reconstruct_baselines};
 pub use config::*;
 pub use data::*;
-pub use directions::{fits_residual, unique_directions};
+pub use directions::{fits_residual, spread_views, unique_directions};
 pub use error::{FieldError, ParamError};
 pub use evaluate::*;
 pub use finetune::{
