@@ -2,14 +2,16 @@
 """Tables for BENCHMARKS.md ("field") from a cache that ran a reconstruction pipeline
 (`pipelines/recon64.toml`, `pipelines/paper-experiment.toml`).
 
-    python3 benches/recon_table.py CACHE_DIR [NODE_SUBSTRING ...]
+    python3 benches/recon_table.py CACHE_DIR [NODE_SUBSTRING ...] [--run RUN_JSON]
 
 Reads every `evaluate` artifact's root attributes (zarr.json; no sdt needed) and, for each
 (node, group, family), prints the mean over its sequences of the model's support volume PSNR,
 over the frames with fitted views (the frames every baseline reconstructs), the same over the
 frames no view saw (held-out later times), the perturbation region PSNR (sphere family), the
 held-out projection PSNR and, beside them, every classical baseline's support volume PSNR on the
-same cases and frames (`*_support`: constrained to the support), the best of them and the margin. The family is the `variant` the `truth` artifact of each case records.
+same cases and frames (`*_support`: constrained to the support), the best of them and the margin. The family is the `variant` the `truth` artifact of each case records. With `--run`
+(a run record from `CACHE_DIR/runs/`), it also prints the run's wall time and, per stage, the
+nodes that ran and their summed seconds.
 """
 import glob
 import os
@@ -40,9 +42,28 @@ def mean(xs):
     return statistics.fmean(xs) if xs else float("nan")
 
 
+def run_times(path):
+    r = json.load(open(path))
+    per = {}
+    for n in r["nodes"]:
+        stage = n["id"].split("[")[0]
+        k, secs = per.get(stage, (0, 0.0))
+        if n["status"] == "ran":
+            per[stage] = (k + 1, secs + n["seconds"])
+    print(f"run {r['id']}: {r['status']}, wall {r['seconds']:.1f} s, jobs {r['jobs']}")
+    print("| stage | nodes run | node seconds (sum) |")
+    print("|---|---|---|")
+    for stage, (k, secs) in per.items():
+        print(f"| {stage} | {k} | {secs:.1f} |")
+
+
 def main():
     cache = sys.argv[1]
     want = sys.argv[2:]
+    if "--run" in want:
+        i = want.index("--run")
+        run_times(want[i + 1])
+        want = want[:i] + want[i + 2:]
     truth, evals = {}, []
     for d, a in artifacts(cache):
         kind = a.get("sdt", {}).get("kind")
