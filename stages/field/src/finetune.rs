@@ -65,11 +65,14 @@ pub(crate) fn fitted_weights<'a, M: FieldModel>(
 ) -> Result<(&'a M, Weights<M>), FieldError> {
     let t = model.trained::<M>()?;
     let start = t.model.fit_start(&t.weights.latents);
+    // Neither part tracks gradients: rendering and volumes for scores only, and a tracked leaf
+    // would keep every forward pass's graph alive (the paper MLP's 4-view evaluation at 64³
+    // ran out of 24 GB with the latents tracked).
     Ok((
         &t.model,
         Weights {
             net: t.weights.net.clone().no_grad(),
-            latents: load_module(start, &fit.latents)?,
+            latents: load_module(start, &fit.latents)?.no_grad(),
         },
     ))
 }
