@@ -21,6 +21,11 @@ fn mean_row<const D: usize>(p: &Param<Tensor<D>>) -> Param<Tensor<D>> {
     param(p.val().mean_dim(0).detach(), p.id.val())
 }
 
+/// A one-row parameter of zeros shaped like a row of `p`, with the same id.
+fn zero_row<const D: usize>(p: &Param<Tensor<D>>) -> Param<Tensor<D>> {
+    param(p.val().narrow(0, 0, 1).zeros_like().detach(), p.id.val())
+}
+
 /// Row `i` of a latent parameter, as a one-row parameter with the same id.
 fn row<const D: usize>(p: &Param<Tensor<D>>, i: usize) -> Param<Tensor<D>> {
     param(p.val().narrow(0, i, 1).detach(), p.id.val())
@@ -187,24 +192,8 @@ impl FieldModel for PhysicsLayout {
             appearance: mean_row(&training.appearance),
             residual: mean_row(&training.residual),
             // A new sequence's deformation is its own: start undeformed.
-            displacement: param(
-                training
-                    .displacement
-                    .val()
-                    .narrow(0, 0, 1)
-                    .zeros_like()
-                    .detach(),
-                training.displacement.id.val(),
-            ),
-            inclusion: param(
-                training
-                    .inclusion
-                    .val()
-                    .narrow(0, 0, 1)
-                    .zeros_like()
-                    .detach(),
-                training.inclusion.id.val(),
-            ),
+            displacement: zero_row(&training.displacement),
+            inclusion: zero_row(&training.inclusion),
         }
     }
 

@@ -513,6 +513,14 @@ pub(crate) fn render(
     out
 }
 
+/// A tensor's values on the host.
+fn host<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, FieldError> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .map_err(|e| FieldError::Data(format!("{e:?}")))
+}
+
 /// The reconstructed volume `[z, y, x]` of latent row `latent` at time `t`.
 pub(crate) fn volume(
     ops: &PhysicsOps,
@@ -524,12 +532,7 @@ pub(crate) fn volume(
 ) -> Result<Array3<f32>, FieldError> {
     let layout = &ops.layout;
     let (profile, residual) = fields(layout, net, lat, &[(latent, t)], device);
-    let prof: Vec<f32> = profile
-        .clone()
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .map_err(|e| FieldError::Data(format!("{e:?}")))?;
+    let prof = host(profile.clone())?;
     let profiles = ndarray::Array3::from_shape_vec((1, layout.grid.nz, layout.nr), prof)
         .map_err(|e| FieldError::Data(e.to_string()))?;
     let lifted = sdt_volume::LiftedSequence::from_profiles(
@@ -541,36 +544,21 @@ pub(crate) fn volume(
     .map_err(|e| FieldError::Data(e.to_string()))?;
     let mut vol = lifted.materialize(0);
     let moved = displacement_volumes(ops, lat, profile.clone(), &[latent], device);
-    if let Some(moved) = moved {
-        let moved: Vec<f32> = moved
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .map_err(|e| FieldError::Data(format!("{e:?}")))?;
-        for (a, b) in vol.iter_mut().zip(moved) {
-            *a += b;
-        }
-    }
-    if let Some(rel) = relative_volumes(ops, profile.clone(), residual.clone()) {
-        let rel: Vec<f32> = rel
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .map_err(|e| FieldError::Data(format!("{e:?}")))?;
-        for (a, b) in vol.iter_mut().zip(rel) {
-            *a += b;
-        }
-    } else if let Some(up) = ops.upsample() {
-        let res: Vec<f32> = residual
-            .into_data()
-            .convert::<f32>()
-            .try_into_vec::<f32>()
-            .map_err(|e| FieldError::Data(format!("{e:?}")))?;
-        let mut v = vec![0.0f32; layout.grid.len()];
-        up.forward(&res, &mut v);
+    let add = |vol: &mut Array3<f32>, v: Vec<f32>| {
         for (a, b) in vol.iter_mut().zip(v) {
             *a += b;
         }
+    };
+    if let Some(moved) = moved {
+        add(&mut vol, host(moved)?);
+    }
+    if let Some(rel) = relative_volumes(ops, profile.clone(), residual.clone()) {
+        add(&mut vol, host(rel)?);
+    } else if let Some(up) = ops.upsample() {
+        let res = host(residual)?;
+        let mut v = vec![0.0f32; layout.grid.len()];
+        up.forward(&res, &mut v);
+        add(&mut vol, v);
     }
     // Inclusions replace what is inside them: μ ← (1 − m)·μ + m·ρ.
     let (values, [_, k_max, cols]) = inclusion_values(lat);
@@ -667,11 +655,16 @@ mod tests {
     use rand::SeedableRng;
     use sdt_xray::{Detector, VolumeGrid, even_angles};
 
-    fn setup() -> (PhysicsOps, Geometry) {
-        let grid = VolumeGrid::covering(1.0, 2.0, 12, 12, 12);
-        let layout = PhysicsLayout {
+    /// A static layout of unit radius on `grid`, no residual, no displacement.
+    fn static_layout(
+        grid: VolumeGrid,
+        nr: usize,
+        mu_scale: f64,
+        inclusions: usize,
+    ) -> PhysicsLayout {
+        PhysicsLayout {
             grid,
-            nr: 7,
+            nr,
             radius: 1.0,
             time: TimeAxis {
                 t_min: 0.0,
@@ -679,14 +672,19 @@ mod tests {
                 nodes: 1,
             },
             residual_cells: None,
-            mu_scale: 1.3,
+            mu_scale,
             appearance_latent: 2,
             step_fraction: 0.5,
-            inclusions: 1,
+            inclusions,
             residual_static: false,
             residual_relative: false,
             displacement_cells: None,
-        };
+        }
+    }
+
+    fn setup() -> (PhysicsOps, Geometry) {
+        let grid = VolumeGrid::covering(1.0, 2.0, 12, 12, 12);
+        let layout = static_layout(grid, 7, 1.3, 1);
         let geometry = Geometry::Parallel(ParallelBeam {
             angles: even_angles(8),
             detector: Detector::matching(&grid),
@@ -798,22 +796,8 @@ mod tests {
         let device = Device::flex();
         let grid = VolumeGrid::covering(1.0, 2.0, 24, 24, 24);
         let layout = PhysicsLayout {
-            grid,
-            nr: 13,
-            radius: 1.0,
-            time: TimeAxis {
-                t_min: 0.0,
-                t_max: 1.0,
-                nodes: 1,
-            },
-            residual_cells: None,
-            mu_scale: 1.0,
-            appearance_latent: 2,
-            step_fraction: 0.5,
-            inclusions: 0,
-            residual_static: false,
-            residual_relative: false,
             displacement_cells: Some([3, 3, 3]),
+            ..static_layout(grid, 13, 1.0, 0)
         };
         let ops = PhysicsOps::new(layout);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
