@@ -41,7 +41,8 @@ impl Stage for Finetune {
     const OUTPUTS: &'static [ArtifactType] = &[schema::latents::TYPE];
     /// 2: the physics field of `train` version 2; `num_views` of the split's views spread
     /// through them (`sdt_field::spread_views`) instead of the first.
-    const VERSION: u32 = 2;
+    /// 3: the default model's fits with a residual run at twice its training rate (`lr = 0`).
+    const VERSION: u32 = 3;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (or validation) sequences to their fine-tuning views, network frozen";

@@ -28,7 +28,8 @@ impl Stage for Train {
     const OUTPUTS: &'static [ArtifactType] = &[schema::model::TYPE];
     /// 2: the displacement, the static and smoothed residual, time nodes only where views are, an
     /// inclusion edge that follows non-cubic voxels.
-    const VERSION: u32 = 2;
+    /// 3: `lr_decay` defaults to 0.1 (was 1).
+    const VERSION: u32 = 3;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "trains a 4D field (network + one latent code per sequence) from the split's training views";

@@ -299,7 +299,9 @@ pub struct TrainConfig {
     #[schemars(range(min = 1, max = 10_000_000))]
     pub report_every: usize,
     /// Learning-rate decay: both learning rates fall exponentially to this fraction of their
-    /// value by the last iteration (NeRF's schedule; 1 = constant). Default 1, range (0, 1].
+    /// value by the last iteration (NeRF's schedule; 1 = constant). Default 0.1 (chosen on
+    /// `recon64.toml`'s validation sequences: the training sequences' own codes come out 1.6 to
+    /// 12 dB closer to the truth than with a constant rate, held-out fits as good), range (0, 1].
     #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1.0))]
     pub lr_decay: f64,
     /// Paper-parity model settings.
@@ -318,7 +320,7 @@ impl Default for TrainConfig {
             ssim_weight: 0.01,
             checkpoint_every: 100,
             report_every: 10,
-            lr_decay: 1.0,
+            lr_decay: 0.1,
             paper: PaperConfig::default(),
             physics: PhysicsConfig::default(),
         }
@@ -397,10 +399,18 @@ pub struct FinetuneConfig {
     /// and 90°). Default 1, range 1..=100_000.
     #[schemars(range(min = 1, max = 100_000))]
     pub num_views: usize,
-    /// Adam learning rate of the latents; 0 = the model's training `lr_latent`. Default 0, range
+    /// Adam learning rate of the latents; 0 = the model's: the paper model's training
+    /// `lr_latent`; the default model's the same for a fit without the residual (one view
+    /// direction) and `FINETUNE_RESIDUAL_LR` (2) times it for a fit with it. Default 0, range
     /// [0, 10].
     #[schemars(range(min = 0.0, max = 10.0))]
     pub lr: f64,
+    /// Learning-rate decay: the rate falls exponentially to this fraction of `lr` by the last
+    /// iteration (1 = constant). Default 1: on `recon64.toml`'s validation sequences a decay to
+    /// 0.1 or 0.01 left the 4- and 8-view fits 1 to 5 dB short of the constant rate's (300
+    /// iterations do not converge them). Range (0, 1].
+    #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1.0))]
+    pub lr_decay: f64,
     /// Weight of the `|z|²/2` penalty on the latent codes (MedNeRF's fine-tuning prior).
     /// Default 1e-4, range [0, 1e6].
     #[schemars(range(min = 0.0, max = 1e6))]
@@ -448,6 +458,7 @@ impl Default for FinetuneConfig {
             iterations: 300,
             num_views: 1,
             lr: 0.0,
+            lr_decay: 1.0,
             latent_penalty: 1e-4,
             record_every: 10,
             seed: 0,
@@ -466,6 +477,7 @@ impl FinetuneConfig {
         check_range("iterations", self.iterations, 1, 1_000_000)?;
         check_range("num_views", self.num_views, 1, 100_000)?;
         check_nonneg("lr", self.lr, 10.0)?;
+        check_pos("lr_decay", self.lr_decay, 1.0)?;
         check_nonneg("latent_penalty", self.latent_penalty, 1e6)?;
         check_range("record_every", self.record_every, 1, 1_000_000)
     }

@@ -241,7 +241,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
     let lr = if cfg.lr > 0.0 {
         cfg.lr
     } else {
-        schedule.lr_latent
+        trained.model.finetune_lr(&layout, &schedule)
     };
     let objective = Objective {
         config: &model.config,
@@ -303,7 +303,8 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
                 last_good: 0,
             });
         }
-        weights = step(weights, loss.total, &mut optim, 0.0, lr, true);
+        let decay = cfg.lr_decay.powf(it as f64 / cfg.iterations as f64);
+        weights = step(weights, loss.total, &mut optim, 0.0, lr * decay, true);
         let done = it + 1;
         if done.is_multiple_of(cfg.record_every) || done == cfg.iterations {
             let (p, s) = score(&weights)?;

@@ -167,6 +167,13 @@ pub(crate) trait FieldModel:
         (self.clone(), start)
     }
 
+    /// The latents' learning rate of a fine-tuning under `fitted` (from
+    /// [`FieldModel::finetune_layout`]) when its configuration leaves the rate to the model
+    /// (`lr = 0`): the training rate `schedule.lr_latent` unless a model says otherwise.
+    fn finetune_lr(&self, _fitted: &Self, schedule: &Schedule) -> f64 {
+        schedule.lr_latent
+    }
+
     /// Latents fitted under `fitted` (from [`FieldModel::finetune_layout`]) in this layout's
     /// shapes, as stored in a fine-tuning result.
     fn stored_latents(&self, _fitted: &Self, latents: Self::Latents) -> Self::Latents {

@@ -32,5 +32,6 @@ mod layout;
 mod render;
 
 pub use layout::{
-    INCLUSION_COLUMNS, INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents, PhysicsLayout, PhysicsNet,
+    FINETUNE_RESIDUAL_LR, INCLUSION_COLUMNS, INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents,
+    PhysicsLayout, PhysicsNet,
 };

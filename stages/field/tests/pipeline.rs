@@ -86,6 +86,59 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
         "PSNR must rise during fine-tuning: {:?}",
         fit.progression
     );
+    // `lr_decay`: with a rate that has fallen a million-fold by the halfway point the codes
+    // stop moving there, where the constant rate's still move.
+    let frozen_late = finetune(
+        &FinetuneConfig {
+            lr_decay: 1e-12,
+            ..ft.clone()
+        },
+        &model,
+        &held,
+    )
+    .unwrap();
+    let late_change = |f: &FinetuneResult| {
+        let at = |i: usize| {
+            f.progression
+                .iter()
+                .find(|r| r.iteration == i)
+                .unwrap()
+                .psnr
+        };
+        (at(60) - at(40)).abs()
+    };
+    assert!(
+        late_change(&frozen_late) < 1e-3 && late_change(&fit) > 0.05,
+        "decayed {:?} constant {:?}",
+        frozen_late.progression,
+        fit.progression
+    );
+    assert_eq!(frozen_late.progression[0].psnr, fit.progression[0].psnr);
+    // The model's own rate (`lr = 0`): twice the training rate for a fit with the residual (4
+    // views 90° apart: 2 directions), the training rate for one without (1 view).
+    let short = FinetuneConfig {
+        iterations: 10,
+        record_every: 10,
+        ..ft.clone()
+    };
+    let lr_train = cfg.physics.lr_latent;
+    let fit_at = |views: usize, lr: f64| {
+        finetune(
+            &FinetuneConfig {
+                num_views: views,
+                lr,
+                ..short.clone()
+            },
+            &model,
+            &held,
+        )
+        .unwrap()
+        .latents
+    };
+    let own4 = fit_at(4, 0.0);
+    assert_eq!(own4, fit_at(4, physics::FINETUNE_RESIDUAL_LR * lr_train));
+    assert_ne!(own4, fit_at(4, lr_train));
+    assert_eq!(fit_at(1, 0.0), fit_at(1, lr_train));
     // Every baseline from the views the fit saw.
     let baselines = reconstruct_baselines(&BaselineConfig::default(), &held, &fit.views).unwrap();
     let ev = evaluate_one(
@@ -415,6 +468,9 @@ fn a_non_finite_loss_stops_with_a_clear_error_and_keeps_the_checkpoint() {
     let cfg = TrainConfig {
         iterations: 10,
         checkpoint_every: 5,
+        // A constant rate: the overflowing data below then blow the loss up within the first
+        // 5 iterations, before a checkpoint of the poisoned run is due.
+        lr_decay: 1.0,
         ..TrainConfig::quick(ModelKind::Default)
     };
     train(&cfg, &set, Some(&dir), &mut quiet).unwrap();

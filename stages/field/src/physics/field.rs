@@ -6,7 +6,7 @@ use ndarray::Array3;
 use rand_chacha::ChaCha8Rng;
 
 use super::detect;
-use super::layout::{PhysicsLatents, PhysicsLayout, PhysicsNet};
+use super::layout::{FINETUNE_RESIDUAL_LR, PhysicsLatents, PhysicsLayout, PhysicsNet};
 use super::render::{self, FrameRequest, PhysicsOps, inclusion_values};
 use crate::data::Sequence;
 use crate::directions::fits_residual;
@@ -227,6 +227,16 @@ impl FieldModel for PhysicsLayout {
             ..*self
         };
         (layout, latents)
+    }
+
+    /// A fit with the residual (two or more view directions under `residual = "auto"`) runs at
+    /// [`FINETUNE_RESIDUAL_LR`] times the training rate, one without it at the training rate.
+    fn finetune_lr(&self, fitted: &Self, schedule: &Schedule) -> f64 {
+        if fitted.residual_cells.is_some() {
+            FINETUNE_RESIDUAL_LR * schedule.lr_latent
+        } else {
+            schedule.lr_latent
+        }
     }
 
     /// A fit without a residual stores a zero residual of this layout's size.

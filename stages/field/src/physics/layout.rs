@@ -55,6 +55,14 @@ pub const INCLUSION_EDGE: f64 = 0.15;
 /// voxel per step).
 pub const INCLUSION_REACH: f64 = 5.0;
 
+/// A fine-tuning that fits the residual (two or more view directions) runs its latents at this
+/// multiple of the training rate `lr_latent` (when its `lr` is left at 0). Chosen on
+/// `recon64.toml`'s validation sequences, 4 views, 300 iterations: 0.2 against 0.1 gained 0.5
+/// to 0.6 dB (symmetric, sphere), 0.2 (deformation) and lost 0.05 (density noise), about what
+/// 600 iterations at 0.1 gained; one view fitted at 0.2 lost 0.3 to 1.8 dB, so a fit without
+/// the residual keeps the training rate (BENCHMARKS.md, "field").
+pub const FINETUNE_RESIDUAL_LR: f64 = 2.0;
+
 /// Sizes and constants of a physics field (serialised with the model).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PhysicsLayout {
