@@ -407,8 +407,8 @@ pub struct FinetuneConfig {
     pub lr: f64,
     /// Learning-rate decay: the rate falls exponentially to this fraction of `lr` by the last
     /// iteration (1 = constant). Default 1: on `recon64.toml`'s validation sequences a decay to
-    /// 0.1 or 0.01 left the 4- and 8-view fits 1 to 5 dB short of the constant rate's (300
-    /// iterations do not converge them). Range (0, 1].
+    /// 0.1 or 0.01 left the 4- and 8-view fits up to 5.8 dB short of the constant rate's (0.05
+    /// to 0.16 dB on density noise; 300 iterations do not converge them). Range (0, 1].
     #[schemars(extend("exclusiveMinimum" = 0.0, "maximum" = 1.0))]
     pub lr_decay: f64,
     /// Weight of the `|z|²/2` penalty on the latent codes (MedNeRF's fine-tuning prior).
