@@ -60,10 +60,16 @@
 //! - `finetune` fits, network frozen, one latent code per test sequence (group `held_out`), or
 //!   with `sequences = "validation"` per validation sequence, to `num_views` of its
 //!   fine-tuning views (role 4, or 6; spread evenly through them, `sdt_field::spread_views`) in every frame that has some, and reads nothing else.
+//!   With `sequences = "training"` it refines each training sequence's code, starting from the
+//!   code training learned for it (not the mean), on `num_views` of its training views (role 1,
+//!   at most the split's `train_views`): training visits each frame a few dozen times, a fit
+//!   hundreds.
 //! - `evaluate` scores each sequence `finetune` fitted (its fine-tuned code) on its
 //!   `test_sequence` samples (role 5) or `validation_test` samples (role 7), reported as group
 //!   `held_out` or `validation`, and, with `training_sequences = true`, each training sequence
-//!   (the code training learned) on its `test_view` and `test_time` samples (roles 2 and 3).
+//!   (the code training learned, or its refined code from a `finetune` with
+//!   `sequences = "training"` bound as `refined`) on its `test_view` and `test_time` samples
+//!   (roles 2 and 3).
 //!   Volumes are compared with the `truth` artifacts (attenuation `μ`, like the fields), the
 //!   classical baselines are those of the `baseline` artifacts (checked to be reconstructed from
 //!   the views the fit saw, with this split). Scores on views are against the recorded

@@ -52,8 +52,9 @@ params = { hold_out_sequences = 1, validation_sequences = 2, hold_out_time_fract
 "#;
 
 /// Four points, one variant: one test point, one validation point, two training points; the
-/// ground truth, baselines, a model, a validation and a test fine-tuning, and an evaluation of
-/// the validation fit.
+/// ground truth, baselines, a model, a validation, a test and a training-sequence fine-tuning,
+/// an evaluation of the validation fit and one of the test fit with the training sequences
+/// scored from their refined codes.
 const PIPELINE: &str = r#"
 [pipeline]
 name = "protocol"
@@ -100,10 +101,22 @@ params = { iterations = 20, record_every = 10, sequences = "validation" }
 kind = "finetune"
 inputs = { model = "train", projections = "project[*]", split = "split" }
 params = { iterations = 20, record_every = 10 }
+[stages.finetune_training]
+kind = "finetune"
+inputs = { model = "train", projections = "project[*]", split = "split" }
+params = { iterations = 20, record_every = 10, num_views = 2, sequences = "training" }
 [stages.evaluate]
 kind = "evaluate"
 inputs = { model = "train", finetune = "finetune", split = "split", projections = "project[*]", truth = "truth[*]", baselines = "baseline[*]" }
 params = { max_views = 4, training_sequences = false, figures = false }
+[stages.evaluate_trained]
+kind = "evaluate"
+inputs = { model = "train", finetune = "finetune_test", split = "split", projections = "project[*]", truth = "truth[*]" }
+params = { max_views = 4, figures = false }
+[stages.evaluate_refined]
+kind = "evaluate"
+inputs = { model = "train", finetune = "finetune_test", refined = "finetune_training", split = "split", projections = "project[*]", truth = "truth[*]" }
+params = { max_views = 4, figures = false }
 "#;
 
 fn artifact(cache: &Path, r: &RunReport, id: &str) -> ArtifactReader {
@@ -370,6 +383,7 @@ fn fits_read_only_the_samples_their_role_allows() {
     for (node, keep) in [
         ("finetune", role::VALIDATION_FINETUNE),
         ("finetune_test", role::FINETUNE),
+        ("finetune_training", role::TRAIN),
     ] {
         let engine_fit = artifact(cache.path(), &r, node);
         let inputs = vec![
@@ -407,6 +421,21 @@ fn fits_read_only_the_samples_their_role_allows() {
     };
     assert_eq!(fitted("finetune"), ids(Group::Validation));
     assert_eq!(fitted("finetune_test"), ids(Group::HeldOut));
+    assert_eq!(fitted("finetune_training"), ids(Group::Training));
+    // The training sequences scored from their refined codes: a fit's progression, and volumes
+    // other than the trained codes'; the test sequence's scores are the same either way.
+    let scores = |node: &str| -> Json { artifact(cache.path(), &r, node).attr("metrics").unwrap() };
+    let (trained, refined) = (scores("evaluate_trained"), scores("evaluate_refined"));
+    for id in ids(Group::Training) {
+        let (a, b) = (
+            &trained["training"]["sequences"][id.as_str()],
+            &refined["training"]["sequences"][id.as_str()],
+        );
+        assert!(a.get("finetune_psnr").is_none(), "{a}");
+        assert!(b["finetune_psnr"].as_f64().unwrap().is_finite(), "{b}");
+        assert_ne!(a["volume_psnr"], b["volume_psnr"], "{id}");
+    }
+    assert_eq!(trained["held_out"], refined["held_out"]);
     // A baseline of a held-out sequence reads only its fine-tuning views.
     let held = &split.sequences()[split.indices(Group::HeldOut)[0]];
     let node = format!("baseline[{}]", held.id);
@@ -529,11 +558,22 @@ fn truth_and_baselines_are_not_recomputed_when_the_model_changes() {
     );
     assert_eq!(
         run_file(&retrained),
-        ["evaluate", "finetune", "finetune_test", "train"]
+        [
+            "evaluate",
+            "evaluate_refined",
+            "evaluate_trained",
+            "finetune",
+            "finetune_test",
+            "finetune_training",
+            "train"
+        ]
     );
     // Another evaluation setting: only the evaluation.
     let rescored = retrained.replace("max_views = 4", "max_views = 3");
-    assert_eq!(run_file(&rescored), ["evaluate"]);
+    assert_eq!(
+        run_file(&rescored),
+        ["evaluate", "evaluate_refined", "evaluate_trained"]
+    );
     // The same file again: nothing.
     let again = run_file(&rescored);
     assert!(again.is_empty(), "{again:?}");

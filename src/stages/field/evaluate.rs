@@ -34,12 +34,14 @@ pub struct Evaluate;
 struct Case {
     split_index: usize,
     group: Group,
-    /// The fitted code (held-out and validation sequences; training ones use training's).
+    /// The fitted code (held-out and validation sequences; training ones use training's unless
+    /// `refined` is bound).
     fit: Option<FinetuneResult>,
 }
 
 /// The fine-tuning results of a `finetune` artifact, checked to belong to `model`.
 fn read_fits(
+    slot: &str,
     ft: &ArtifactReader,
     model: &ArtifactReader,
 ) -> Result<Vec<FinetuneResult>, StageError> {
@@ -47,7 +49,7 @@ fn read_fits(
     let of = &latents.attrs.model;
     if of.digest != model.digest() {
         return Err(StageError::failed(format!(
-            "input `finetune`: node `{}` fine-tuned model `{}` ({}), but `model` is `{}` ({}): bind \
+            "input `{slot}`: node `{}` fine-tuned model `{}` ({}), but `model` is `{}` ({}): bind \
              the model it was fitted with",
             ft.provenance().node,
             of.node,
@@ -200,7 +202,9 @@ fn case_summary(m: &CaseMetrics, frames_of: &dyn Fn(u8) -> Vec<usize>, training:
         out["test_view_psnr"] = json!(mean_over(held, &tv));
         out["test_time_psnr"] = json!(mean_over(held, &tt));
         out["test_time_volume_psnr"] = json!(mean_over(|t| m.volume.psnr_per_frame[t], &tt));
-    } else if let Some(last) = m.finetune.last() {
+    }
+    // A training sequence has a fit's progression only when its codes were refined.
+    if let Some(last) = m.finetune.last() {
         out["finetune_psnr"] = json!(last.psnr);
     }
     out
@@ -264,6 +268,13 @@ impl Stage for Evaluate {
                 doc: "the held-out (or validation) sequences' fitted latent codes (of this model)",
             },
             InputSlot {
+                name: "refined",
+                arity: Arity::One,
+                required: false,
+                accepts: &[schema::latents::TYPE],
+                doc: "the training sequences' codes refined by a `finetune` with `sequences = \"training\"` (of this model): scored in place of the trained codes",
+            },
+            InputSlot {
                 name: "split",
                 arity: Arity::One,
                 required: true,
@@ -313,7 +324,17 @@ impl Stage for Evaluate {
         let model_artifact = ctx.input("model")?;
         let model: TrainedModel = read_model(model_artifact)?;
         let finetune = &ctx.inputs("finetune")[0];
-        let fits = read_fits(&finetune.artifact, model_artifact)?;
+        let fits = read_fits("finetune", &finetune.artifact, model_artifact)?;
+        let refined = ctx
+            .inputs("refined")
+            .first()
+            .map(|b| {
+                Ok::<_, StageError>((
+                    b.node.clone(),
+                    read_fits("refined", &b.artifact, model_artifact)?,
+                ))
+            })
+            .transpose()?;
         let split_input = &ctx.inputs("split")[0];
         let split = Split::read(&split_input.artifact)?;
         let projections = by_sequence_id("projections", ctx.inputs("projections"))?;
@@ -326,7 +347,7 @@ impl Stage for Evaluate {
             .map(|b| schema::inference::Inference::open(&b.artifact))
             .transpose()?;
 
-        let cases = cases(c, &split, &fits, &finetune.node)?;
+        let cases = cases(c, &split, &fits, &finetune.node, refined.as_ref())?;
         let n = cases.len();
         let mut metrics: Vec<CaseMetrics> = Vec::with_capacity(n);
         let mut recon: Option<Array5<f32>> = None;
@@ -474,12 +495,14 @@ impl Stage for Evaluate {
 }
 
 /// The cases: every held-out and every validation sequence that `finetune` fitted (a group
-/// fitted in part is an error), then, with `training_sequences`, every training sequence.
+/// fitted in part is an error), then, with `training_sequences`, every training sequence (with
+/// its codes from `refined`, the node and its fits, when bound).
 fn cases(
     c: &EvaluateConfig,
     split: &Split,
     fits: &[FinetuneResult],
     finetune_node: &str,
+    refined: Option<&(String, Vec<FinetuneResult>)>,
 ) -> Result<Vec<Case>, StageError> {
     let mut cases = Vec::new();
     for group in [Group::HeldOut, Group::Validation] {
@@ -519,12 +542,41 @@ fn cases(
             split.node
         )));
     }
+    if let Some((node, _)) = refined
+        && !c.training_sequences
+    {
+        return Err(StageError::bad_parameter(
+            "training_sequences",
+            format!(
+                "input `refined` ({node}) refines the training sequences, but `training_sequences = false` scores none: \
+                 set `training_sequences = true` or unbind `refined`"
+            ),
+        ));
+    }
     if c.training_sequences {
-        cases.extend(split.indices(Group::Training).into_iter().map(|s| Case {
-            split_index: s,
-            group: Group::Training,
-            fit: None,
-        }));
+        for s in split.indices(Group::Training) {
+            let id = &split.sequences()[s].id;
+            let fit = match refined {
+                None => None,
+                Some((node, fits)) => Some(
+                    fits.iter()
+                        .find(|f| &f.sequence_id == id)
+                        .cloned()
+                        .ok_or_else(|| {
+                            StageError::failed(format!(
+                                "input `refined`: {node} did not refine training sequence `{id}` of split {}: \
+                                 bind a `finetune` with `sequences = \"training\"` of this split",
+                                split.node
+                            ))
+                        })?,
+                ),
+            };
+            cases.push(Case {
+                split_index: s,
+                group: Group::Training,
+                fit,
+            });
+        }
     }
     Ok(cases)
 }

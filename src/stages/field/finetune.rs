@@ -1,5 +1,6 @@
-//! `finetune`: the latent code of every held-out (test) sequence, or of every validation
-//! sequence (`sequences = "validation"`), fitted to its fine-tuning views with the network
+//! `finetune`: the latent code of every held-out (test) sequence, of every validation sequence
+//! (`sequences = "validation"`), or of every training sequence refined from its trained codes
+//! (`sequences = "training"`), fitted to its fine-tuning (training) views with the network
 //! frozen.
 
 use ndarray::Array2;
@@ -32,6 +33,7 @@ pub(super) fn fit_group(sequences: FitSequences) -> Group {
     match sequences {
         FitSequences::Test => Group::HeldOut,
         FitSequences::Validation => Group::Validation,
+        FitSequences::Training => Group::Training,
     }
 }
 
@@ -45,7 +47,7 @@ impl Stage for Finetune {
     const VERSION: u32 = 3;
     const SEEDED: bool = true;
     const METRICS: bool = true;
-    const SUMMARY: &'static str = "fits the latent codes of held-out (or validation) sequences to their fine-tuning views, network frozen";
+    const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";
 
     fn inputs(&self) -> &'static [InputSlot] {
         &[
@@ -68,7 +70,7 @@ impl Stage for Finetune {
                 arity: Arity::One,
                 required: true,
                 accepts: &[schema::split::TYPE],
-                doc: "the split: held-out (validation) sequences and their fine-tuning views (role 4, or 6)",
+                doc: "the split: held-out (validation, training) sequences and their fine-tuning (training) views (role 4, 6, or 1)",
             },
         ]
     }
@@ -87,21 +89,28 @@ impl Stage for Finetune {
         let model = read_model(model_artifact)?;
         let split = Split::read(ctx.input("split")?)?;
         let projections = by_sequence_id("projections", ctx.inputs("projections"))?;
-        let allowed = split.attrs.finetune_views.len();
+        let group = fit_group(c.sequences);
+        let (allowed, limit) = match group {
+            Group::Training => (split.attrs.train_views.len(), "train_views"),
+            _ => (split.attrs.finetune_views.len(), "finetune_views"),
+        };
         if c.num_views > allowed {
             return Err(StageError::bad_parameter(
                 "num_views",
                 format!(
-                    "num_views = {} asks for more views than the split (node `{}`) allows (`finetune_views` = {allowed}): \
-                     set `finetune_views = {}` in the split, or `num_views <= {allowed}` here",
+                    "num_views = {} asks for more views than the split (node `{}`) allows (`{limit}` = {allowed}): \
+                     set `{limit} = {}` in the split, or `num_views <= {allowed}` here",
                     c.num_views, split.node, c.num_views
                 ),
             ));
         }
-        let group = fit_group(c.sequences);
         let held = split.indices(group);
         if held.is_empty() {
             return Err(StageError::failed(match group {
+                Group::Training => format!(
+                    "input `split`: split `{}` has no training sequence, which leaves nothing to refine",
+                    split.node
+                ),
                 Group::Validation => format!(
                     "input `split`: split `{}` has no validation sequence, which leaves nothing to fine-tune: \
                      set `validation_sequences` or `validation` in the split",

@@ -424,10 +424,11 @@ pub struct FinetuneConfig {
     /// The default model's residual latent: `"auto"` (default), `"fit"` or `"freeze"` (see
     /// [`ResidualMode`]). The paper model has none and ignores it.
     pub residual: ResidualMode,
-    /// Which of a split's held-out sequences the `finetune` stage fits: `"test"` (default) or
-    /// `"validation"` (see [`FitSequences`]). [`crate::finetune`] fits the sequence it is
-    /// given; this tells the caller which to give it. Left out of the serialised form when
-    /// `"test"`, so configurations written before it existed keep their keys.
+    /// Which of a split's sequences the `finetune` stage fits: `"test"` (default),
+    /// `"validation"` or `"training"` (see [`FitSequences`]). [`crate::finetune`] fits the
+    /// sequence it is given (a training sequence from its own trained codes when this is
+    /// `"training"`); this tells the caller which to give it. Left out of the serialised form
+    /// when `"test"`, so configurations written before it existed keep their keys.
     #[serde(skip_serializing_if = "FitSequences::is_test")]
     pub sequences: FitSequences,
 }
@@ -444,6 +445,11 @@ pub enum FitSequences {
     Test,
     /// The validation sequences (roles 6 and 7): for choosing constants.
     Validation,
+    /// The training sequences (role 1, their training views), each refined from the codes
+    /// training learned for it, network frozen: training visits each frame only a few dozen
+    /// times, a fit hundreds. `evaluate` scores them in place of the trained codes when bound
+    /// as its `refined` input.
+    Training,
 }
 
 impl FitSequences {

@@ -9,7 +9,7 @@ use crate::fit::{OptimState, iteration_loss, step};
 use crate::model::{FieldModel, Inclusion, Objective, Weights, device, load_module, record_bytes};
 use crate::problem::{Problem, truth_views};
 use crate::registry::{ModelFn, with_model};
-use crate::{FieldError, FinetuneConfig, Sequence, TrainedModel};
+use crate::{FieldError, FinetuneConfig, FitSequences, Sequence, TrainedModel};
 
 /// One point of the fine-tuning progression.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -77,6 +77,20 @@ pub(crate) fn fitted_weights<'a, M: FieldModel>(
     ))
 }
 
+/// The latent row of training sequence `sequence` in `model`.
+fn training_row(model: &TrainedModel, sequence: &Sequence) -> Result<usize, FieldError> {
+    model
+        .sequence_ids
+        .iter()
+        .position(|id| id == &sequence.id)
+        .ok_or_else(|| {
+            FieldError::Data(format!(
+                "`{}` is not a training sequence of this model",
+                sequence.id
+            ))
+        })
+}
+
 /// The latent codes that training learned for training sequence `index`, as a fine-tuning result
 /// (empty progression), so that [`crate::evaluate`] can score training sequences at held-out
 /// angles.
@@ -87,16 +101,7 @@ pub fn training_latents(
     model: &TrainedModel,
     sequence: &Sequence,
 ) -> Result<FinetuneResult, FieldError> {
-    let index = model
-        .sequence_ids
-        .iter()
-        .position(|id| id == &sequence.id)
-        .ok_or_else(|| {
-            FieldError::Data(format!(
-                "`{}` is not a training sequence of this model",
-                sequence.id
-            ))
-        })?;
+    let index = training_row(model, sequence)?;
     struct Row<'a>(&'a TrainedModel, usize);
     impl ModelFn for Row<'_> {
         type Output = Result<Vec<u8>, FieldError>;
@@ -230,7 +235,14 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
         views: vec![views.clone()],
         peak: model.peak,
     };
-    let start = trained.model.fit_start(&trained.weights.latents);
+    let start = if cfg.sequences == FitSequences::Training {
+        // A training sequence is refined from its own codes (inclusions placed in training
+        // included), not from the mean a new sequence starts from.
+        let row = training_row(model, sequence)?;
+        trained.model.latent_row(&trained.weights.latents, row)
+    } else {
+        trained.model.fit_start(&trained.weights.latents)
+    };
     let (layout, latents) = trained.model.finetune_layout(cfg, sequence, &views, start);
     let mut weights = Weights::<M> {
         net: trained.weights.net.clone().no_grad(),

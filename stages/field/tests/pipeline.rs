@@ -637,3 +637,96 @@ fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
         "region {rw:.1} dB vs {ro:.1} dB without inclusions"
     );
 }
+
+#[test]
+fn a_training_sequence_is_refined_from_its_own_codes() {
+    // Two symmetric training sequences and one with a dense sphere, 4 training views each.
+    let times = [0.0, 0.5, 1.0];
+    let centre = [0.3, 0.2, 1.2];
+    let (sphere, truth) = common::sequence("sphere", 16, 0.4, 0.06, &times, 8, Some(centre));
+    let sphere = common::restrict(sphere, 4);
+    let mut set = training_set(16);
+    set.sequences.push(sphere.clone());
+    let cfg = TrainConfig {
+        iterations: 60,
+        report_every: 60,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
+    let model = train(&cfg, &set, None, &mut quiet).unwrap();
+    let ecfg = EvaluateConfig {
+        figures: false,
+        ..EvaluateConfig::default()
+    };
+    let refine = FinetuneConfig {
+        iterations: 60,
+        record_every: 20,
+        num_views: 4,
+        sequences: FitSequences::Training,
+        ..FinetuneConfig::default()
+    };
+    let as_new = FinetuneConfig {
+        sequences: FitSequences::Test,
+        ..refine.clone()
+    };
+    // The start: a fit that barely moves (1 step at 1e-9) from a training sequence's own
+    // codes renders the trained codes' volumes; from the mean a new sequence starts from, it
+    // does not.
+    let still = |c: &FinetuneConfig| {
+        let f = finetune(
+            &FinetuneConfig {
+                iterations: 1,
+                lr: 1e-9,
+                ..c.clone()
+            },
+            &model,
+            &sphere,
+        )
+        .unwrap();
+        evaluate_one(&ecfg, &model, &sphere, &truth, &f, &[]).outputs[0]
+            .volumes
+            .clone()
+    };
+    let own = training_latents(&model, &sphere).unwrap();
+    let trained = evaluate_one(&ecfg, &model, &sphere, &truth, &own, &[]).outputs[0]
+        .volumes
+        .clone();
+    let gap = |v: &ndarray::Array4<f32>| {
+        v.iter()
+            .zip(trained.iter())
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()))
+    };
+    let (d_own, d_mean) = (gap(&still(&refine)), gap(&still(&as_new)));
+    assert!(
+        d_own < 1e-4 * d_mean.max(1e-3),
+        "refinement start {d_own} from the trained volumes, mean start {d_mean}"
+    );
+    // The refinement fits its views better than training left them, and better than a fit of
+    // the same length from the mean.
+    let refined = finetune(&refine, &model, &sphere).unwrap();
+    let fresh = finetune(&as_new, &model, &sphere).unwrap();
+    let (first, last) = (
+        refined.progression[0].psnr,
+        refined.progression.last().unwrap().psnr,
+    );
+    assert!(last > first + 0.5, "{:?}", refined.progression);
+    assert!(
+        first > fresh.progression[0].psnr,
+        "own codes fit better than the mean"
+    );
+    assert!(last > fresh.progression.last().unwrap().psnr);
+    // The inclusion training placed is kept (detection fills only the slots still off), and
+    // it stays where training put it, near the sphere.
+    let placed = fitted_inclusions(&model, &own).unwrap();
+    let kept = fitted_inclusions(&model, &refined).unwrap();
+    assert_eq!(placed.len(), 1, "training placed the sphere's inclusion");
+    assert_eq!(kept.len(), 1);
+    let moved = (0..3)
+        .map(|i| (placed[0].centre[i] - kept[0].centre[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(moved < sphere.grid.dx, "the inclusion moved {moved}");
+    // Only a training sequence of this model can be refined.
+    let (other, _) = common::sequence("other", 16, 0.4, 0.06, &times, 8, None);
+    let err = finetune(&refine, &model, &other).unwrap_err().to_string();
+    assert!(err.contains("not a training sequence"), "{err}");
+}

@@ -25,7 +25,8 @@ const DETECTION_THRESHOLD: f64 = 0.02;
 /// excess mean residual along the rays through that voxel;
 /// if it exceeds [`DETECTION_THRESHOLD`] of the peak an inclusion is switched on there with a
 /// radius of 2 voxels and the density that explains that residual, and the neighbourhood is
-/// cleared before the next one is sought. Rows with no evidence keep their inclusions off.
+/// cleared before the next one is sought. Rows with no evidence keep their inclusions off;
+/// inclusions already on are kept, and only the slots still off are placed.
 pub(super) fn detect_inclusions(
     layout: &PhysicsLayout,
     ops: &PhysicsOps,
@@ -99,7 +100,24 @@ pub(super) fn detect_inclusions(
             let k = v / (g.ny * g.nx);
             p[0].hypot(p[1]) < layout.radius - margin && k >= 2 && k + 2 < g.nz
         };
+        // Only slots still off are placed: a fit that starts from codes with inclusions (a
+        // training sequence refined from its trained codes) keeps them, and a new one is not
+        // sought on top of them.
+        let mut free = vec![];
         for k in 0..k_max {
+            let at = (row * k_max + k) * cols;
+            if values[at + 5] == 0.0 {
+                free.push(k);
+                continue;
+            }
+            let (c, radius, _) = layout.inclusion_ball(&values[at..at + cols]);
+            for (u, b) in bp.iter_mut().enumerate() {
+                if distance(g.voxel_centre(u), c) < 3.0 * radius {
+                    *b = f32::NEG_INFINITY;
+                }
+            }
+        }
+        for k in free {
             let best = (0..g.len())
                 .filter(|&v| inside(v))
                 .max_by(|&a, &b| bp[a].total_cmp(&bp[b]).then(b.cmp(&a)));
