@@ -143,12 +143,12 @@ fn why(
             kind.kind()
         ));
     }
-    if rec.recipe.version != kind.version() {
+    let version = kind.version_for(&node.params);
+    if rec.recipe.version != version {
         reasons.push(format!(
-            "`{}` implementation version changed {} → {}",
+            "`{}` implementation version changed {} → {version}",
             kind.kind(),
             rec.recipe.version,
-            kind.version()
         ));
     }
     if rec.recipe.schema != kind.schema() {

@@ -230,7 +230,7 @@ impl Plan {
         let kind = &self.stage_of(n).kind;
         KeyInputs {
             kind: kind.kind(),
-            version: kind.version(),
+            version: kind.version_for(&node.params),
             schema: kind.schema(),
             params: &node.params,
             seed: kind.seeded().then_some(node.seed),
@@ -251,7 +251,7 @@ impl Plan {
         let kind = &self.stage_of(n).kind;
         crate::artifact::KeyRecipe {
             kind: kind.kind().to_string(),
-            version: kind.version(),
+            version: kind.version_for(&node.params),
             schema: kind.schema(),
             params: node.params.clone(),
             seed: kind.seeded().then_some(node.seed),

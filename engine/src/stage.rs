@@ -166,6 +166,12 @@ pub trait Stage: Send + Sync + 'static {
     fn validate(&self, _config: &Self::Config) -> Result<(), ParamError> {
         Ok(())
     }
+    /// The implementation version of this configuration, the one its key holds: [`Stage::VERSION`]
+    /// unless a change altered the outputs of some configurations only (`train`'s of one
+    /// model), whose older version the others keep so that their cached artifacts stay valid.
+    fn version_of(&self, _config: &Self::Config) -> u32 {
+        Self::VERSION
+    }
     /// Fills in what the parameters depend on outside the pipeline file, after validation and
     /// before the key is computed (e.g. `import` records the digest of the file it reads, so that
     /// editing the file changes the key).
@@ -291,8 +297,10 @@ pub struct ConfigError {
 pub trait DynStage: Send + Sync {
     /// Kind name.
     fn kind(&self) -> &'static str;
-    /// Implementation version.
+    /// Implementation version (the latest; see [`DynStage::version_for`]).
     fn version(&self) -> u32;
+    /// The implementation version of canonical parameters `params` ([`Stage::version_of`]).
+    fn version_for(&self, params: &Json) -> u32;
     /// The types of artifact it can write.
     fn outputs_types(&self) -> &'static [ArtifactType];
     /// The type of artifact canonical parameters `params` make.
@@ -347,6 +355,10 @@ impl<S: Stage> DynStage for S {
     }
     fn version(&self) -> u32 {
         S::VERSION
+    }
+    fn version_for(&self, params: &Json) -> u32 {
+        serde_json::from_value::<S::Config>(params.clone())
+            .map_or(S::VERSION, |c| Stage::version_of(self, &c))
     }
     fn outputs_types(&self) -> &'static [ArtifactType] {
         S::OUTPUTS

@@ -29,7 +29,10 @@ impl Stage for Train {
     /// 2: the displacement, the static and smoothed residual, time nodes only where views are, an
     /// inclusion edge that follows non-cubic voxels.
     /// 3: `lr_decay` defaults to 0.1 (was 1).
-    const VERSION: u32 = 3;
+    /// 4: the default model's residual is upsampled to voxels once per frame instead of once per
+    /// view (the same field, gradients summed in another order: not the same bytes); the paper
+    /// model's outputs are unchanged, and it keeps version 3 ([`Stage::version_of`]).
+    const VERSION: u32 = 4;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "trains a 4D field (network + one latent code per sequence) from the split's training views";
@@ -55,6 +58,13 @@ impl Stage for Train {
 
     fn outputs(&self) -> &'static [&'static str] {
         &["iteration", "loss", "psnr"]
+    }
+
+    fn version_of(&self, c: &TrainConfig) -> u32 {
+        match c.model {
+            sdt_field::ModelKind::Default => Self::VERSION,
+            sdt_field::ModelKind::Paper => 3,
+        }
     }
 
     fn validate(&self, c: &TrainConfig) -> Result<(), ParamError> {

@@ -16,33 +16,6 @@ use sdt_xray::{Geometry, VolumeGrid};
 /// A linear operator shared between threads and autodiff nodes.
 pub type SharedOperator = Arc<dyn LinearOperator + Send + Sync>;
 
-/// `A ∘ B`: apply `inner` (B) first, then `outer` (A).
-pub struct Composed {
-    /// Applied second.
-    pub outer: SharedOperator,
-    /// Applied first.
-    pub inner: SharedOperator,
-}
-
-impl LinearOperator for Composed {
-    fn domain_len(&self) -> usize {
-        self.inner.domain_len()
-    }
-    fn range_len(&self) -> usize {
-        self.outer.range_len()
-    }
-    fn forward(&self, x: &[f32], y: &mut [f32]) {
-        let mut mid = vec![0.0f32; self.inner.range_len()];
-        self.inner.forward(x, &mut mid);
-        self.outer.forward(&mid, y);
-    }
-    fn adjoint(&self, y: &[f32], x: &mut [f32]) {
-        let mut mid = vec![0.0f32; self.inner.range_len()];
-        self.outer.adjoint(y, &mut mid);
-        self.inner.adjoint(&mid, x);
-    }
-}
-
 /// Compressed sparse rows, with the same matrix stored by column for the adjoint.
 #[derive(Debug, Clone)]
 pub struct SparseOperator {

@@ -13,7 +13,7 @@ use super::layout::{INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents, PhysicsLayo
 use crate::FieldError;
 use crate::data::distance;
 use crate::operator::{
-    AxisymmetricSampler, Composed, DifferenceSampler, GridSampler, Sampler, SharedOperator,
+    AxisymmetricSampler, DifferenceSampler, GridSampler, Sampler, SharedOperator,
     SparseOperator, ray_operator, voxel_operator,
 };
 use crate::project_op::{OperatorBatch, project};
@@ -30,6 +30,8 @@ pub(crate) struct FrameRequest {
 #[derive(Clone)]
 pub(crate) struct ViewOps {
     pub profile: SharedOperator,
+    /// The voxel projector the residual goes through once it is upsampled to voxels (once per
+    /// frame, in [`render`]), when the layout has an additive residual.
     pub residual: Option<SharedOperator>,
     /// The voxel projector (for inclusions), when the layout has inclusions.
     pub volume: Option<SharedOperator>,
@@ -160,10 +162,7 @@ impl PhysicsOps {
         let residual = match (&self.upsample, &volume) {
             // A relative residual goes through the voxels (see `relative_volumes`).
             (Some(_), Some(_)) if self.relative.is_some() => None,
-            (Some(up), Some(proj)) => Some(Arc::new(Composed {
-                outer: proj.clone(),
-                inner: up.clone(),
-            }) as SharedOperator),
+            (Some(_), Some(proj)) => Some(proj.clone()),
             _ => None,
         };
         let ops = ViewOps {
@@ -505,7 +504,14 @@ pub(crate) fn render(
     let rows = int_tensor(rows, device);
     let mut out = project(profile.select(0, rows.clone()), &OperatorBatch::new(pops));
     if !rops.is_empty() {
-        out = out + project(residual.select(0, rows.clone()), &OperatorBatch::new(rops));
+        // The residual is upsampled to voxels once per frame, not once per view: with 8 views
+        // a frame, the upsampling and its adjoint were most of a fit's time.
+        let up = ops
+            .upsample()
+            .expect("a view with a residual projector has the residual's upsampling")
+            .clone();
+        let voxels = project(residual, &OperatorBatch::new(vec![up; frames.len()]));
+        out = out + project(voxels.select(0, rows.clone()), &OperatorBatch::new(rops));
     }
     if let Some(inc) = inclusions {
         out = out + project(inc.select(0, rows), &OperatorBatch::new(vops));
