@@ -7,3 +7,4 @@ mod fixture;
 mod determinism;
 mod incremental;
 mod model;
+mod versions;
