@@ -101,5 +101,8 @@ fn a_version_bumped_for_one_configuration_reruns_only_its_nodes() {
     // `b` re-ran; its copy has the same bytes, so what reads it is keyed as before (inputs are
     // keyed by content) and stays cached.
     assert_eq!(with_status(&second, Status::Ran), ["b"]);
-    assert_eq!(with_status(&second, Status::Cached), ["a", "after_b", "src"]);
+    assert_eq!(
+        with_status(&second, Status::Cached),
+        ["a", "after_b", "src"]
+    );
 }

@@ -13,8 +13,8 @@ use super::layout::{INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents, PhysicsLayo
 use crate::FieldError;
 use crate::data::distance;
 use crate::operator::{
-    AxisymmetricSampler, DifferenceSampler, GridSampler, Sampler, SharedOperator,
-    SparseOperator, ray_operator, voxel_operator,
+    AxisymmetricSampler, DifferenceSampler, GridSampler, Sampler, SharedOperator, SparseOperator,
+    ray_operator, voxel_operator,
 };
 use crate::project_op::{OperatorBatch, project};
 
