@@ -448,7 +448,8 @@ pub enum FitSequences {
     /// The training sequences (role 1, their training views), each refined from the codes
     /// training learned for it, network frozen: training visits each frame only a few dozen
     /// times, a fit hundreds. `evaluate` scores them in place of the trained codes when bound
-    /// as its `refined` input.
+    /// as its `refined` input. `num_views` still applies: set it to the split's `train_views`
+    /// to refine from all of them (its default, 1, fits one direction, without the residual).
     Training,
 }
 
