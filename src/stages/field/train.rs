@@ -32,7 +32,9 @@ impl Stage for Train {
     /// 4: the default model's residual is upsampled to voxels once per frame instead of once per
     /// view (the same field, gradients summed in another order: not the same bytes); the paper
     /// model's outputs are unchanged, and it keeps version 3 ([`Stage::version_of`]).
-    const VERSION: u32 = 4;
+    /// 5: the default model's residual and inclusion voxels are summed before one projection per
+    /// view (the same field; not the same bytes when an inclusion is on).
+    const VERSION: u32 = 5;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "trains a 4D field (network + one latent code per sequence) from the split's training views";

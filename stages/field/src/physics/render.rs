@@ -502,21 +502,28 @@ pub(crate) fn render(
         .flatten()
         .reduce(|a, b| a + b);
     let rows = int_tensor(rows, device);
-    let mut out = project(profile.select(0, rows.clone()), &OperatorBatch::new(pops));
-    if !rops.is_empty() {
-        // The residual is upsampled to voxels once per frame, not once per view: with 8 views
-        // a frame, the upsampling and its adjoint were most of a fit's time.
+    let out = project(profile.select(0, rows.clone()), &OperatorBatch::new(pops));
+    // The residual is upsampled to voxels once per frame, not once per view: with 8 views a
+    // frame, the upsampling and its adjoint were most of a fit's time.
+    let residual = (!rops.is_empty()).then(|| {
         let up = ops
             .upsample()
             .expect("a view with a residual projector has the residual's upsampling")
             .clone();
-        let voxels = project(residual, &OperatorBatch::new(vec![up; frames.len()]));
-        out = out + project(voxels.select(0, rows.clone()), &OperatorBatch::new(rops));
+        project(residual, &OperatorBatch::new(vec![up; frames.len()]))
+    });
+    // Every voxel term goes through one projection per view: a view's residual projector is its
+    // voxel projector (see `PhysicsOps::view`), and projection is linear.
+    let voxels = match (residual, inclusions) {
+        (Some(r), Some(inc)) => Some((r + inc, vops)),
+        (Some(r), None) => Some((r, rops)),
+        (None, Some(inc)) => Some((inc, vops)),
+        (None, None) => None,
+    };
+    match voxels {
+        Some((v, vo)) => out + project(v.select(0, rows), &OperatorBatch::new(vo)),
+        None => out,
     }
-    if let Some(inc) = inclusions {
-        out = out + project(inc.select(0, rows), &OperatorBatch::new(vops));
-    }
-    out
 }
 
 /// A tensor's values on the host.
