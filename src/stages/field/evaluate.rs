@@ -328,12 +328,7 @@ impl Stage for Evaluate {
         let refined = ctx
             .inputs("refined")
             .first()
-            .map(|b| {
-                Ok::<_, StageError>((
-                    b.node.clone(),
-                    read_fits("refined", &b.artifact, model_artifact)?,
-                ))
-            })
+            .map(|b| read_fits("refined", &b.artifact, model_artifact).map(|f| (b.node.clone(), f)))
             .transpose()?;
         let split_input = &ctx.inputs("split")[0];
         let split = Split::read(&split_input.artifact)?;

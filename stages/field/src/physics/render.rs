@@ -30,10 +30,8 @@ pub(crate) struct FrameRequest {
 #[derive(Clone)]
 pub(crate) struct ViewOps {
     pub profile: SharedOperator,
-    /// The voxel projector the residual goes through once it is upsampled to voxels (once per
-    /// frame, in [`render`]), when the layout has an additive residual.
-    pub residual: Option<SharedOperator>,
-    /// The voxel projector (for inclusions), when the layout has inclusions.
+    /// The voxel projector, when the layout has a term on voxels: a residual (upsampled once per
+    /// frame in [`render`]), inclusions or a displacement.
     pub volume: Option<SharedOperator>,
 }
 
@@ -150,8 +148,8 @@ impl PhysicsOps {
                 Arc::new(ray_operator(&single, &l.grid, 0, &sampler, l.step_fraction))
             }
         };
-        let voxels = l.inclusions > 0 || self.displacement.is_some() || self.relative.is_some();
-        let volume: Option<SharedOperator> = if self.upsample.is_some() || voxels {
+        let voxels = self.upsample.is_some() || l.inclusions > 0 || self.displacement.is_some();
+        let volume: Option<SharedOperator> = if voxels {
             Some(Arc::new(
                 VolumeProjector::new(l.grid, &single)
                     .map_err(|e| FieldError::Data(e.to_string()))?,
@@ -159,17 +157,7 @@ impl PhysicsOps {
         } else {
             None
         };
-        let residual = match (&self.upsample, &volume) {
-            // A relative residual goes through the voxels (see `relative_volumes`).
-            (Some(_), Some(_)) if self.relative.is_some() => None,
-            (Some(_), Some(proj)) => Some(proj.clone()),
-            _ => None,
-        };
-        let ops = ViewOps {
-            profile,
-            residual,
-            volume: voxels.then_some(volume).flatten(),
-        };
+        let ops = ViewOps { profile, volume };
         self.views
             .lock()
             .expect("operator cache")
@@ -180,6 +168,12 @@ impl PhysicsOps {
     /// The shared upsampling of the residual grid to voxels.
     pub(crate) fn upsample(&self) -> Option<&SharedOperator> {
         self.upsample.as_ref()
+    }
+
+    /// The upsampling of an additive residual (a relative one goes through
+    /// `relative_volumes`).
+    fn additive_residual(&self) -> Option<&SharedOperator> {
+        self.upsample.as_ref().filter(|_| self.relative.is_none())
     }
 }
 
@@ -470,58 +464,41 @@ pub(crate) fn render(
     let req: Vec<(usize, f64)> = frames.iter().map(|f| (f.latent, f.time)).collect();
     let (profile, residual) = fields(layout, net, lat, &req, device);
     let mut rows = vec![];
-    let (mut pops, mut rops, mut vops) = (vec![], vec![], vec![]);
+    let (mut pops, mut vops) = (vec![], vec![]);
     for (i, f) in frames.iter().enumerate() {
         for v in &f.views {
             rows.push(i as i64);
             pops.push(v.profile.clone());
-            if let Some(r) = &v.residual {
-                rops.push(r.clone());
-            }
-            if let Some(p) = &v.volume {
-                vops.push(p.clone());
-            }
+            vops.extend(v.volume.clone());
         }
     }
+    // Each of these is `None` unless the layout has its part (and then every view has its voxel
+    // projector).
     let latents: Vec<usize> = frames.iter().map(|f| f.latent).collect();
-    let (inclusions, moved) = if vops.len() == rows.len() {
-        (
-            inclusion_volumes(ops, lat, profile.clone(), &latents, device),
-            displacement_volumes(ops, lat, profile.clone(), &latents, device),
-        )
-    } else {
-        (None, None)
-    };
-    let relative = if vops.len() == rows.len() {
-        relative_volumes(ops, profile.clone(), residual.clone())
-    } else {
-        None
-    };
-    let inclusions = [inclusions, moved, relative]
+    let inclusions = inclusion_volumes(ops, lat, profile.clone(), &latents, device);
+    let moved = displacement_volumes(ops, lat, profile.clone(), &latents, device);
+    let relative = relative_volumes(ops, profile.clone(), residual.clone());
+    let others = [inclusions, moved, relative]
         .into_iter()
         .flatten()
         .reduce(|a, b| a + b);
-    let rows = int_tensor(rows, device);
-    let out = project(profile.select(0, rows.clone()), &OperatorBatch::new(pops));
     // The residual is upsampled to voxels once per frame, not once per view: with 8 views a
     // frame, the upsampling and its adjoint were most of a fit's time.
-    let residual = (!rops.is_empty()).then(|| {
-        let up = ops
-            .upsample()
-            .expect("a view with a residual projector has the residual's upsampling")
-            .clone();
-        project(residual, &OperatorBatch::new(vec![up; frames.len()]))
+    let residual = ops.additive_residual().map(|up| {
+        project(
+            residual,
+            &OperatorBatch::new(vec![up.clone(); frames.len()]),
+        )
     });
-    // Every voxel term goes through one projection per view: a view's residual projector is its
-    // voxel projector (see `PhysicsOps::view`), and projection is linear.
-    let voxels = match (residual, inclusions) {
-        (Some(r), Some(inc)) => Some((r + inc, vops)),
-        (Some(r), None) => Some((r, rops)),
-        (None, Some(inc)) => Some((inc, vops)),
-        (None, None) => None,
-    };
-    match voxels {
-        Some((v, vo)) => out + project(v.select(0, rows), &OperatorBatch::new(vo)),
+    let rows = int_tensor(rows, device);
+    let out = project(profile.select(0, rows.clone()), &OperatorBatch::new(pops));
+    // Every voxel term goes through one projection per view (projection is linear).
+    match [residual, others]
+        .into_iter()
+        .flatten()
+        .reduce(|a, b| a + b)
+    {
+        Some(v) => out + project(v.select(0, rows), &OperatorBatch::new(vops)),
         None => out,
     }
 }
