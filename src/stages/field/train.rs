@@ -34,7 +34,9 @@ impl Stage for Train {
     /// model's outputs are unchanged, and it keeps version 3 ([`Stage::version_of`]).
     /// 5: the default model's residual and inclusion voxels are summed before one projection per
     /// view (the same field; not the same bytes when an inclusion is on).
-    const VERSION: u32 = 5;
+    /// 6: the default model projects a frame's voxels once for all its views (one multi-view
+    /// projector, the views' adjoints summed inside it: not the same bytes).
+    const VERSION: u32 = 6;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "trains a 4D field (network + one latent code per sequence) from the split's training views";

@@ -264,6 +264,122 @@ impl Sampler for GridSampler {
     }
 }
 
+/// The operator of a [`GridSampler`] at a volume's voxel centres, `[z, y, x]` cells → voxels,
+/// applied as three 1D linear interpolations (x, then y, then z) instead of one sparse product.
+///
+/// Trilinear interpolation is the tensor product of three linear ones, so this is the same
+/// linear map as `voxel_operator(grid, &GridSampler { grid, cells })` up to rounding (the
+/// weights are multiplied in `f32`, one axis at a time). It takes about a third of the
+/// multiply-adds of the sparse product, reads memory contiguously, and its adjoint applies the
+/// three transposed interpolations in reverse order. Every output element is summed by one
+/// thread in a fixed order: the bytes do not depend on the thread count.
+#[derive(Debug, Clone)]
+pub struct Upsampling {
+    cells: [usize; 3],
+    voxels: [usize; 3],
+    /// Per axis (z, y, x): for each voxel index, its `(cell, weight)` pairs.
+    rows: [Vec<Vec<(u32, f32)>>; 3],
+    /// Per axis: for each cell index, its `(voxel, weight)` pairs (the transpose).
+    cols: [Vec<Vec<(u32, f32)>>; 3],
+}
+
+impl Upsampling {
+    /// The upsampling of `cells = [cz, cy, cx]` covering `grid`'s box to `grid`'s voxels.
+    pub fn new(grid: &VolumeGrid, cells: [usize; 3]) -> Self {
+        let g = grid;
+        let (hx, hy) = (0.5 * g.nx as f64 * g.dx, 0.5 * g.ny as f64 * g.dy);
+        let (z0, hz) = (g.z0, g.nz as f64 * g.dz);
+        let axis = |n_fine: usize, n: usize, f: &dyn Fn(usize) -> f64| {
+            let rows: Vec<Vec<(u32, f32)>> = (0..n_fine)
+                .map(|i| {
+                    let (i0, i1, w) = lerp_index(f(i) * n as f64 - 0.5, n);
+                    [(i0, 1.0 - w), (i1, w)]
+                        .into_iter()
+                        .filter(|&(_, w)| w != 0.0)
+                        .map(|(c, w)| (c as u32, w as f32))
+                        .collect()
+                })
+                .collect();
+            let mut cols = vec![Vec::new(); n];
+            for (i, row) in rows.iter().enumerate() {
+                for &(c, w) in row {
+                    cols[c as usize].push((i as u32, w));
+                }
+            }
+            (rows, cols)
+        };
+        let (rz, cz) = axis(g.nz, cells[0], &|k| (g.z_centre(k) - z0) / hz);
+        let (ry, cy) = axis(g.ny, cells[1], &|j| (g.y_centre(j) + hy) / (2.0 * hy));
+        let (rx, cx) = axis(g.nx, cells[2], &|i| (g.x_centre(i) + hx) / (2.0 * hx));
+        Self {
+            cells,
+            voxels: [g.nz, g.ny, g.nx],
+            rows: [rz, ry, rx],
+            cols: [cz, cy, cx],
+        }
+    }
+}
+
+/// `y[a, o, b] = Σ_(i, w) ∈ m[o] w·x[a, i, b]`: a 1D operator `m` (one list per output index)
+/// along the middle axis of `[a, n_in, b]`.
+fn along_axis(x: &[f32], n_in: usize, b: usize, m: &[Vec<(u32, f32)>], y: &mut [f32]) {
+    let n_out = m.len();
+    if b == 1 {
+        // The last axis: one line of `n_in` inputs per line of `n_out` outputs.
+        y.par_chunks_mut(n_out)
+            .zip(x.par_chunks(n_in))
+            .with_min_len(16)
+            .for_each(|(yl, xl)| {
+                for (yo, row) in yl.iter_mut().zip(m) {
+                    *yo = row.iter().map(|&(i, w)| w * xl[i as usize]).sum();
+                }
+            });
+        return;
+    }
+    y.par_chunks_mut(b)
+        .with_min_len((4096 / b).max(1))
+        .enumerate()
+        .for_each(|(idx, yb)| {
+            let (a, o) = (idx / n_out, idx % n_out);
+            yb.fill(0.0);
+            for &(i, w) in &m[o] {
+                let src = &x[(a * n_in + i as usize) * b..][..b];
+                for (d, &s) in yb.iter_mut().zip(src) {
+                    *d += w * s;
+                }
+            }
+        });
+}
+
+impl LinearOperator for Upsampling {
+    fn domain_len(&self) -> usize {
+        self.cells.iter().product()
+    }
+    fn range_len(&self) -> usize {
+        self.voxels.iter().product()
+    }
+    fn forward(&self, x: &[f32], y: &mut [f32]) {
+        assert_eq!(x.len(), self.domain_len(), "forward: input length");
+        assert_eq!(y.len(), self.range_len(), "forward: output length");
+        let ([cz, cy, cx], [_, ny, nx]) = (self.cells, self.voxels);
+        let mut t1 = vec![0.0f32; cz * cy * nx];
+        along_axis(x, cx, 1, &self.rows[2], &mut t1);
+        let mut t2 = vec![0.0f32; cz * ny * nx];
+        along_axis(&t1, cy, nx, &self.rows[1], &mut t2);
+        along_axis(&t2, cz, ny * nx, &self.rows[0], y);
+    }
+    fn adjoint(&self, y: &[f32], x: &mut [f32]) {
+        assert_eq!(y.len(), self.range_len(), "adjoint: input length");
+        assert_eq!(x.len(), self.domain_len(), "adjoint: output length");
+        let ([cz, cy, _], [nz, ny, nx]) = (self.cells, self.voxels);
+        let mut t2 = vec![0.0f32; cz * ny * nx];
+        along_axis(y, nz, ny * nx, &self.cols[0], &mut t2);
+        let mut t1 = vec![0.0f32; cz * cy * nx];
+        along_axis(&t2, ny, nx, &self.cols[1], &mut t1);
+        along_axis(&t1, nx, 1, &self.cols[2], x);
+    }
+}
+
 /// The projection of one view through a sampler: rows are detector pixels `[v, u]`.
 ///
 /// Each ray is clipped to the volume's box and sampled at the midpoints of `n` equal segments,

@@ -7,6 +7,8 @@
 
 use std::sync::Arc;
 
+use rayon::prelude::*;
+
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -52,15 +54,19 @@ impl OperatorBatch {
         let rows = input.len() / n_in;
         assert_eq!(rows, self.0.len(), "one operator per row");
         let mut out = vec![0.0f32; rows * n_out];
-        for (i, op) in self.0.iter().enumerate() {
-            let x = &input[i * n_in..(i + 1) * n_in];
-            let y = &mut out[i * n_out..(i + 1) * n_out];
-            if adjoint {
-                op.adjoint(x, y)
-            } else {
-                op.forward(x, y)
-            }
-        }
+        // Rows in parallel: a single view's voxel projector is one task inside, so a frame's
+        // views would otherwise run one at a time. Each row writes only its own output, so the
+        // bytes do not depend on the thread count.
+        out.par_chunks_mut(n_out)
+            .zip(input.par_chunks(n_in))
+            .zip(self.0.par_iter())
+            .for_each(|((y, x), op)| {
+                if adjoint {
+                    op.adjoint(x, y)
+                } else {
+                    op.forward(x, y)
+                }
+            });
         out
     }
 }

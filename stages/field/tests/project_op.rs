@@ -5,8 +5,8 @@ use std::sync::Arc;
 
 use burn::prelude::*;
 use sdt_field::operator::{
-    AxisymmetricSampler, GridSampler, LinearOperator, SharedOperator, SparseOperator, ray_operator,
-    voxel_operator,
+    AxisymmetricSampler, GridSampler, LinearOperator, SharedOperator, SparseOperator, Upsampling,
+    ray_operator, voxel_operator,
 };
 use sdt_field::project_op::{OperatorBatch, backproject, project};
 use sdt_xray::{ConeBeam, Detector, Geometry, ParallelBeam, VolumeGrid};
@@ -71,6 +71,37 @@ fn sparse_samplers_have_exact_adjoints() {
         },
     );
     assert!(adjoint_gap(&up) < 1e-6);
+}
+
+#[test]
+fn the_separable_upsampling_is_the_trilinear_sampler_at_the_voxel_centres() {
+    // Non-cubic voxels, coarse grids finer and coarser than the volume along different axes,
+    // and a single cell (constant along that axis).
+    let g = VolumeGrid::covering(1.0, 2.0, 9, 8, 13);
+    for cells in [[5, 4, 4], [7, 3, 11], [1, 8, 2]] {
+        let sparse = voxel_operator(&g, &GridSampler { grid: g, cells });
+        let fast = Upsampling::new(&g, cells);
+        assert_eq!(fast.domain_len(), sparse.domain_len());
+        assert_eq!(fast.range_len(), sparse.range_len());
+        let x = pseudo(sparse.domain_len(), 3);
+        let y = pseudo(sparse.range_len(), 5);
+        let (mut a, mut b) = (vec![0.0; g.len()], vec![0.0; g.len()]);
+        sparse.forward(&x, &mut a);
+        fast.forward(&x, &mut b);
+        for (p, q) in a.iter().zip(&b) {
+            assert!((p - q).abs() < 1e-6, "{cells:?}: forward {p} vs {q}");
+        }
+        let (mut a, mut b) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+        sparse.adjoint(&y, &mut a);
+        fast.adjoint(&y, &mut b);
+        for (p, q) in a.iter().zip(&b) {
+            assert!(
+                (p - q).abs() < 1e-5 * p.abs().max(1.0),
+                "{cells:?}: adjoint {p} vs {q}"
+            );
+        }
+        assert!(adjoint_gap(&fast) < 1e-6, "{}", adjoint_gap(&fast));
+    }
 }
 
 #[test]

@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::detect;
 use super::layout::{FINETUNE_RESIDUAL_LR, PhysicsLatents, PhysicsLayout, PhysicsNet};
-use super::render::{self, FrameRequest, PhysicsOps, inclusion_values};
+use super::render::{self, PhysicsOps, inclusion_values};
 use crate::data::Sequence;
 use crate::directions::fits_residual;
 use crate::loss::{SsimFilter, image_loss};
@@ -77,20 +77,14 @@ impl FieldModel for PhysicsLayout {
         for &(i, t) in &frames {
             let seq = problem.sequences[i];
             let views = &problem.views[i][t];
-            let mut vo = vec![];
             for &v in views {
-                vo.push(ops.view(&seq.geometry, v)?);
                 target.extend(
                     seq.image(t, v)
                         .iter()
                         .map(|&p| (f64::from(p) / problem.peak) as f32),
                 );
             }
-            requests.push(FrameRequest {
-                latent: i,
-                time: seq.times[t],
-                views: vo,
-            });
+            requests.push(ops.frame(&seq.geometry, i, seq.times[t], views)?);
         }
         let (net, lat) = (&weights.net, &weights.latents);
         let det = problem.sequences[0].geometry.detector();
@@ -143,15 +137,7 @@ impl FieldModel for PhysicsLayout {
         device: &Device,
     ) -> Result<Array3<f32>, FieldError> {
         let det = seq.geometry.detector();
-        let vo = views
-            .iter()
-            .map(|&v| ops.view(&seq.geometry, v))
-            .collect::<Result<Vec<_>, _>>()?;
-        let req = [FrameRequest {
-            latent,
-            time: seq.times[frame],
-            views: vo,
-        }];
+        let req = [ops.frame(&seq.geometry, latent, seq.times[frame], views)?];
         let data = to_vec(render::render(
             ops,
             &weights.net,

@@ -13,17 +13,32 @@ use super::layout::{INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents, PhysicsLayo
 use crate::FieldError;
 use crate::data::distance;
 use crate::operator::{
-    AxisymmetricSampler, DifferenceSampler, GridSampler, Sampler, SharedOperator, SparseOperator,
+    AxisymmetricSampler, DifferenceSampler, Sampler, SharedOperator, SparseOperator, Upsampling,
     ray_operator, voxel_operator,
 };
 use crate::project_op::{OperatorBatch, project};
 
 /// One frame to render: latent row `latent`, time `t`, with the operators of its views.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub(crate) struct FrameRequest {
     pub latent: usize,
     pub time: f64,
     pub views: Vec<ViewOps>,
+    /// One voxel projector for all the frame's views at once, when the layout has a term on
+    /// voxels: it reorders the frame's volume once for every view, not once per view.
+    pub volume: Option<SharedOperator>,
+}
+
+impl std::fmt::Debug for FrameRequest {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "FrameRequest({}, t = {}, {} views)",
+            self.latent,
+            self.time,
+            self.views.len()
+        )
+    }
 }
 
 /// The operators of one view.
@@ -60,6 +75,22 @@ pub(crate) struct PhysicsOps {
     displacement: Option<DisplacementOps>,
     relative: Option<RelativeOps>,
     views: Mutex<HashMap<(String, u64), ViewOps>>,
+    /// Multi-view voxel projectors, by geometry and list of angles.
+    frames: Mutex<HashMap<(String, Vec<u64>), SharedOperator>>,
+}
+
+/// `geometry` seen from `angles` only.
+fn with_angles(geometry: &Geometry, angles: Vec<f64>) -> Geometry {
+    match geometry {
+        Geometry::Parallel(p) => Geometry::Parallel(ParallelBeam {
+            angles,
+            detector: p.detector.clone(),
+        }),
+        Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam {
+            angles,
+            ..c.clone()
+        }),
+    }
 }
 
 fn angle_key(theta: f64) -> u64 {
@@ -77,15 +108,9 @@ fn geometry_key(g: &Geometry) -> String {
 
 impl PhysicsOps {
     pub(crate) fn new(layout: PhysicsLayout) -> Self {
-        let upsample = layout.residual_cells.map(|cells| {
-            Arc::new(voxel_operator(
-                &layout.grid,
-                &GridSampler {
-                    grid: layout.grid,
-                    cells,
-                },
-            )) as SharedOperator
-        });
+        let upsample = layout
+            .residual_cells
+            .map(|cells| Arc::new(Upsampling::new(&layout.grid, cells)) as SharedOperator);
         let displacement = layout.displacement_cells.map(|cells| {
             let g = layout.grid;
             let profile = AxisymmetricSampler::new(&g, layout.nr, layout.radius);
@@ -101,7 +126,7 @@ impl PhysicsOps {
             });
             DisplacementOps {
                 gradient,
-                upsample: Arc::new(voxel_operator(&g, &GridSampler { grid: g, cells })),
+                upsample: Arc::new(Upsampling::new(&g, cells)),
             }
         });
         let relative = (layout.residual_relative && layout.residual_cells.is_some()).then(|| {
@@ -116,7 +141,58 @@ impl PhysicsOps {
             displacement,
             relative,
             views: Mutex::new(HashMap::new()),
+            frames: Mutex::new(HashMap::new()),
         }
+    }
+
+    /// The request for frame `time` of latent row `latent`, seen from views `views` of
+    /// `geometry`.
+    pub(crate) fn frame(
+        &self,
+        geometry: &Geometry,
+        latent: usize,
+        time: f64,
+        views: &[usize],
+    ) -> Result<FrameRequest, FieldError> {
+        let vo = views
+            .iter()
+            .map(|&v| self.view(geometry, v))
+            .collect::<Result<Vec<_>, _>>()?;
+        let volume = if vo.iter().any(|v| v.volume.is_some()) {
+            let angles: Vec<f64> = views.iter().map(|&v| geometry.angles()[v]).collect();
+            let key = (
+                geometry_key(geometry),
+                angles.iter().map(|&a| angle_key(a)).collect::<Vec<_>>(),
+            );
+            let cached = self
+                .frames
+                .lock()
+                .expect("operator cache")
+                .get(&key)
+                .cloned();
+            match cached {
+                Some(p) => Some(p),
+                None => {
+                    let p: SharedOperator = Arc::new(
+                        VolumeProjector::new(self.layout.grid, &with_angles(geometry, angles))
+                            .map_err(|e| FieldError::Data(e.to_string()))?,
+                    );
+                    self.frames
+                        .lock()
+                        .expect("operator cache")
+                        .insert(key, p.clone());
+                    Some(p)
+                }
+            }
+        } else {
+            None
+        };
+        Ok(FrameRequest {
+            latent,
+            time,
+            views: vo,
+            volume,
+        })
     }
 
     /// The operators of view `view` of `geometry`.
@@ -127,16 +203,7 @@ impl PhysicsOps {
             return Ok(v.clone());
         }
         let l = &self.layout;
-        let single = match geometry {
-            Geometry::Parallel(p) => Geometry::Parallel(ParallelBeam {
-                angles: vec![theta],
-                detector: p.detector.clone(),
-            }),
-            Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam {
-                angles: vec![theta],
-                ..c.clone()
-            }),
-        };
+        let single = with_angles(geometry, vec![theta]);
         let dr = l.radius / (l.nr - 1) as f64;
         let profile: SharedOperator = match &single {
             Geometry::Parallel(p) => Arc::new(
@@ -490,16 +557,28 @@ pub(crate) fn render(
             &OperatorBatch::new(vec![up.clone(); frames.len()]),
         )
     });
+    let n_rows = rows.len();
     let rows = int_tensor(rows, device);
     let out = project(profile.select(0, rows.clone()), &OperatorBatch::new(pops));
-    // Every voxel term goes through one projection per view (projection is linear).
-    match [residual, others]
+    // Every voxel term goes through one projection (projection is linear): one multi-view
+    // projector per frame when every frame has as many views (its output rows are the frame's
+    // views in order, so `[frames, k·pixels]` is `[Σ views, pixels]`), else one per view.
+    let voxels = [residual, others]
         .into_iter()
         .flatten()
-        .reduce(|a, b| a + b)
-    {
-        Some(v) => out + project(v.select(0, rows), &OperatorBatch::new(vops)),
-        None => out,
+        .reduce(|a, b| a + b);
+    let Some(v) = voxels else { return out };
+    let k = frames.first().map_or(0, |f| f.views.len());
+    let per_frame: Option<Vec<SharedOperator>> = frames
+        .iter()
+        .map(|f| f.volume.clone().filter(|_| f.views.len() == k))
+        .collect();
+    match per_frame {
+        Some(fops) if k > 0 => {
+            let pixels = out.dims()[1];
+            out + project(v, &OperatorBatch::new(fops)).reshape([n_rows, pixels])
+        }
+        _ => out + project(v.select(0, rows), &OperatorBatch::new(vops)),
     }
 }
 
@@ -708,15 +787,7 @@ mod tests {
         lat: &PhysicsLatents,
         device: &Device,
     ) -> Tensor<1> {
-        let views = [0, 3, 5]
-            .iter()
-            .map(|&v| ops.view(geometry, v).unwrap())
-            .collect();
-        let req = [FrameRequest {
-            latent: 0,
-            time: 0.0,
-            views,
-        }];
+        let req = [ops.frame(geometry, 0, 0.0, &[0, 3, 5]).unwrap()];
         let y = render(ops, net, lat, &req, device);
         let [r, c] = y.dims();
         let w: Vec<f32> = (0..r * c).map(|i| ((i * 31 % 17) as f32) / 17.0).collect();
@@ -840,6 +911,49 @@ mod tests {
     }
 
     #[test]
+    fn a_frames_views_projected_together_match_each_view_projected_alone() {
+        let device = Device::flex().autodiff();
+        let (ops, geometry) = setup();
+        let (net, lat) = weights(&ops, [0.7, -1.2, 0.9, 2.3, 2.1, 1.0], &device);
+        let together = [
+            ops.frame(&geometry, 0, 0.0, &[0, 3, 5]).unwrap(),
+            ops.frame(&geometry, 0, 0.7, &[1, 2, 6]).unwrap(),
+        ];
+        assert!(together.iter().all(|f| f.volume.is_some()));
+        // Without the frame's projector, render projects view by view.
+        let alone: Vec<FrameRequest> = together
+            .iter()
+            .cloned()
+            .map(|f| FrameRequest { volume: None, ..f })
+            .collect();
+        let run = |req: &[FrameRequest]| {
+            let y = render(&ops, &net, &lat, req, &device);
+            let [r, c] = y.dims();
+            let w: Vec<f32> = (0..r * c).map(|i| ((i * 31 % 17) as f32) / 17.0).collect();
+            let loss =
+                (y.clone() * Tensor::<2>::from_data(TensorData::new(w, [r, c]), &device)).sum();
+            let grads = loss.backward();
+            let g = lat.inclusion.val().grad(&grads).expect("gradient");
+            (
+                y.into_data().try_to_vec::<f32>().unwrap(),
+                g.into_data().try_to_vec::<f32>().unwrap(),
+            )
+        };
+        let ((y1, g1), (y2, g2)) = (run(&together), run(&alone));
+        assert_eq!(y1.len(), 6 * 144);
+        let peak = y2.iter().fold(0.0f32, |a, &b| a.max(b.abs()));
+        for (a, b) in y1.iter().zip(&y2) {
+            assert!((a - b).abs() <= 1e-5 * peak, "projection {a} vs {b}");
+        }
+        for (a, b) in g1.iter().zip(&g2) {
+            assert!(
+                (a - b).abs() <= 1e-4 * b.abs().max(1e-3),
+                "gradient {a} vs {b}"
+            );
+        }
+    }
+
+    #[test]
     fn inclusion_gradients_match_finite_differences() {
         let device = Device::flex().autodiff();
         let (ops, geometry) = setup();
@@ -907,12 +1021,7 @@ mod tests {
         // The rendered projection is that of the voxel volume, up to the point-sampled
         // (rendering) vs supersampled (volume) background and the soft edge (rendering) vs the
         // 27-point voxel average of the hard ball (volume).
-        let views = vec![ops.view(&geometry, 2).unwrap()];
-        let req = [FrameRequest {
-            latent: 0,
-            time: 0.0,
-            views,
-        }];
+        let req = [ops.frame(&geometry, 0, 0.0, &[2]).unwrap()];
         let y: Vec<f32> = render(&ops, &net, &lat, &req, &device)
             .into_data()
             .try_to_vec::<f32>()
