@@ -45,8 +45,10 @@ impl std::fmt::Debug for FrameRequest {
 #[derive(Clone)]
 pub(crate) struct ViewOps {
     pub profile: SharedOperator,
-    /// The voxel projector, when the layout has a term on voxels: a residual (upsampled once per
-    /// frame in [`render`]), inclusions or a displacement.
+    /// The voxel projector of this view alone, when the layout has a term on voxels: a residual
+    /// (upsampled once per frame in [`render`]), inclusions or a displacement. Rendering uses
+    /// the frame's multi-view projector ([`FrameRequest::volume`]) when it can; detection
+    /// back-projects each view's residual image through this one.
     pub volume: Option<SharedOperator>,
 }
 
