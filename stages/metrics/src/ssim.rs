@@ -8,7 +8,8 @@
 //! data_range=L)`, whose padded border is cropped before averaging. The same window applies per
 //! axis in 3D.
 
-use ndarray::{ArrayD, ArrayViewD, Axis, IxDyn, Zip};
+use ndarray::{ArrayD, ArrayViewD, IxDyn, Zip};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::MetricsError;
@@ -84,24 +85,51 @@ impl SsimConfig {
 }
 
 /// Correlate `a` with `k` along `axis`, keeping only positions where the kernel fits.
+///
+/// Whole contiguous slabs are accumulated (`out[.., j, ..] += w_t · a[.., j + t, ..]`; along
+/// the last axis, whole lanes shifted by `t`) rather than strided lanes one output at a time,
+/// in parallel over output slabs. Every
+/// element is still summed from zero over `t` in increasing order, so the result is the same, bit
+/// for bit, as the lane-by-lane correlation, whatever the thread count.
 fn filter_valid(a: &ArrayD<f64>, axis: usize, k: &[f64]) -> ArrayD<f64> {
-    let n = a.shape()[axis];
+    let a = a.as_standard_layout();
+    let shape_in = a.shape().to_vec();
+    let n = shape_in[axis];
     let m = n + 1 - k.len();
-    let mut shape = a.shape().to_vec();
+    let inner: usize = shape_in[axis + 1..].iter().product();
+    let mut shape = shape_in.clone();
     shape[axis] = m;
-    let mut out = ArrayD::<f64>::zeros(IxDyn(&shape));
-    Zip::from(out.lanes_mut(Axis(axis)))
-        .and(a.lanes(Axis(axis)))
-        .for_each(|mut o, i| {
-            for j in 0..m {
-                let mut s = 0.0;
+    let src = a.as_slice().expect("standard layout");
+    let mut out = vec![0.0f64; shape.iter().product()];
+    if inner == 1 {
+        // The last axis: one contiguous lane of `n` inputs per lane of `m` outputs.
+        out.par_chunks_mut(m)
+            .zip(src.par_chunks(n))
+            .with_min_len(64)
+            .for_each(|(o, i)| {
+                // Term by term over the whole lane (vectorised across outputs), each output
+                // still summed from zero in increasing `t`.
                 for (t, &w) in k.iter().enumerate() {
-                    s += w * i[j + t];
+                    for (oj, &x) in o.iter_mut().zip(&i[t..t + m]) {
+                        *oj += w * x;
+                    }
                 }
-                o[j] = s;
-            }
-        });
-    out
+            });
+    } else {
+        out.par_chunks_mut(inner)
+            .with_min_len((4096 / inner).max(1))
+            .enumerate()
+            .for_each(|(idx, o)| {
+                let (outer, j) = (idx / m, idx % m);
+                for (t, &w) in k.iter().enumerate() {
+                    let row = &src[(outer * n + j + t) * inner..][..inner];
+                    for (oe, &ie) in o.iter_mut().zip(row) {
+                        *oe += w * ie;
+                    }
+                }
+            });
+    }
+    ArrayD::from_shape_vec(IxDyn(&shape), out).expect("shape and length agree")
 }
 
 fn gaussian_valid(a: &ArrayD<f64>, k: &[f64]) -> ArrayD<f64> {
@@ -199,4 +227,57 @@ pub fn ssim_3d(
         test.into_dyn(),
         &SsimConfig::new(data_range),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use ndarray::{ArrayD, Axis, IxDyn, Zip};
+
+    /// The lane-by-lane correlation `filter_valid` replaced.
+    fn lanes(a: &ArrayD<f64>, axis: usize, k: &[f64]) -> ArrayD<f64> {
+        let n = a.shape()[axis];
+        let m = n + 1 - k.len();
+        let mut shape = a.shape().to_vec();
+        shape[axis] = m;
+        let mut out = ArrayD::<f64>::zeros(IxDyn(&shape));
+        Zip::from(out.lanes_mut(Axis(axis)))
+            .and(a.lanes(Axis(axis)))
+            .for_each(|mut o, i| {
+                for j in 0..m {
+                    let mut s = 0.0;
+                    for (t, &w) in k.iter().enumerate() {
+                        s += w * i[j + t];
+                    }
+                    o[j] = s;
+                }
+            });
+        out
+    }
+
+    #[test]
+    fn slab_filtering_is_the_lane_by_lane_correlation_bit_for_bit() {
+        let k = super::SsimConfig::new(1.0).kernel();
+        for shape in [vec![13usize, 17, 12], vec![11, 40], vec![12, 11, 11, 14]] {
+            let len: usize = shape.iter().product();
+            let data: Vec<f64> = (0..len)
+                .map(|i| ((i as u64).wrapping_mul(2_654_435_761) % 1000) as f64 / 997.0 - 0.4)
+                .collect();
+            let a = ArrayD::from_shape_vec(IxDyn(&shape), data).unwrap();
+            for axis in 0..shape.len() {
+                let (fast, slow) = (super::filter_valid(&a, axis, &k), lanes(&a, axis, &k));
+                assert_eq!(fast.shape(), slow.shape());
+                assert!(
+                    fast.iter()
+                        .zip(&slow)
+                        .all(|(x, y)| x.to_bits() == y.to_bits()),
+                    "{shape:?}, axis {axis}"
+                );
+            }
+            // An input whose memory is not in row-major order.
+            let t = a.t().to_owned();
+            for axis in 0..shape.len() {
+                assert_eq!(super::filter_valid(&t, axis, &k), lanes(&t, axis, &k));
+            }
+        }
+    }
 }
