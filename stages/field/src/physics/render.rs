@@ -7,10 +7,11 @@ use std::sync::{Arc, Mutex};
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, softplus};
 use ndarray::Array3;
-use sdt_xray::{AbelOperator, Geometry, ParallelBeam, VolumeProjector};
+use sdt_xray::{AbelOperator, Geometry, VolumeProjector};
 
 use super::layout::{INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents, PhysicsLayout, PhysicsNet};
 use crate::FieldError;
+use crate::baseline::restrict;
 use crate::data::distance;
 use crate::operator::{
     AxisymmetricSampler, DifferenceSampler, Sampler, SharedOperator, SparseOperator, Upsampling,
@@ -81,20 +82,6 @@ pub(crate) struct PhysicsOps {
     frames: Mutex<HashMap<(String, Vec<u64>), SharedOperator>>,
 }
 
-/// `geometry` seen from `angles` only.
-fn with_angles(geometry: &Geometry, angles: Vec<f64>) -> Geometry {
-    match geometry {
-        Geometry::Parallel(p) => Geometry::Parallel(ParallelBeam {
-            angles,
-            detector: p.detector.clone(),
-        }),
-        Geometry::Cone(c) => Geometry::Cone(sdt_xray::ConeBeam {
-            angles,
-            ..c.clone()
-        }),
-    }
-}
-
 fn angle_key(theta: f64) -> u64 {
     theta.to_bits()
 }
@@ -161,31 +148,25 @@ impl PhysicsOps {
             .map(|&v| self.view(geometry, v))
             .collect::<Result<Vec<_>, _>>()?;
         let volume = if vo.iter().any(|v| v.volume.is_some()) {
-            let angles: Vec<f64> = views.iter().map(|&v| geometry.angles()[v]).collect();
             let key = (
                 geometry_key(geometry),
-                angles.iter().map(|&a| angle_key(a)).collect::<Vec<_>>(),
+                views
+                    .iter()
+                    .map(|&v| angle_key(geometry.angles()[v]))
+                    .collect(),
             );
-            let cached = self
-                .frames
-                .lock()
-                .expect("operator cache")
-                .get(&key)
-                .cloned();
-            match cached {
-                Some(p) => Some(p),
+            let mut cache = self.frames.lock().expect("operator cache");
+            Some(match cache.get(&key) {
+                Some(p) => p.clone(),
                 None => {
                     let p: SharedOperator = Arc::new(
-                        VolumeProjector::new(self.layout.grid, &with_angles(geometry, angles))
+                        VolumeProjector::new(self.layout.grid, &restrict(geometry, views))
                             .map_err(|e| FieldError::Data(e.to_string()))?,
                     );
-                    self.frames
-                        .lock()
-                        .expect("operator cache")
-                        .insert(key, p.clone());
-                    Some(p)
+                    cache.insert(key, p.clone());
+                    p
                 }
-            }
+            })
         } else {
             None
         };
@@ -205,7 +186,7 @@ impl PhysicsOps {
             return Ok(v.clone());
         }
         let l = &self.layout;
-        let single = with_angles(geometry, vec![theta]);
+        let single = restrict(geometry, &[view]);
         let dr = l.radius / (l.nr - 1) as f64;
         let profile: SharedOperator = match &single {
             Geometry::Parallel(p) => Arc::new(
@@ -724,7 +705,7 @@ mod tests {
     use crate::model::param;
     use crate::time_axis::TimeAxis;
     use rand::SeedableRng;
-    use sdt_xray::{Detector, VolumeGrid, even_angles};
+    use sdt_xray::{Detector, ParallelBeam, VolumeGrid, even_angles};
 
     /// A static layout of unit radius on `grid`, no residual, no displacement.
     fn static_layout(
