@@ -36,7 +36,9 @@ impl Stage for Train {
     /// view (the same field; not the same bytes when an inclusion is on).
     /// 6: the default model projects a frame's voxels once for all its views (one multi-view
     /// projector, the views' adjoints summed inside it: not the same bytes).
-    const VERSION: u32 = 6;
+    /// 7: the default model's time nodes over relative time (`physics.time_axis`) and its
+    /// latents stepped row by row (`physics.latent_updates`), both new defaults.
+    const VERSION: u32 = 7;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "trains a 4D field (network + one latent code per sequence) from the split's training views";
@@ -83,7 +85,9 @@ impl Stage for Train {
         for s in split.indices(Group::Training) {
             let e = &split.sequences()[s];
             let b = lookup("projections", &projections, e, &split)?;
-            sequences.push(read_sequence(b, &e.id, split.mask(s, &[role::TRAIN]))?);
+            // Training reads only its views: the others' images are not held.
+            let seq = read_sequence(b, &e.id, split.mask(s, &[role::TRAIN]))?;
+            sequences.push(seq.with_usable_views_only());
             sources.push(source(&e.id, b));
         }
         if sequences.is_empty() {

@@ -146,6 +146,37 @@ impl PaperConfig {
     }
 }
 
+fn is_default<T: Default + PartialEq>(t: &T) -> bool {
+    *t == T::default()
+}
+
+/// What the default model's time nodes are spread over (`physics.time_axis`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeAxisKind {
+    /// Each sequence's relative time (first frame 0, last frame 1).
+    #[default]
+    Relative,
+    /// The frames' times.
+    Absolute,
+}
+
+/// Which latent rows a training iteration of the default model steps
+/// (`physics.latent_updates`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum LatentUpdates {
+    /// The rows of the batch's sequences (row-sparse Adam).
+    #[default]
+    Batch,
+    /// Every row (dense Adam).
+    All,
+}
+
 /// Settings of sdt's physics-informed field (`[physics]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -158,6 +189,26 @@ pub struct PhysicsConfig {
     /// 0..=256 (1 = static).
     #[schemars(range(min = 0, max = 256))]
     pub time_nodes: usize,
+    /// What the time nodes are spread over: `"relative"`, each sequence's own time from its
+    /// first frame (0) to its last (1), so that with `time_unit = "growth"` the frames of every
+    /// growth rate at one stage of their evolution share a node; or `"absolute"`, the frames'
+    /// times, which gives every growth rate nodes of its own (at most 256 over all training
+    /// sequences, each with a residual grid for every sequence). Default `"relative"`.
+    ///
+    /// Left out of the canonical parameters at its default (as `latent_updates` is), so that
+    /// the keys of configurations that do not use it (the paper model's) did not change when it
+    /// was added.
+    #[serde(skip_serializing_if = "is_default")]
+    #[schemars(extend("default" = "relative"))]
+    pub time_axis: TimeAxisKind,
+    /// Which latent rows a training iteration steps: `"batch"`, only those of the sequences
+    /// its frames belong to (row-sparse Adam, each row with its own step count), so that an
+    /// iteration costs the same however many sequences are trained; or `"all"`, every row
+    /// (burn's Adam over the whole latent tensors: the rows a batch did not see get a zero
+    /// gradient and still move with their momentum). Default `"batch"`.
+    #[serde(skip_serializing_if = "is_default")]
+    #[schemars(extend("default" = "batch"))]
+    pub latent_updates: LatentUpdates,
     /// Coarsening of the 3D residual grid relative to the volume grid; 0 disables the residual.
     /// Default 2, range 0..=16.
     #[schemars(range(min = 0, max = 16))]
@@ -227,6 +278,8 @@ impl Default for PhysicsConfig {
         Self {
             radial_nodes: 0,
             time_nodes: 0,
+            time_axis: TimeAxisKind::Relative,
+            latent_updates: LatentUpdates::Batch,
             residual_stride: 2,
             appearance_latent: 8,
             residual_weight: 3.0,

@@ -115,6 +115,28 @@ impl Sequence {
         Ok(())
     }
 
+    /// The sequence with only the views usable in some frame (in view order), its geometry,
+    /// projections and mask restricted to them: what training reads of a sequence, without
+    /// holding every view's images (a 72-view sequence trained on 8 views keeps a ninth of
+    /// them). Frames keep their times; frame `t`'s usable views are the same images at the same
+    /// angles, renumbered.
+    pub fn with_usable_views_only(self) -> Self {
+        let keep: Vec<usize> = (0..self.usable.ncols())
+            .filter(|&v| self.usable.column(v).iter().any(|&u| u))
+            .collect();
+        if keep.is_empty() || keep.len() == self.usable.ncols() {
+            return self;
+        }
+        let projections = self.projections.select(ndarray::Axis(1), &keep);
+        let usable = self.usable.select(ndarray::Axis(1), &keep);
+        Self {
+            geometry: crate::baseline::restrict(&self.geometry, &keep),
+            projections,
+            usable,
+            ..self
+        }
+    }
+
     /// The usable views of frame `t`, in view order.
     pub fn usable_views(&self, t: usize) -> Vec<usize> {
         (0..self.usable.ncols())

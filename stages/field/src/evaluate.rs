@@ -498,7 +498,7 @@ pub fn evaluate(
         let mut angle_scores = vec![(0.0, 0.0); table.len()];
         for t in 0..nt {
             vols.slice_mut(s![t, .., .., ..])
-                .assign(&field.volume(seq.times[t])?);
+                .assign(&field.volume(&seq.times, t)?);
             let fitted = &case.fit.views[t];
             let held = heldout_for(
                 &seq.geometry,

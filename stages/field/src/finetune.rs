@@ -259,6 +259,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
         config: &model.config,
         latent_penalty: cfg.latent_penalty,
         batch: schedule.batch,
+        row_share: 1.0,
     };
     let mut optim = OptimState::new();
     // The progression's peak: the data range of the fitted views' ground truth.

@@ -9,11 +9,15 @@ use rand_chacha::ChaCha8Rng;
 use crate::FieldError;
 use crate::model::{FieldModel, Loss, Objective, Weights};
 use crate::problem::Problem;
+use crate::rows::RowAdam;
 
 /// The Adam optimisers of network and latents (saved with a checkpoint).
 pub(crate) struct OptimState {
     pub net: ModuleOptimizer,
     pub lat: ModuleOptimizer,
+    /// The latents and their row-sparse Adam, when training steps only a batch's rows (then
+    /// `lat` is unused).
+    pub rows: Option<RowAdam>,
 }
 
 impl OptimState {
@@ -22,6 +26,7 @@ impl OptimState {
         Self {
             net: AdamConfig::new().init(),
             lat: AdamConfig::new().init(),
+            rows: None,
         }
     }
 }

@@ -20,8 +20,8 @@ pub(crate) trait BoundModel {
 
 /// One fitted case's field.
 pub(crate) trait FittedField {
-    /// The volume `[z, y, x]` at time `time`.
-    fn volume(&self, time: f64) -> Result<Array3<f32>, FieldError>;
+    /// The volume `[z, y, x]` at frame `frame` of a sequence with frame times `times`.
+    fn volume(&self, times: &[f64], frame: usize) -> Result<Array3<f32>, FieldError>;
     /// Views `views` of frame `frame` of `seq`, `[views, nv, nu]`.
     fn views(
         &self,
@@ -58,9 +58,9 @@ impl<M: FieldModel> BoundModel for Bound<'_, M> {
 }
 
 impl<M: FieldModel> FittedField for Fitted<'_, M> {
-    fn volume(&self, time: f64) -> Result<Array3<f32>, FieldError> {
+    fn volume(&self, times: &[f64], frame: usize) -> Result<Array3<f32>, FieldError> {
         self.model
-            .volume(self.ops, &self.weights, 0, time, &self.device)
+            .volume(self.ops, &self.weights, 0, times, frame, &self.device)
     }
     fn views(
         &self,

@@ -126,6 +126,7 @@ pub mod physics;
 mod problem;
 pub mod project_op;
 mod registry;
+mod rows;
 mod support;
 pub mod time_axis;
 mod train;

@@ -52,11 +52,17 @@ pub(crate) struct Schedule {
 
 /// What a loss is computed with: the model's training configuration (its loss weights and its
 /// own section), the `|z|²/2` penalty of fine-tuning (0 in training) and the batch size.
+///
+/// `row_share` is the share of all latent rows that the latents handed to the loss hold: 1,
+/// except in row-sparse training, where they are the batch's rows only and a penalty that is a
+/// mean over every row is scaled by it (so each row's gradient is what it would be in the
+/// mean over all of them).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Objective<'a> {
     pub config: &'a TrainConfig,
     pub latent_penalty: f64,
     pub batch: usize,
+    pub row_share: f64,
 }
 
 /// The loss of one batch and its data term (mean squared error of the normalised projections,
@@ -98,6 +104,14 @@ pub(crate) trait FieldModel:
     /// Batch size and learning rates under the training configuration `cfg`.
     fn schedule(cfg: &TrainConfig) -> Schedule;
 
+    /// Whether training under `cfg` steps only the latent rows of each batch's sequences
+    /// (row-sparse Adam, [`crate::rows`]). A model that says so draws its batches as frames:
+    /// `pick(problem.frames(), batch)` first thing from the iteration's `rng`, and its losses
+    /// honour [`Objective::row_share`].
+    fn row_sparse(_cfg: &TrainConfig) -> bool {
+        false
+    }
+
     /// Fresh weights for `rows` latent rows (network first, then latents, from one `rng`).
     fn init(&self, rows: usize, rng: &mut ChaCha8Rng, device: &Device) -> Weights<Self>;
 
@@ -135,7 +149,8 @@ pub(crate) trait FieldModel:
         device: &Device,
     ) -> Result<Array3<f32>, FieldError>;
 
-    /// The volume `[z, y, x]` (attenuation) of latent row `latent` at time `time`.
+    /// The volume `[z, y, x]` (attenuation) of latent row `latent` at frame `frame` of a
+    /// sequence with frame times `times`.
     ///
     /// # Errors
     /// A tensor that cannot be read back.
@@ -144,7 +159,8 @@ pub(crate) trait FieldModel:
         ops: &Self::Ops,
         weights: &Weights<Self>,
         latent: usize,
-        time: f64,
+        times: &[f64],
+        frame: usize,
         device: &Device,
     ) -> Result<Array3<f32>, FieldError>;
 

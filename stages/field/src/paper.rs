@@ -296,7 +296,7 @@ impl FieldModel for PaperLayout {
         PaperLayout {
             config: cfg.paper.clone(),
             grid: s0.grid,
-            time: TimeAxis::covering(set, 0),
+            time: TimeAxis::covering(set, 0, false),
             mu_scale: peak / (2.0 * s0.radius),
         }
     }
@@ -429,9 +429,11 @@ impl FieldModel for PaperLayout {
         _ops: &(),
         weights: &Weights<Self>,
         latent: usize,
-        time: f64,
+        times: &[f64],
+        frame: usize,
         device: &Device,
     ) -> Result<Array3<f32>, FieldError> {
+        let time = times[frame];
         let g = self.grid;
         let e = self.encoding_len();
         let mut out = Vec::with_capacity(g.len());

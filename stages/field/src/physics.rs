@@ -1,7 +1,9 @@
 //! sdt's physics-informed field: an axisymmetric two-material profile modulated by latent codes,
 //! plus a coarse 3D residual, projected through exact linear operators.
 //!
-//! For sequence `s` at time `t` (time nodes interpolated linearly):
+//! For sequence `s` at time `t` (time nodes interpolated linearly; by default `t` is the
+//! sequence's relative time, 0 at its first frame and 1 at its last, see
+//! [`crate::PhysicsConfig::time_axis`]):
 //! - heavy fraction `h(r, z) = σ(β·(B(r, z, t) + S_s(r, z, t)))`, with `B` the shared base field
 //!   (the network), `S_s` the shape latent (a `[z, r]` grid per time node) and `β` a learned
 //!   sharpness;
@@ -19,6 +21,10 @@
 //! - the profile goes through `sdt-xray`'s exact Abel operator (parallel beam) or a ray-marched
 //!   sampler (cone beam), the residual through trilinear upsampling and `sdt-xray`'s projector,
 //!   both as the custom differentiable op of [`crate::project_op`].
+//!
+//! Training steps only the latent rows of each batch's sequences by default (row-sparse Adam,
+//! see [`crate::PhysicsConfig::latent_updates`]), so that an iteration costs the same however
+//! many sequences are trained.
 //!
 //! Fine-tuning from a single view direction holds the residual at zero and the inclusions off
 //! (see [`crate::ResidualMode`]); inclusions are placed a quarter of the way through a fit.

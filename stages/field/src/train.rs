@@ -8,10 +8,16 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use std::collections::HashMap;
+
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+
 use crate::fit::{OptimState, iteration_loss, step};
-use crate::model::{FieldModel, Objective, device};
-use crate::problem::Problem;
+use crate::model::{FieldModel, Objective, Weights, device};
+use crate::problem::{Problem, pick};
 use crate::registry::{ModelFn, with_model};
+use crate::rows::RowAdam;
 use crate::trained::{Header, Trained, TrainedModel, decode, encode};
 use crate::{FieldError, TrainConfig, TrainingSet};
 
@@ -165,18 +171,26 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
         iteration: 0,
         fingerprint: fp,
     };
+    let sparse = M::row_sparse(cfg);
+    let fresh = |t: &Trained<M>| -> Result<OptimState, FieldError> {
+        let mut o = OptimState::new();
+        if sparse {
+            o.rows = Some(RowAdam::new(&t.weights.latents)?);
+        }
+        Ok(o)
+    };
     let mut trained = Trained { model, weights };
-    let mut optim = OptimState::new();
+    let mut optim = fresh(&trained)?;
     if let Some(dir) = scratch
         && let Ok(bytes) = std::fs::read(dir.join(CHECKPOINT))
     {
         // A checkpoint of another run (or unreadable) is ignored: training starts afresh.
         let resumed = decode(&bytes).and_then(|d| {
-            let same = d.header.fingerprint == fp && d.header.iteration <= cfg.iterations;
-            match (same, d.optim(OptimState::new())?) {
-                (true, Some(o)) => Ok(Some((d.header.iteration, d.load::<M>()?, o))),
-                _ => Ok(None),
+            if d.header.fingerprint != fp || d.header.iteration > cfg.iterations {
+                return Ok(None);
             }
+            let t = d.load::<M>()?;
+            Ok(d.optim(fresh(&t)?)?.map(|o| (d.header.iteration, t, o)))
         });
         if let Ok(Some((iteration, t, o))) = resumed {
             header.iteration = iteration;
@@ -198,6 +212,7 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
         config: cfg,
         latent_penalty: 0.0,
         batch: schedule.batch,
+        row_share: 1.0,
     };
     let start = header.iteration;
     // Some models place parts once the smooth fields have settled (a run resumed past that
@@ -213,31 +228,85 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
         elapsed_s: 0.0,
         eta_s: 0.0,
     };
+    // Row-sparse training keeps the latents in `optim.rows`; `trained` holds a one-row
+    // stand-in (not a second copy of every row), and gets every row back where they are read
+    // (detection, checkpoints, the end).
+    let rows_total = set.sequences.len();
+    let skeleton = |trained: &Trained<M>, rows: usize| {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        trained.model.init(rows, &mut rng, &device).latents
+    };
+    let sync = |trained: &mut Trained<M>, optim: &OptimState| {
+        if let Some(rows) = &optim.rows {
+            trained.weights.latents = rows.module(skeleton(trained, rows_total), &device);
+        }
+    };
+    let shrink = |trained: &mut Trained<M>, optim: &OptimState| {
+        if optim.rows.is_some() {
+            trained.weights.latents = skeleton(trained, 1);
+        }
+    };
+    shrink(&mut trained, &optim);
+    let mut skeletons = HashMap::new();
     for it in start..cfg.iterations {
         if cancelled() {
             if let Some(dir) = scratch
                 && it > last_good
             {
+                sync(&mut trained, &optim);
                 write_atomic(dir, CHECKPOINT, &encode(&header, &trained, Some(&optim))?)?;
             }
             return Err(FieldError::Cancelled { iteration: it });
         }
         if detect_at == Some(it) {
+            sync(&mut trained, &optim);
             trained.weights = trained
                 .model
                 .detect(&ops, trained.weights, &problem, &device)?;
+            if let Some(rows) = &mut optim.rows {
+                rows.reload(&trained.weights.latents)?;
+            }
+            shrink(&mut trained, &optim);
         }
-        let loss = iteration_loss(
-            &trained.model,
-            &ops,
-            &trained.weights,
-            &problem,
-            &objective,
-            cfg.seed,
-            it,
-            &device,
-        )?;
-        let lv = f64::from(loss.total.clone().into_scalar::<f32>());
+        let decay = cfg.lr_decay.powf(it as f64 / cfg.iterations as f64);
+        let (lr_net, lr_lat) = (schedule.lr_network * decay, schedule.lr_latent * decay);
+        let (lv, mv) = if sparse {
+            sparse_step(
+                &mut trained,
+                &ops,
+                &problem,
+                &objective,
+                (cfg.seed, it),
+                &mut optim,
+                (lr_net, lr_lat),
+                &mut skeletons,
+                &device,
+            )?
+        } else {
+            let loss = iteration_loss(
+                &trained.model,
+                &ops,
+                &trained.weights,
+                &problem,
+                &objective,
+                cfg.seed,
+                it,
+                &device,
+            )?;
+            let lv = f64::from(loss.total.clone().into_scalar::<f32>());
+            let mv = f64::from(loss.mse.clone().into_scalar::<f32>());
+            if lv.is_finite() {
+                trained.weights = step(
+                    trained.weights,
+                    loss.total,
+                    &mut optim,
+                    lr_net,
+                    lr_lat,
+                    false,
+                );
+            }
+            (lv, mv)
+        };
         if !lv.is_finite() {
             return Err(FieldError::NonFiniteLoss {
                 iteration: it,
@@ -245,16 +314,6 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
                 last_good,
             });
         }
-        let mv = f64::from(loss.mse.into_scalar::<f32>());
-        let decay = cfg.lr_decay.powf(it as f64 / cfg.iterations as f64);
-        trained.weights = step(
-            trained.weights,
-            loss.total,
-            &mut optim,
-            schedule.lr_network * decay,
-            schedule.lr_latent * decay,
-            false,
-        );
         header.iteration = it + 1;
         let done = header.iteration;
         if done.is_multiple_of(cfg.report_every) || done == cfg.iterations {
@@ -272,10 +331,13 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
         if let Some(dir) = scratch
             && (done.is_multiple_of(cfg.checkpoint_every) || done == cfg.iterations)
         {
+            sync(&mut trained, &optim);
             write_atomic(dir, CHECKPOINT, &encode(&header, &trained, Some(&optim))?)?;
+            shrink(&mut trained, &optim);
             last_good = done;
         }
     }
+    sync(&mut trained, &optim);
     if report.iteration != header.iteration {
         progress(&TrainProgress {
             iteration: header.iteration,
@@ -283,4 +345,84 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
         });
     }
     Ok(TrainedModel::new(header, trained))
+}
+
+/// One row-sparse iteration: the batch's frames drawn as the model would draw them, its
+/// sequences' latent rows gathered into a module of their own, the loss of those frames on it
+/// (penalties over all rows scaled by the share of the rows held), an Adam step of the network
+/// and a row-sparse step of those rows. Returns the loss and its data term; a non-finite loss
+/// steps nothing.
+#[allow(clippy::too_many_arguments)]
+fn sparse_step<M: FieldModel>(
+    trained: &mut Trained<M>,
+    ops: &M::Ops,
+    problem: &Problem,
+    objective: &Objective,
+    (seed, iteration): (u64, usize),
+    optim: &mut OptimState,
+    (lr_net, lr_lat): (f64, f64),
+    skeletons: &mut HashMap<usize, M::Latents>,
+    device: &Device,
+) -> Result<(f64, f64), FieldError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(iteration as u64);
+    let frames = pick(&problem.frames(), objective.batch, &mut rng);
+    let mut rows: Vec<usize> = frames.iter().map(|&(i, _)| i).collect();
+    rows.sort_unstable();
+    rows.dedup();
+    let batch = Problem {
+        sequences: rows.iter().map(|&r| problem.sequences[r]).collect(),
+        views: rows
+            .iter()
+            .map(|&r| {
+                (0..problem.views[r].len())
+                    .map(|t| {
+                        if frames.contains(&(r, t)) {
+                            problem.views[r][t].clone()
+                        } else {
+                            vec![]
+                        }
+                    })
+                    .collect()
+            })
+            .collect(),
+        peak: problem.peak,
+    };
+    let state = optim
+        .rows
+        .as_mut()
+        .expect("row-sparse training has row state");
+    let skeleton = skeletons
+        .entry(rows.len())
+        .or_insert_with(|| {
+            trained
+                .model
+                .init(rows.len(), &mut ChaCha8Rng::seed_from_u64(0), device)
+                .latents
+        })
+        .clone();
+    let weights = Weights::<M> {
+        net: trained.weights.net.clone(),
+        latents: state.gather(skeleton, &rows, device),
+    };
+    let sub = Objective {
+        batch: frames.len(),
+        row_share: rows.len() as f64 / problem.sequences.len() as f64,
+        ..*objective
+    };
+    let loss = trained
+        .model
+        .loss(ops, &weights, &batch, &sub, &mut rng, device)?;
+    let lv = f64::from(loss.total.clone().into_scalar::<f32>());
+    let mv = f64::from(loss.mse.into_scalar::<f32>());
+    if !lv.is_finite() {
+        return Ok((lv, mv));
+    }
+    let mut grads = loss.total.backward();
+    let Weights { net, latents } = weights;
+    let gl = GradientsParams::from_module(&mut grads, &latents);
+    let gn = GradientsParams::from_module(&mut grads, &net);
+    trained.weights.net = optim.net.step(lr_net, net, gn);
+    state.step(&latents, &gl, &rows, lr_lat)?;
+    Ok((lv, mv))
 }

@@ -182,6 +182,9 @@ pub(crate) fn encode<M: FieldModel>(
         let ck = |e: burn::store::RecordError| FieldError::Checkpoint(e.to_string());
         push_block(&mut out, &o.net.into_bytes().map_err(ck)?);
         push_block(&mut out, &o.lat.into_bytes().map_err(ck)?);
+        if let Some(rows) = &o.rows {
+            push_block(&mut out, &rows.state_bytes());
+        }
     }
     Ok(out)
 }
@@ -263,7 +266,9 @@ impl Decoded<'_> {
         Ok(Trained { model, weights })
     }
 
-    /// The optimizers' states of a checkpoint loaded into `fresh` (`None` for model bytes).
+    /// The optimizers' states of a checkpoint loaded into `fresh` (`None` for model bytes). A
+    /// `fresh` state with row-sparse latents takes their Adam state from the checkpoint, which
+    /// must have one (and one without must not).
     pub(crate) fn optim(&self, fresh: OptimState) -> Result<Option<OptimState>, FieldError> {
         if self.rest.is_empty() {
             return Ok(None);
@@ -272,7 +277,18 @@ impl Decoded<'_> {
         let mut rest = self.rest;
         let n = take_block(&mut rest)?;
         let l = take_block(&mut rest)?;
+        let mut rows = fresh.rows;
+        match (&mut rows, rest.is_empty()) {
+            (Some(r), false) => r.load_state(take_block(&mut rest)?)?,
+            (None, true) => {}
+            _ => {
+                return Err(FieldError::Checkpoint(
+                    "a checkpoint of another latent update (`physics.latent_updates`)".into(),
+                ));
+            }
+        }
         Ok(Some(OptimState {
+            rows,
             net: fresh
                 .net
                 .from_bytes(Bytes::from_bytes_vec(n.to_vec()))

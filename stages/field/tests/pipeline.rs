@@ -730,3 +730,83 @@ fn a_training_sequence_is_refined_from_its_own_codes() {
     let err = finetune(&refine, &model, &other).unwrap_err().to_string();
     assert!(err.contains("not a training sequence"), "{err}");
 }
+
+/// Row-sparse training steps a batch's rows with burn's Adam arithmetic, each row counting its
+/// own steps: when every batch holds every frame (so every row is stepped every iteration) it
+/// is dense training, and with batches of one frame it is not.
+#[test]
+fn row_sparse_training_with_every_frame_in_every_batch_is_dense_training() {
+    let set = training_set(12);
+    let losses = |updates: LatentUpdates, frames_per_batch: usize| {
+        let cfg = TrainConfig {
+            iterations: 12,
+            report_every: 1,
+            physics: PhysicsConfig {
+                latent_updates: updates,
+                frames_per_batch,
+                ..PhysicsConfig::default()
+            },
+            ..TrainConfig::quick(ModelKind::Default)
+        };
+        let mut out = vec![];
+        train(&cfg, &set, None, &mut |p| out.push(p.loss)).unwrap();
+        out
+    };
+    let (dense, sparse) = (
+        losses(LatentUpdates::All, 64),
+        losses(LatentUpdates::Batch, 64),
+    );
+    assert_eq!(dense.len(), 12);
+    for (it, (d, s)) in dense.iter().zip(&sparse).enumerate() {
+        assert!(
+            (d - s).abs() <= 1e-5 * d.abs(),
+            "iteration {it}: dense {d}, row-sparse {s}"
+        );
+    }
+    let (dense, sparse) = (
+        losses(LatentUpdates::All, 1),
+        losses(LatentUpdates::Batch, 1),
+    );
+    let first = dense.iter().zip(&sparse).position(|(d, s)| d != s);
+    // The first batch is the same; the next one sees a row the sparse run has not stepped.
+    assert!(
+        matches!(first, Some(i) if i >= 1),
+        "dense {dense:?}, sparse {sparse:?}"
+    );
+}
+
+/// On the relative axis, frames at the same stage of sequences with different time scales share
+/// a node; on the absolute axis each time has its own.
+#[test]
+fn relative_time_puts_the_same_stage_of_every_sequence_on_one_node() {
+    let seq = |id: &str, times: &[f64]| {
+        common::restrict(common::sequence(id, 12, 0.4, 0.05, times, 8, None).0, 4)
+    };
+    let set = TrainingSet {
+        sequences: vec![seq("slow", &[0.0, 0.5, 1.0]), seq("fast", &[0.0, 0.1, 0.2])],
+    };
+    let axis = |time_axis: TimeAxisKind| {
+        let cfg = TrainConfig {
+            iterations: 1,
+            physics: PhysicsConfig {
+                time_axis,
+                ..PhysicsConfig::default()
+            },
+            ..TrainConfig::quick(ModelKind::Default)
+        };
+        let m = train(&cfg, &set, None, &mut quiet).unwrap();
+        m.layout::<physics::PhysicsLayout>().unwrap().time
+    };
+    let rel = axis(TimeAxisKind::Relative);
+    assert!(rel.relative);
+    assert_eq!((rel.nodes, rel.t_min, rel.t_max), (3, 0.0, 1.0));
+    // The middle frame of either sequence sits on the middle node.
+    for times in [[0.0, 0.5, 1.0], [0.0, 0.1, 0.2]] {
+        assert_eq!(rel.weights(rel.key(&times, 1)), (1, 2, 0.0));
+    }
+    let abs = axis(TimeAxisKind::Absolute);
+    assert!(!abs.relative);
+    // 0, 0.1, 0.2, 0.5, 1: five distinct times.
+    assert_eq!((abs.nodes, abs.t_min, abs.t_max), (5, 0.0, 1.0));
+    assert_eq!(abs.key(&[0.0, 0.1, 0.2], 1), 0.1);
+}

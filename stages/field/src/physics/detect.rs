@@ -92,7 +92,7 @@ pub(super) fn detect_inclusions(
             let k = ring(v);
             *b -= (sum[k] / count[k] as f64) as f32;
         }
-        let vol = layout.volume(ops, &weights, row, seq.times[t0], device)?;
+        let vol = layout.volume(ops, &weights, row, &seq.times, t0, device)?;
         let vol = vol.as_slice().unwrap_or(&[]);
         let margin = 2.0 * g.dx;
         let inside = |v: usize| {

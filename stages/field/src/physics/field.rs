@@ -38,7 +38,8 @@ impl FieldModel for PhysicsLayout {
     type Ops = PhysicsOps;
 
     fn new(cfg: &TrainConfig, set: &TrainingSet, peak: f64) -> Self {
-        let time = TimeAxis::covering(set, cfg.physics.time_nodes);
+        let relative = cfg.physics.time_axis == crate::TimeAxisKind::Relative;
+        let time = TimeAxis::covering(set, cfg.physics.time_nodes, relative);
         PhysicsLayout::new(&cfg.physics, &set.sequences, peak, time)
     }
 
@@ -55,6 +56,10 @@ impl FieldModel for PhysicsLayout {
             net: self.init_net(&mut rng, device),
             latents: self.init_latents(rows, &mut rng, device),
         }
+    }
+
+    fn row_sparse(cfg: &TrainConfig) -> bool {
+        cfg.physics.latent_updates == crate::LatentUpdates::Batch
     }
 
     fn bind(&self) -> PhysicsOps {
@@ -84,7 +89,7 @@ impl FieldModel for PhysicsLayout {
                         .map(|&p| (f64::from(p) / problem.peak) as f32),
                 );
             }
-            requests.push(ops.frame(&seq.geometry, i, seq.times[t], views)?);
+            requests.push(ops.frame(&seq.geometry, i, self.time.key(&seq.times, t), views)?);
         }
         let (net, lat) = (&weights.net, &weights.latents);
         let det = problem.sequences[0].geometry.detector();
@@ -108,16 +113,19 @@ impl FieldModel for PhysicsLayout {
             ssim_w,
         );
         let residual_weight = cfg.physics.residual_weight;
+        // Means over every latent row: scaled by the share of the rows held here.
+        let share = objective.row_share;
         if residual_weight > 0.0 && self.residual_cells.is_some() {
-            total = total + render::residual_penalty(lat) * residual_weight;
+            total = total + render::residual_penalty(lat) * (residual_weight * share);
         }
         if cfg.physics.displacement_weight > 0.0 && self.displacement_cells.is_some() {
-            total =
-                total + lat.displacement.val().square().mean() * cfg.physics.displacement_weight;
+            total = total
+                + lat.displacement.val().square().mean()
+                    * (cfg.physics.displacement_weight * share);
         }
         let smoothness = cfg.physics.residual_smoothness;
         if let (true, Some(cells)) = (smoothness > 0.0, self.residual_cells) {
-            total = total + render::residual_roughness(lat, cells) * smoothness;
+            total = total + render::residual_roughness(lat, cells) * (smoothness * share);
         }
         if objective.latent_penalty > 0.0 {
             let pen = lat.shape.val().square().mean() + lat.appearance.val().square().mean();
@@ -137,7 +145,8 @@ impl FieldModel for PhysicsLayout {
         device: &Device,
     ) -> Result<Array3<f32>, FieldError> {
         let det = seq.geometry.detector();
-        let req = [ops.frame(&seq.geometry, latent, seq.times[frame], views)?];
+        let time = self.time.key(&seq.times, frame);
+        let req = [ops.frame(&seq.geometry, latent, time, views)?];
         let data = to_vec(render::render(
             ops,
             &weights.net,
@@ -154,9 +163,11 @@ impl FieldModel for PhysicsLayout {
         ops: &PhysicsOps,
         weights: &Weights<Self>,
         latent: usize,
-        time: f64,
+        times: &[f64],
+        frame: usize,
         device: &Device,
     ) -> Result<Array3<f32>, FieldError> {
+        let time = self.time.key(times, frame);
         render::volume(ops, &weights.net, &weights.latents, latent, time, device)
     }
 

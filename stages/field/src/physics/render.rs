@@ -722,6 +722,7 @@ mod tests {
                 t_min: 0.0,
                 t_max: 1.0,
                 nodes: 1,
+                relative: false,
             },
             residual_cells: None,
             mu_scale,
