@@ -105,6 +105,11 @@
 //! - Every parameter has a fixed id and every random choice comes from a seeded ChaCha stream
 //!   keyed by the iteration ([`TrainConfig::seed`]), so model bytes are reproducible and a resumed
 //!   training equals an uninterrupted one bit for bit.
+//! - A model may step only the latent rows of each batch's sequences in training
+//!   (`FieldModel::row_sparse`; the default model does, `physics.latent_updates`): the rows are
+//!   gathered into a module of their own and stepped by a row-sparse Adam (`src/rows.rs`, each
+//!   row with its own step count), so an iteration costs the same however many sequences are
+//!   trained.
 //! - Configurations are serde types with defaults that deny unknown keys; `validate` names the
 //!   offending TOML key ([`ParamError`]), which is how the engine's `train`, `finetune` and
 //!   `evaluate` stages report bad pipeline files.
