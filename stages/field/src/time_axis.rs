@@ -27,6 +27,15 @@ pub struct TimeAxis {
     pub relative: bool,
 }
 
+/// Frame `t`'s position on a relative or an absolute axis.
+fn key(relative: bool, times: &[f64], t: usize) -> f64 {
+    if relative {
+        relative_time(times, t)
+    } else {
+        times[t]
+    }
+}
+
 /// Frame `t`'s relative time in a sequence with frame times `times`: 0 at its first frame, 1 at
 /// its last (0 for a single frame).
 pub fn relative_time(times: &[f64], t: usize) -> f64 {
@@ -49,13 +58,7 @@ impl TimeAxis {
     /// would be rendered from it. Past the last node the field holds its last state.
     pub(crate) fn covering(set: &TrainingSet, nodes: usize, relative: bool) -> Self {
         let seen = |s: &crate::Sequence, t: usize| !s.usable_views(t).is_empty();
-        let key = |s: &crate::Sequence, t: usize| {
-            if relative {
-                relative_time(&s.times, t)
-            } else {
-                s.times[t]
-            }
-        };
+        let key = |s: &crate::Sequence, t: usize| key(relative, &s.times, t);
         let mut times: Vec<f64> = set
             .sequences
             .iter()
@@ -94,11 +97,7 @@ impl TimeAxis {
 
     /// Where frame `t` of a sequence with frame times `times` sits on this axis.
     pub fn key(&self, times: &[f64], t: usize) -> f64 {
-        if self.relative {
-            relative_time(times, t)
-        } else {
-            times[t]
-        }
+        key(self.relative, times, t)
     }
 
     /// `(i0, i1, w)` with the value at `t` equal to `(1 − w)·f[i0] + w·f[i1]`.
