@@ -29,7 +29,7 @@ pub use error::ArtifactError;
 pub use reader::ArtifactReader;
 pub use records::{ArrayRecord, InputRecord, KeyRecipe, Provenance};
 pub use store::{chunk_shape, store_array};
-pub use writer::ArtifactWriter;
+pub use writer::{ArrayStream, ArtifactWriter};
 
 /// The artifact layout version, recorded in every artifact.
 pub const ARTIFACT_FORMAT: u32 = 1;
@@ -113,6 +113,54 @@ mod tests {
         assert!(r.verify().is_empty(), "{:?}", r.verify());
         assert!(r.read::<f64>("density").is_err());
         assert!(r.read::<f32>("nope").is_err());
+    }
+
+    #[test]
+    fn an_array_streamed_in_slabs_is_the_array_written_whole() {
+        let tmp = tempfile::tempdir().unwrap();
+        let a = ndarray::Array4::<f32>::from_shape_fn((5, 3, 40, 50), |(s, t, z, x)| {
+            ((s * 7 + t * 3 + z) as f32).sin() * x as f32
+        });
+        let whole = {
+            let mut w = ArtifactWriter::create(&tmp.path().join("whole")).unwrap();
+            w.array("v", &["s", "t", "z", "x"], a.view().into_dyn())
+                .unwrap();
+            w.finish(prov).unwrap()
+        };
+        let streamed = {
+            let mut w = ArtifactWriter::create(&tmp.path().join("streamed")).unwrap();
+            let mut st = w
+                .array_stream::<f32>("v", &["s", "t", "z", "x"], &[5, 3, 40, 50])
+                .unwrap();
+            // Uneven pieces, one of them empty, one cutting a chunk.
+            for r in [0..2, 2..2, 2..3, 3..5] {
+                st.push(a.slice(ndarray::s![r, .., .., ..]).into_dyn())
+                    .unwrap();
+            }
+            assert!(
+                st.push(a.slice(ndarray::s![0..1, .., .., ..]).into_dyn())
+                    .is_err(),
+                "a slab past the end"
+            );
+            st.finish(&mut w).unwrap();
+            w.finish(prov).unwrap()
+        };
+        assert_eq!(whole.arrays, streamed.arrays);
+        assert_eq!(whole.digest, streamed.digest);
+        let r = ArtifactReader::open(&tmp.path().join("streamed")).unwrap();
+        assert_eq!(r.read::<f32>("v").unwrap(), a.into_dyn());
+        assert!(r.verify().is_empty(), "{:?}", r.verify());
+
+        let mut w = ArtifactWriter::create(&tmp.path().join("short")).unwrap();
+        let mut st = w.array_stream::<f32>("v", &["s", "x"], &[3, 2]).unwrap();
+        assert!(
+            st.push(ndarray::Array2::<f32>::zeros((1, 3)).view().into_dyn())
+                .is_err()
+        );
+        st.push(ndarray::Array2::<f32>::zeros((2, 2)).view().into_dyn())
+            .unwrap();
+        let e = st.finish(&mut w).unwrap_err().to_string();
+        assert!(e.contains("2 of 3 slabs"), "{e}");
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! `evaluation`: a field's reconstructions scored against the ground truth and the classical
 //! baselines (`evaluate`).
 
-use ndarray::{Array3, Array5};
+use ndarray::Array3;
 use sdt_field::EvaluationMetrics;
 use serde::{Deserialize, Serialize};
 use serde_json::Value as Json;
@@ -9,7 +9,7 @@ use serde_json::Value as Json;
 use super::common::ArtifactRef;
 use super::common::{read_attrs, write_attrs};
 use super::{ArrayDoc, ArtifactType, Attributes};
-use sdt_engine::artifact::{ArtifactReader, ArtifactWriter};
+use sdt_engine::artifact::{ArrayStream, ArtifactReader, ArtifactWriter};
 use sdt_engine::key::Digest;
 use sdt_engine::stage::StageError;
 
@@ -65,19 +65,29 @@ impl Attributes for EvaluationAttrs {
     }];
 }
 
-/// Writes an evaluation artifact: reconstructions, the metrics file, figures, attributes.
+/// Starts an evaluation's `reconstruction` (`[sequence, t, z, y, x]`), written one case at a
+/// time ([`ArrayStream::push`] of `[1, t, z, y, x]`), so that an evaluation of many sequences
+/// never holds their volumes at once. Finish it before [`write`].
+pub fn reconstruction(
+    w: &ArtifactWriter,
+    shape: [usize; 5],
+) -> Result<ArrayStream<f32>, StageError> {
+    Ok(w.array_stream("reconstruction", &["sequence", "t", "z", "y", "x"], &shape)?)
+}
+
+/// Writes the rest of an evaluation artifact (its [`reconstruction`] finished): the metrics
+/// file, figures, attributes.
 pub fn write(
     w: &mut ArtifactWriter,
-    reconstruction: &Array5<f32>,
     metrics_json: &[u8],
     figures: &[(String, Vec<u8>)],
     attrs: &EvaluationAttrs,
 ) -> Result<(), StageError> {
-    w.array(
-        "reconstruction",
-        &["sequence", "t", "z", "y", "x"],
-        reconstruction.view().into_dyn(),
-    )?;
+    if !w.array_names().any(|n| n == "reconstruction") {
+        return Err(StageError::failed(
+            "an evaluation artifact needs its reconstruction written first".to_string(),
+        ));
+    }
     w.file(METRICS_FILE, metrics_json)?;
     for (name, bytes) in figures {
         w.file(name, bytes)?;

@@ -27,15 +27,21 @@
 //! ```
 //! The artifact (`docs/artifacts.md`, "baseline") is `reconstruction` `float32 [method, t, z,
 //! y, x]` (NaN in frames without views), with the methods and the views of each frame.
+//!
+//! With the sequence's `truth` bound (`inputs = { …, truth = "truth" }`), the node also scores
+//! its reconstructions as `evaluate` would (`sdt_field::score_baselines`, with `scoring`'s
+//! `angles_deg`, `max_views` and `region_scale`), and an `evaluate` that scores the same way
+//! reads those numbers instead of the volumes. `volumes = false` then keeps the scores only:
+//! at 128³ the volumes are about 1.2 GB a sequence, the scores a few kilobytes.
 
 use ndarray::{Array2, Array5, s};
-use sdt_field::{Baseline, BaselineConfig};
+use sdt_field::{Baseline, BaselineConfig, EvaluateConfig};
 use serde::{Deserialize, Serialize};
 
-use super::field::{by_sequence_id, field_error, param_error, read_sequence, to_json};
+use super::field::{by_sequence_id, field_error, param_error, read_sequence, read_truth, to_json};
 use crate::schema;
 use crate::schema::ArtifactRef;
-use crate::schema::baseline::BaselineAttrs;
+use crate::schema::baseline::{BaselineAttrs, ScoringRecord};
 use crate::schema::projections::Projections;
 use crate::schema::split::{Group, Split};
 use crate::stage::{Arity, ArtifactType, InputSlot, ParamError, Stage, StageContext, StageError};
@@ -64,6 +70,75 @@ pub struct BaselineParams {
     /// The groups whose sequences are reconstructed (default all: `held_out`, `validation`,
     /// `training`).
     pub groups: Vec<Group>,
+    /// How the reconstructions are scored when `truth` is bound: `evaluate`'s `angles_deg`,
+    /// `max_views` and `region_scale` (defaults: `evaluate`'s). An `evaluate` with the same
+    /// three and the same truth reads these scores instead of scoring the volumes again.
+    #[serde(skip_serializing_if = "is_default")]
+    pub scoring: BaselineScoring,
+    /// Keep the reconstructions (default true). `false` keeps the scores only (`truth` must be
+    /// bound): a 128³ sequence's seven methods over 20 frames are about 1.2 GB of float32.
+    #[serde(skip_serializing_if = "is_true")]
+    #[schemars(default = "yes")]
+    pub volumes: bool,
+}
+
+/// `baseline`'s `scoring`: the `evaluate` parameters its scores depend on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaselineScoring {
+    /// Angles (degrees) of the angular table, whose views are always reprojected (default
+    /// `[0, 90, 180, 270, 360]`).
+    pub angles_deg: Vec<f64>,
+    /// Most held-out views reprojected per frame (default 72, allowed 1..=100000).
+    #[schemars(range(min = 1, max = 100_000))]
+    pub max_views: usize,
+    /// Region radius as a multiple of each perturbation's radius (default 1.5, allowed (0, 100]).
+    pub region_scale: f64,
+}
+
+impl Default for BaselineScoring {
+    fn default() -> Self {
+        let e = EvaluateConfig::default();
+        Self {
+            angles_deg: e.angles_deg,
+            max_views: e.max_views,
+            region_scale: e.region_scale,
+        }
+    }
+}
+
+impl BaselineScoring {
+    /// The scoring of an `evaluate` configuration.
+    pub fn of(c: &EvaluateConfig) -> Self {
+        Self {
+            angles_deg: c.angles_deg.clone(),
+            max_views: c.max_views,
+            region_scale: c.region_scale,
+        }
+    }
+
+    /// The `evaluate` configuration that scores this way.
+    fn evaluate_config(&self) -> EvaluateConfig {
+        EvaluateConfig {
+            angles_deg: self.angles_deg.clone(),
+            max_views: self.max_views,
+            region_scale: self.region_scale,
+            ..EvaluateConfig::default()
+        }
+    }
+}
+
+fn is_default<T: Default + PartialEq>(t: &T) -> bool {
+    *t == T::default()
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)]
+fn is_true(b: &bool) -> bool {
+    *b
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for BaselineParams {
@@ -75,6 +150,8 @@ impl Default for BaselineParams {
             abel_lambda: d.abel_lambda,
             num_views: None,
             groups: Group::ALL.to_vec(),
+            scoring: BaselineScoring::default(),
+            volumes: true,
         }
     }
 }
@@ -115,6 +192,13 @@ impl Stage for Baselines {
                 accepts: &[schema::split::TYPE],
                 doc: "the split: the sequence's group and the views its fit sees",
             },
+            InputSlot {
+                name: "truth",
+                arity: Arity::One,
+                required: false,
+                accepts: &[schema::truth::TYPE],
+                doc: "the sequence's ground truth (`truth`): the reconstructions are scored against it, as `evaluate` would score them (`scores.json`)",
+            },
         ]
     }
 
@@ -124,6 +208,10 @@ impl Stage for Baselines {
 
     fn validate(&self, c: &BaselineParams) -> Result<(), ParamError> {
         c.domain().validate().map_err(|e| param_error(&e))?;
+        c.scoring
+            .evaluate_config()
+            .validate()
+            .map_err(|e| ParamError::new(format!("scoring.{}", e.parameter), e.to_string()))?;
         if c.num_views == Some(0) {
             return Err(ParamError::new(
                 "num_views",
@@ -165,17 +253,43 @@ impl Stage for Baselines {
         let p = Projections::open(&b.artifact)?;
         let grid = p.attrs.grid;
         let nt = views.len();
-        let methods = if c.groups.contains(&group) {
+        let truth_input = ctx.inputs("truth").first();
+        if !c.volumes && truth_input.is_none() {
+            return Err(StageError::bad_parameter(
+                "volumes",
+                "volumes = false keeps nothing without a `truth` to score against: bind `truth` (e.g. `truth = \"truth\"`) or set volumes = true",
+            ));
+        }
+        let (methods, scores) = if c.groups.contains(&group) {
             let usable = Array2::from_shape_fn((nt, p.shape()?[1]), |(t, v)| views[t].contains(&v));
-            let seq = read_sequence(b, &id, usable)?;
+            let mut seq = read_sequence(b, &id, usable)?;
             ctx.progress(0.0, &format!("{} methods", c.methods.len()));
-            sdt_field::reconstruct_baselines(&c.domain(), &seq, &views)
-                .map_err(|e| field_error(&format!("baselines of `{id}`"), e))?
+            let methods = sdt_field::reconstruct_baselines(&c.domain(), &seq, &views)
+                .map_err(|e| field_error(&format!("baselines of `{id}`"), e))?;
+            let scores = match truth_input {
+                Some(tb) => {
+                    ctx.progress(0.8, "scoring");
+                    let (truth, regions) = read_truth(tb, &seq)?;
+                    seq.regions = regions;
+                    let heldout = split.views(s, group.scored_roles());
+                    sdt_field::score_baselines(
+                        &c.scoring.evaluate_config(),
+                        &seq,
+                        truth.view(),
+                        Some(&heldout),
+                        &methods,
+                    )
+                    .map_err(|e| field_error(&format!("scoring the baselines of `{id}`"), e))?
+                }
+                None => Vec::new(),
+            };
+            (methods, scores)
         } else {
-            Vec::new()
+            (Vec::new(), Vec::new())
         };
-        let mut recon = Array5::<f32>::zeros((methods.len(), nt, grid.nz, grid.ny, grid.nx));
-        for (k, m) in methods.iter().enumerate() {
+        let kept = if c.volumes { methods.len() } else { 0 };
+        let mut recon = Array5::<f32>::zeros((kept, nt, grid.nz, grid.ny, grid.nx));
+        for (k, m) in methods.iter().take(kept).enumerate() {
             recon.slice_mut(s![k, .., .., .., ..]).assign(&m.volumes);
         }
         let attrs = BaselineAttrs {
@@ -188,8 +302,15 @@ impl Stage for Baselines {
             split: ArtifactRef::of(split_input),
             baseline_config: to_json("baseline_config", c)?,
             sequence: p.attrs.sequence.clone(),
+            scoring: truth_input.map(|tb| ScoringRecord {
+                angles_deg: c.scoring.angles_deg.clone(),
+                max_views: c.scoring.max_views,
+                region_scale: c.scoring.region_scale,
+                truth: ArtifactRef::of(tb),
+            }),
+            volumes: c.volumes,
         };
-        schema::baseline::write(ctx.output, &recon, &attrs)?;
+        schema::baseline::write(ctx.output, &recon, &scores, &attrs)?;
         Ok(())
     }
 }

@@ -153,6 +153,7 @@ use sdt_field::{FieldError, Sequence};
 use serde_json::Value as Json;
 
 pub use evaluate::Evaluate;
+pub(crate) use evaluate::read_truth;
 pub use finetune::Finetune;
 pub use train::Train;
 

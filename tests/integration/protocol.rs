@@ -578,3 +578,75 @@ fn truth_and_baselines_are_not_recomputed_when_the_model_changes() {
     let again = run_file(&rescored);
     assert!(again.is_empty(), "{again:?}");
 }
+
+#[test]
+fn baselines_scored_in_their_node_give_the_evaluation_that_scoring_their_volumes_gives() {
+    // The protocol pipeline, plus baselines that score themselves against the truth and keep
+    // no volumes, and an evaluation of the same fit that reads those scores (`max_views` its
+    // own).
+    let text = |max_views: usize| {
+        format!(
+            r#"{PIPELINE}
+[stages.baseline_scored]
+kind = "baseline"
+inputs = {{ projections = "project", split = "split", truth = "truth" }}
+params = {{ methods = ["fbp_support", "sirt", "abel"], iterations = 5, num_views = 1, volumes = false, scoring = {{ max_views = 4 }} }}
+[stages.evaluate_scored]
+kind = "evaluate"
+inputs = {{ model = "train", finetune = "finetune", split = "split", projections = "project[*]", truth = "truth[*]", baselines = "baseline_scored[*]" }}
+params = {{ max_views = {max_views}, training_sequences = false, figures = false }}
+"#
+        )
+    };
+    let cache = tempfile::tempdir().unwrap();
+    let r = run_opts(
+        &text(4),
+        cache.path(),
+        2,
+        false,
+        &["evaluate", "evaluate_scored"],
+    );
+    assert!(
+        r.success(),
+        "{:?}",
+        r.nodes
+            .iter()
+            .filter_map(|n| n.error.as_ref())
+            .collect::<Vec<_>>()
+    );
+    let from_volumes = artifact(cache.path(), &r, "evaluate");
+    let from_scores = artifact(cache.path(), &r, "evaluate_scored");
+    let file = sdt::schema::evaluation::METRICS_FILE;
+    let a = from_volumes.file(file).unwrap();
+    assert_eq!(
+        a,
+        from_scores.file(file).unwrap(),
+        "the same numbers, bit for bit"
+    );
+    assert_eq!(
+        from_volumes.attr::<Json>("metrics").unwrap(),
+        from_scores.attr::<Json>("metrics").unwrap()
+    );
+    // The numbers are there: the baselines were scored, not left out.
+    let m: Json = serde_json::from_slice(&a).unwrap();
+    let b = &m["cases"][0]["baselines"];
+    assert_eq!(b.as_array().unwrap().len(), 3, "{b}");
+    assert!(b[0]["volume"]["mean"]["psnr"].as_f64().unwrap().is_finite());
+    // The scored baselines kept no volumes.
+    let node = r
+        .nodes
+        .iter()
+        .find(|n| n.id.starts_with("baseline_scored["))
+        .unwrap();
+    let bl = artifact(cache.path(), &r, &node.id);
+    assert_eq!(bl.read::<f32>("reconstruction").unwrap().shape()[0], 0);
+
+    // An evaluation that scores otherwise cannot use them, and says which parameters differ.
+    let r = run_opts(&text(3), cache.path(), 2, true, &["evaluate_scored"]);
+    let failed = r.nodes.iter().find(|n| n.id == "evaluate_scored").unwrap();
+    let msg = failed.error.clone().unwrap_or_default();
+    assert!(
+        msg.contains("volumes = false") && msg.contains("max_views = 3") && msg.contains("scoring"),
+        "{msg}"
+    );
+}

@@ -17,6 +17,19 @@ pub fn array_digest<T: Elem>(
     attrs: &serde_json::Map<String, Json>,
     data: &[T],
 ) -> Digest {
+    let mut h = array_hasher::<T>(name, shape, dims, attrs);
+    hash_elements(&mut h, data);
+    Digest::from_bytes(*h.finalize().as_bytes())
+}
+
+/// The hasher of [`array_digest`] after everything but the elements: feeding it the elements
+/// in row-major order, in any number of pieces ([`hash_elements`]), gives the same digest.
+pub(crate) fn array_hasher<T: Elem>(
+    name: &str,
+    shape: &[u64],
+    dims: &[String],
+    attrs: &serde_json::Map<String, Json>,
+) -> blake3::Hasher {
     let mut h = blake3::Hasher::new();
     h.update(b"sdt-array\0");
     h.update(&(name.len() as u64).to_le_bytes());
@@ -33,11 +46,10 @@ pub fn array_digest<T: Elem>(
     let a = canonical_bytes(&Json::Object(attrs.clone()));
     h.update(&(a.len() as u64).to_le_bytes());
     h.update(&a);
-    hash_elements(&mut h, data);
-    Digest::from_bytes(*h.finalize().as_bytes())
+    h
 }
 
-fn hash_elements<T: Elem>(h: &mut blake3::Hasher, data: &[T]) {
+pub(crate) fn hash_elements<T: Elem>(h: &mut blake3::Hasher, data: &[T]) {
     #[cfg(target_endian = "little")]
     {
         let bytes: &[u8] = bytemuck::cast_slice(data);

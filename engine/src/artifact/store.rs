@@ -38,10 +38,30 @@ pub fn store_array<T: Elem>(
     attrs: serde_json::Map<String, Json>,
     zstd_level: i32,
 ) -> Result<(), (String, String)> {
-    let fail = |what: &str| {
-        let context = format!("{what} {}", path.trim_start_matches('/'));
-        move |e: &dyn std::fmt::Display| (context, e.to_string())
-    };
+    let array = create_array::<T>(store, path, shape, dims, attrs, zstd_level)?;
+    if !data.is_empty() {
+        array
+            .store_array_subset(&array.subset_all(), data)
+            .map_err(|e| fail(path, "writing array")(&e))?;
+    }
+    Ok(())
+}
+
+fn fail(path: &str, what: &str) -> impl Fn(&dyn std::fmt::Display) -> (String, String) {
+    let context = format!("{what} {}", path.trim_start_matches('/'));
+    move |e: &dyn std::fmt::Display| (context.clone(), e.to_string())
+}
+
+/// Creates the array of [`store_array`] (its metadata written, no chunk yet), for writing in
+/// pieces.
+pub(crate) fn create_array<T: Elem>(
+    store: &Arc<FilesystemStore>,
+    path: &str,
+    shape: &[u64],
+    dims: &[&str],
+    attrs: serde_json::Map<String, Json>,
+    zstd_level: i32,
+) -> Result<zarrs::array::Array<FilesystemStore>, (String, String)> {
     let chunks = chunk_shape(shape, std::mem::size_of::<T>());
     let mut builder = ArrayBuilder::new(shape.to_vec(), chunks, T::data_type(), T::fill());
     builder
@@ -52,17 +72,29 @@ pub fn store_array<T: Elem>(
         .attributes(attrs);
     let array = builder
         .build(store.clone(), path)
-        .map_err(|e| fail("creating array")(&e))?;
+        .map_err(|e| fail(path, "creating array")(&e))?;
     let opts = zarrs::array::ArrayMetadataOptions::default().with_include_zarrs_metadata(false);
     array
         .store_metadata_opt(&opts)
-        .map_err(|e| fail("writing metadata of")(&e))?;
-    if !data.is_empty() {
-        array
-            .store_array_subset(&array.subset_all(), data)
-            .map_err(|e| fail("writing array")(&e))?;
-    }
-    Ok(())
+        .map_err(|e| fail(path, "writing metadata of")(&e))?;
+    Ok(array)
+}
+
+/// Writes `data`, the elements of `slabs` consecutive indices of `array`'s first axis starting
+/// at `first`, row-major.
+pub(crate) fn store_slabs<T: Elem>(
+    array: &zarrs::array::Array<FilesystemStore>,
+    path: &str,
+    first: u64,
+    slabs: u64,
+    data: &[T],
+) -> Result<(), (String, String)> {
+    let mut ranges: Vec<std::ops::Range<u64>> = array.shape().iter().map(|&s| 0..s).collect();
+    ranges[0] = first..first + slabs;
+    let subset = zarrs::array::ArraySubset::new_with_ranges(&ranges);
+    array
+        .store_array_subset(&subset, data)
+        .map_err(|e| fail(path, "writing slabs of")(&e))
 }
 
 /// Chunk shape: whole trailing axes, leading axes cut until a chunk is about

@@ -11,8 +11,9 @@ use zarrs::filesystem::FilesystemStore;
 use zarrs::group::GroupBuilder;
 
 use super::digest::file_digest;
+use super::digest::{array_hasher, hash_elements};
 use super::error::{ioerr, zerr};
-use super::store::check_name;
+use super::store::{check_name, create_array, store_slabs};
 use super::{
     AnyArray, ArrayRecord, ArtifactError, Elem, Provenance, array_digest, artifact_digest,
     store_array,
@@ -114,6 +115,53 @@ impl ArtifactWriter {
         Ok(self)
     }
 
+    /// Starts an array of `shape` to be written in slabs along its first axis, in order
+    /// ([`ArrayStream::push`]), so that an array larger than memory can be written piece by
+    /// piece. The array is recorded, with the digest [`ArtifactWriter::array`] would give it,
+    /// when every slab has been pushed ([`ArrayStream::finish`] with this writer). The stream
+    /// does not borrow the writer, so that a stage can report progress while it writes.
+    pub fn array_stream<T: Elem>(
+        &self,
+        name: &str,
+        dims: &[&str],
+        shape: &[usize],
+    ) -> Result<ArrayStream<T>, ArtifactError> {
+        check_name(name)?;
+        let bad = |message: String| ArtifactError::BadArray {
+            path: self.dir.display().to_string(),
+            name: name.to_string(),
+            message,
+        };
+        if self.arrays.contains_key(name) {
+            return Err(bad("written twice".into()));
+        }
+        if dims.len() != shape.len() || shape.is_empty() {
+            return Err(bad(format!(
+                "{} dimension names for {} axes (a stream needs at least one)",
+                dims.len(),
+                shape.len()
+            )));
+        }
+        let shape: Vec<u64> = shape.iter().map(|&s| s as u64).collect();
+        let dim_names: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
+        let attrs = serde_json::Map::new();
+        let hasher = array_hasher::<T>(name, &shape, &dim_names, &attrs);
+        let path = format!("/{name}");
+        let array = create_array::<T>(&self.store, &path, &shape, dims, attrs, self.zstd_level)
+            .map_err(|(context, message)| ArtifactError::Zarr { context, message })?;
+        Ok(ArrayStream {
+            dir: self.dir.clone(),
+            name: name.to_string(),
+            path,
+            array,
+            hasher,
+            shape,
+            dims: dim_names,
+            next: 0,
+            _elem: std::marker::PhantomData,
+        })
+    }
+
     /// Writes an array of any stored type (see [`AnyArray`]) with array-level attributes.
     pub fn array_any(
         &mut self,
@@ -194,5 +242,87 @@ impl ArtifactWriter {
             .store_metadata()
             .map_err(|e| zerr("writing root group metadata")(&e))?;
         Ok(prov)
+    }
+}
+
+/// An array being written slab by slab ([`ArtifactWriter::array_stream`]).
+pub struct ArrayStream<T: Elem> {
+    dir: PathBuf,
+    name: String,
+    path: String,
+    array: zarrs::array::Array<FilesystemStore>,
+    hasher: blake3::Hasher,
+    shape: Vec<u64>,
+    dims: Vec<String>,
+    next: u64,
+    _elem: std::marker::PhantomData<T>,
+}
+
+impl<T: Elem> ArrayStream<T> {
+    fn bad(&self, message: String) -> ArtifactError {
+        ArtifactError::BadArray {
+            path: self.dir.display().to_string(),
+            name: self.name.clone(),
+            message,
+        }
+    }
+
+    /// Writes the next slabs: `data`'s shape is the array's with any length along the first
+    /// axis.
+    pub fn push(&mut self, data: ArrayViewD<'_, T>) -> Result<(), ArtifactError> {
+        let shape: Vec<u64> = data.shape().iter().map(|&s| s as u64).collect();
+        if shape.len() != self.shape.len() || shape[1..] != self.shape[1..] {
+            return Err(self.bad(format!(
+                "a slab of shape {shape:?} does not fit an array of shape {:?}",
+                self.shape
+            )));
+        }
+        if self.next + shape[0] > self.shape[0] {
+            return Err(self.bad(format!(
+                "{} slabs past {} of {}",
+                shape[0], self.next, self.shape[0]
+            )));
+        }
+        if shape[0] == 0 {
+            return Ok(());
+        }
+        let std = data.as_standard_layout();
+        let slice = std.as_slice().expect("standard layout is contiguous");
+        hash_elements(&mut self.hasher, slice);
+        store_slabs(&self.array, &self.path, self.next, shape[0], slice)
+            .map_err(|(context, message)| ArtifactError::Zarr { context, message })?;
+        self.next += shape[0];
+        Ok(())
+    }
+
+    /// Records the array in `writer` (the one that started it) once every slab has been
+    /// pushed.
+    pub fn finish(self, writer: &mut ArtifactWriter) -> Result<(), ArtifactError> {
+        if writer.dir != self.dir {
+            return Err(self.bad(format!(
+                "finished in another artifact ({})",
+                writer.dir.display()
+            )));
+        }
+        if writer.arrays.contains_key(&self.name) {
+            return Err(self.bad("written twice".into()));
+        }
+        if self.next != self.shape[0] {
+            return Err(self.bad(format!(
+                "{} of {} slabs were written",
+                self.next, self.shape[0]
+            )));
+        }
+        let digest = Digest::from_bytes(*self.hasher.finalize().as_bytes());
+        writer.arrays.insert(
+            self.name,
+            ArrayRecord {
+                dtype: T::NAME.into(),
+                shape: self.shape,
+                dims: self.dims,
+                digest,
+            },
+        );
+        Ok(())
     }
 }

@@ -3,10 +3,10 @@
 //! and optionally every training sequence. The ground truth (`truth`) and the baselines
 //! (`baseline`) are precomputed nodes, one per sequence, bound here; nothing is rebuilt.
 
-use ndarray::{Array4, Array5, s};
+use ndarray::{Array4, Axis, s};
 use sdt_field::{
-    BaselineVolumes, CaseMetrics, EvalCase, EvaluateConfig, EvaluationMetrics, FinetuneRecord,
-    FinetuneResult, Region, Sequence, TrainedModel,
+    BaselineMetrics, BaselineVolumes, CaseMetrics, EvalCase, EvaluateConfig, EvaluationMetrics,
+    FinetuneRecord, FinetuneResult, Region, Sequence, TrainedModel,
 };
 use serde_json::{Value as Json, json};
 
@@ -15,7 +15,7 @@ use super::{
     by_sequence_id, field_error, lookup, param_error, read_sequence, role, source, strip_timings,
     to_json,
 };
-use crate::artifact::ArtifactReader;
+use crate::artifact::{ArrayStream, ArtifactReader};
 use crate::schema;
 use crate::schema::ArtifactRef;
 use crate::schema::baseline::Baselines;
@@ -86,7 +86,10 @@ fn read_fits(
 
 /// The ground-truth attenuation volumes `[t, z, y, x]` of `seq` from its `truth` artifact, and
 /// the regions of its embedded spheres.
-fn read_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Region>), StageError> {
+pub(crate) fn read_truth(
+    b: &BoundInput,
+    seq: &Sequence,
+) -> Result<(Array4<f32>, Vec<Region>), StageError> {
     let truth = Truth::open(&b.artifact)?;
     let a = &truth.attrs;
     if a.grid != seq.grid {
@@ -109,13 +112,26 @@ fn read_truth(b: &BoundInput, seq: &Sequence) -> Result<(Array4<f32>, Vec<Region
     Ok((volume, a.spheres.clone()))
 }
 
+/// What `evaluate` takes from a `baseline` artifact.
+struct BaselineInput {
+    /// The reconstructions (empty when the scores are used and no figure needs them).
+    volumes: Vec<BaselineVolumes>,
+    /// The artifact's scores, when they were made as this evaluation would make them.
+    scores: Vec<BaselineMetrics>,
+    /// The views reconstructed from, per frame.
+    views: Vec<Vec<usize>>,
+}
+
 /// The classical reconstructions of a `baseline` artifact, checked to come from `split` and to
-/// be of a sequence of `group`.
+/// be of a sequence of `group`: its scores when it scored them against `truth` with `c`'s
+/// scoring parameters, else its volumes (to be scored here).
 fn read_baselines(
     b: &BoundInput,
     split: &BoundInput,
     group: Group,
-) -> Result<Vec<BaselineVolumes>, StageError> {
+    c: &EvaluateConfig,
+    truth: &BoundInput,
+) -> Result<BaselineInput, StageError> {
     let bl = Baselines::open(&b.artifact)?;
     let a = &bl.attrs;
     if a.split.digest != split.artifact.digest() {
@@ -136,16 +152,54 @@ fn read_baselines(
             group.name()
         )));
     }
-    let r = bl.reconstruction()?;
-    Ok(a.methods
-        .iter()
-        .enumerate()
-        .map(|(k, &method)| BaselineVolumes {
-            method,
-            views: a.views.clone(),
-            volumes: r.slice(s![k, .., .., .., ..]).to_owned(),
-        })
-        .collect())
+    let usable = a.scoring.as_ref().is_some_and(|r| {
+        r.angles_deg == c.angles_deg
+            && r.max_views == c.max_views
+            && r.region_scale == c.region_scale
+            && r.truth.digest == truth.artifact.digest()
+    });
+    if !usable && !a.volumes {
+        let how = a.scoring.as_ref().map_or_else(
+            || "not scored".to_string(),
+            |r| {
+                format!(
+                    "scored with angles_deg = {:?}, max_views = {}, region_scale = {} against truth {}",
+                    r.angles_deg, r.max_views, r.region_scale, r.truth.node
+                )
+            },
+        );
+        return Err(StageError::bad_parameter(
+            "max_views",
+            format!(
+                "input `baselines`: baseline {} kept its scores only (`volumes = false`), {how}; this evaluation scores with angles_deg = {:?}, max_views = {}, region_scale = {} against truth {}: set that baseline's `scoring` to these, or its `volumes = true`",
+                b.node, c.angles_deg, c.max_views, c.region_scale, truth.node
+            ),
+        ));
+    }
+    let scores = if usable {
+        bl.scores()?.unwrap_or_default()
+    } else {
+        Vec::new()
+    };
+    let volumes = if a.volumes && (!usable || c.figures) {
+        let r = bl.reconstruction()?;
+        a.methods
+            .iter()
+            .enumerate()
+            .map(|(k, &method)| BaselineVolumes {
+                method,
+                views: a.views.clone(),
+                volumes: r.slice(s![k, .., .., .., ..]).to_owned(),
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    Ok(BaselineInput {
+        volumes,
+        scores,
+        views: a.views.clone(),
+    })
 }
 
 /// `"case3_slices_t0.svg"` for the crate's `"<id>_slices_t0.svg"`.
@@ -345,7 +399,8 @@ impl Stage for Evaluate {
         let cases = cases(c, &split, &fits, &finetune.node, refined.as_ref())?;
         let n = cases.len();
         let mut metrics: Vec<CaseMetrics> = Vec::with_capacity(n);
-        let mut recon: Option<Array5<f32>> = None;
+        // The field's volumes, written case by case: [case, t, z, y, x].
+        let mut recon: Option<(ArrayStream<f32>, [usize; 4])> = None;
         let mut figures: Vec<(String, Vec<u8>)> = Vec::new();
         let mut entries = Vec::with_capacity(n);
         let mut summaries: Vec<(Group, serde_json::Map<String, Json>)> = Group::ALL
@@ -373,17 +428,29 @@ impl Stage for Evaluate {
             let (bl, bl_ref) = if with_baselines {
                 let bb = lookup("baselines", &baselines, e, &split)?;
                 (
-                    read_baselines(bb, split_input, case.group)?,
+                    Some(read_baselines(bb, split_input, case.group, c, tb)?),
                     Some(ArtifactRef::of(bb)),
                 )
             } else {
-                (Vec::new(), None)
+                (None, None)
             };
             let fit = match &case.fit {
                 Some(f) => f.clone(),
                 None => sdt_field::training_latents(&model, &seq)
                     .map_err(|err| field_error(&format!("training latents of `{}`", e.id), err))?,
             };
+            if let (Some(bl), Some(r)) = (&bl, &bl_ref)
+                && !bl.scores.is_empty()
+                && bl.views != fit.views
+            {
+                return Err(StageError::failed(format!(
+                    "input `baselines`: baseline {} of `{}` was reconstructed from other views than the fit saw (frame 0: {:?} against {:?}): bind the baselines of the fit's views (`num_views`)",
+                    r.node,
+                    e.id,
+                    bl.views.first(),
+                    fit.views.first()
+                )));
+            }
             let heldout = split.views(case.split_index, case.group.scored_roles());
             let ev = sdt_field::evaluate(
                 c,
@@ -393,7 +460,8 @@ impl Stage for Evaluate {
                     truth: truth.view(),
                     fit: &fit,
                     heldout: Some(&heldout),
-                    baselines: &bl,
+                    baselines: bl.as_ref().map_or(&[], |b| b.volumes.as_slice()),
+                    baseline_scores: bl.as_ref().map_or(&[], |b| b.scores.as_slice()),
                 }],
             )
             .map_err(|err| field_error(&format!("evaluating `{}`", e.id), err))?;
@@ -404,19 +472,23 @@ impl Stage for Evaluate {
                 .next()
                 .expect("one case, one result");
             let vols = &ev.outputs[0].volumes;
-            let r = recon.get_or_insert_with(|| {
-                let (nt, nz, ny, nx) = vols.dim();
-                Array5::zeros((n, nt, nz, ny, nx))
-            });
-            if r.shape()[1..] != *vols.shape() {
+            let (nt, nz, ny, nx) = vols.dim();
+            if recon.is_none() {
+                recon = Some((
+                    schema::evaluation::reconstruction(ctx.output, [n, nt, nz, ny, nx])?,
+                    [nt, nz, ny, nx],
+                ));
+            }
+            let (stream, shape) = recon.as_mut().expect("started above");
+            if *shape != [nt, nz, ny, nx] {
                 return Err(StageError::failed(format!(
                     "sequence `{}` has volumes of shape {:?}, the first case {:?}: one evaluation needs one grid and frame count",
                     e.id,
                     vols.shape(),
-                    &r.shape()[1..]
+                    shape
                 )));
             }
-            r.slice_mut(s![k, .., .., .., ..]).assign(vols);
+            stream.push(vols.view().insert_axis(Axis(0)).into_dyn())?;
             let names: Vec<String> = ev
                 .figures
                 .iter()
@@ -465,7 +537,8 @@ impl Stage for Evaluate {
         strip_timings(&mut full);
         let full = serde_json::to_vec_pretty(&full)
             .map_err(|e| StageError::failed(format!("evaluation metrics: {e}")))?;
-        let recon = recon.expect("at least one case");
+        let (recon, _) = recon.expect("at least one case");
+        recon.finish(ctx.output)?;
         let mut summary = serde_json::Map::new();
         for (g, m) in summaries {
             if m.is_empty() {
@@ -484,7 +557,7 @@ impl Stage for Evaluate {
             evaluate_config: to_json("evaluate_config", c)?,
             metrics: Json::Object(summary),
         };
-        schema::evaluation::write(ctx.output, &recon, &full, &figures, &attrs)?;
+        schema::evaluation::write(ctx.output, &full, &figures, &attrs)?;
         Ok(())
     }
 }

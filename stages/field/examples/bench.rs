@@ -295,6 +295,7 @@ fn main() {
                             fit: &fit1,
                             heldout: None,
                             baselines: &bl1,
+                            baseline_scores: &[],
                         },
                         EvalCase {
                             sequence: &held4,
@@ -302,6 +303,7 @@ fn main() {
                             fit: &ft4,
                             heldout: None,
                             baselines: &bl4,
+                            baseline_scores: &[],
                         },
                         EvalCase {
                             sequence: &set.sequences[1],
@@ -309,6 +311,7 @@ fn main() {
                             fit: &train_fit,
                             heldout: None,
                             baselines: &blt,
+                            baseline_scores: &[],
                         },
                     ],
                 )
@@ -372,6 +375,7 @@ fn main() {
                         fit: f,
                         heldout: None,
                         baselines: &[],
+                        baseline_scores: &[],
                     })
                     .collect();
                 let pcfg = EvaluateConfig {
@@ -446,6 +450,7 @@ fn main() {
                         fit: &ft4,
                         heldout: None,
                         baselines: &bl4,
+                        baseline_scores: &[],
                     },
                     EvalCase {
                         sequence: &bset.sequences[1],
@@ -453,6 +458,7 @@ fn main() {
                         fit: &train_fit,
                         heldout: None,
                         baselines: &blt,
+                        baseline_scores: &[],
                     },
                 ];
                 cases.extend(
@@ -466,6 +472,7 @@ fn main() {
                             fit: f,
                             heldout: None,
                             baselines: b,
+                            baseline_scores: &[],
                         }),
                 );
                 let ev = evaluate(&ecfg, &model, &cases).unwrap();

@@ -56,6 +56,10 @@ pub struct EvalCase<'a> {
     /// engine's `baseline` stage), each from exactly the views the fit saw (checked): scored
     /// in the frames with fitted views.
     pub baselines: &'a [BaselineVolumes],
+    /// The same reconstructions already scored by [`score_baselines`] (the engine's `baseline`
+    /// stage with the truth bound), used in place of scoring `baselines` again; empty: score
+    /// `baselines`. `baselines` may then be empty (no "every method" figure).
+    pub baseline_scores: &'a [BaselineMetrics],
 }
 
 /// PSNR (dB) and SSIM, means.
@@ -585,68 +589,14 @@ pub fn evaluate(
             });
         }
         // Baselines on the same fitted views, in the frames that have some.
-        let nbh = fitted_frames
-            .iter()
-            .filter(|&&t| !held_views[t].is_empty())
-            .count()
-            .max(1) as f64;
-        let mut baselines = vec![];
         for b in case.baselines {
-            if fitted_frames.is_empty() {
-                break;
-            }
-            if b.views != case.fit.views {
-                let per_frame = |v: &[Vec<usize>]| v.iter().map(Vec::len).max().unwrap_or(0);
-                return Err(FieldError::Data(format!(
-                    "sequence `{}`: the {} baseline was reconstructed from other views than the fit saw \
-                     (up to {} per frame against {}; frame 0: {:?} against {:?}): reconstruct it from the fit's views",
-                    seq.id,
-                    b.method.name(),
-                    per_frame(&b.views),
-                    per_frame(&case.fit.views),
-                    b.views.first(),
-                    case.fit.views.first()
-                )));
-            }
-            if b.volumes.shape() != case.truth.shape() {
-                return Err(FieldError::Data(format!(
-                    "sequence `{}`: the {} baseline has shape {:?}, the ground truth {:?}",
-                    seq.id,
-                    b.method.name(),
-                    b.volumes.shape(),
-                    case.truth.shape()
-                )));
-            }
-            let mut held_p = 0.0;
-            for &t in &fitted_frames {
-                if held_views[t].is_empty() {
-                    continue;
-                }
-                let geo = restrict(&seq.geometry, &held_views[t]);
-                let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
-                let mut y = vec![0.0f32; a.range_len()];
-                let frame = b.volumes.slice(s![t, .., .., ..]);
-                a.forward(&frame.iter().copied().collect::<Vec<f32>>(), &mut y);
-                let pred = Array3::from_shape_vec((held_views[t].len(), det.nv, det.nu), y)
-                    .map_err(|e| FieldError::Data(e.to_string()))?;
-                held_p += view_scores(&truth_views(seq, t, &held_views[t]), &pred, ppeak)?.0 / nbh;
-            }
-            let mut vm = volume_metrics(
-                case.truth,
-                &b.volumes,
-                &fitted_frames,
-                &fitted_frames,
-                &seq.regions,
-                &support,
-                cfg.region_scale,
-                vpeak,
-            )?;
-            vm.heldout_psnr = held_p;
-            baselines.push(BaselineMetrics {
-                method: b.method,
-                volume: vm,
-            });
+            check_baseline(seq, case.truth, &case.fit.views, b)?;
         }
+        let baselines = if case.baseline_scores.is_empty() {
+            score_baselines(cfg, seq, case.truth, case.heldout, case.baselines)?
+        } else {
+            case.baseline_scores.to_vec()
+        };
         let angular = table
             .iter()
             .zip(&cfg.angles_deg)
@@ -864,4 +814,134 @@ mod tests {
         assert!((w.mean.psnr - inside).abs() < 1e-3, "{}", w.mean.psnr);
         assert!(w.mean_box.psnr > w.mean.psnr + 0.5);
     }
+}
+
+/// Checks that `b` was reconstructed from `views` (a fit's) on the truth's grid and frames.
+fn check_baseline(
+    seq: &Sequence,
+    truth: ArrayView4<f32>,
+    views: &[Vec<usize>],
+    b: &BaselineVolumes,
+) -> Result<(), FieldError> {
+    if b.views != views {
+        let per_frame = |v: &[Vec<usize>]| v.iter().map(Vec::len).max().unwrap_or(0);
+        return Err(FieldError::Data(format!(
+            "sequence `{}`: the {} baseline was reconstructed from other views than the fit saw \
+             (up to {} per frame against {}; frame 0: {:?} against {:?}): reconstruct it from the fit's views",
+            seq.id,
+            b.method.name(),
+            per_frame(&b.views),
+            per_frame(views),
+            b.views.first(),
+            views.first()
+        )));
+    }
+    if b.volumes.shape() != truth.shape() {
+        return Err(FieldError::Data(format!(
+            "sequence `{}`: the {} baseline has shape {:?}, the ground truth {:?}",
+            seq.id,
+            b.method.name(),
+            b.volumes.shape(),
+            truth.shape()
+        )));
+    }
+    Ok(())
+}
+
+/// Scores classical reconstructions of `seq` (each with the views it was made from) against
+/// `truth`, exactly as [`evaluate`] scores them beside a fit from the same views: volume
+/// metrics in the frames with views (inside the support, over the box, in the regions of
+/// `seq.regions`), and the mean PSNR of the held-out views of those frames (`heldout` as in
+/// [`EvalCase::heldout`], at most `cfg.max_views` a frame plus the angular table's), reprojected
+/// by the exact voxel projector. The numbers depend on `cfg`'s `angles_deg`, `max_views` and
+/// `region_scale` only.
+///
+/// # Errors
+/// A reconstruction of another shape than `truth`, or reconstructions from different views.
+pub fn score_baselines(
+    cfg: &EvaluateConfig,
+    seq: &Sequence,
+    truth: ArrayView4<f32>,
+    heldout: Option<&[Vec<usize>]>,
+    baselines: &[BaselineVolumes],
+) -> Result<Vec<BaselineMetrics>, FieldError> {
+    let Some(first) = baselines.first() else {
+        return Ok(Vec::new());
+    };
+    let views = &first.views;
+    for b in baselines {
+        check_baseline(seq, truth, views, b)?;
+    }
+    let nt = truth.dim().0;
+    if views.len() != nt || heldout.is_some_and(|h| h.len() != nt) {
+        return Err(FieldError::Data(format!(
+            "sequence `{}`: views for {} frames (held out: {:?}), the truth has {nt}",
+            seq.id,
+            views.len(),
+            heldout.map(<[_]>::len)
+        )));
+    }
+    let g = seq.grid;
+    let det = seq.geometry.detector();
+    let support = Support::new(&g, seq.radius);
+    let ppeak = range_of(seq.projections.iter());
+    let vpeak = range_of(truth.iter());
+    let table: Vec<usize> = cfg
+        .angles_deg
+        .iter()
+        .map(|&a| nearest_view(&seq.geometry, a))
+        .collect();
+    let held_views: Vec<Vec<usize>> = (0..nt)
+        .map(|t| {
+            heldout_for(
+                &seq.geometry,
+                &views[t],
+                heldout.map(|h| h[t].as_slice()),
+                &table,
+                cfg.max_views,
+            )
+        })
+        .collect();
+    let fitted_frames: Vec<usize> = (0..nt).filter(|&t| !views[t].is_empty()).collect();
+    let nbh = fitted_frames
+        .iter()
+        .filter(|&&t| !held_views[t].is_empty())
+        .count()
+        .max(1) as f64;
+    let mut out = vec![];
+    if fitted_frames.is_empty() {
+        return Ok(out);
+    }
+    for b in baselines {
+        let mut held_p = 0.0;
+        for &t in &fitted_frames {
+            if held_views[t].is_empty() {
+                continue;
+            }
+            let geo = restrict(&seq.geometry, &held_views[t]);
+            let a = VolumeProjector::new(g, &geo).map_err(xerr)?;
+            let mut y = vec![0.0f32; a.range_len()];
+            let frame = b.volumes.slice(s![t, .., .., ..]);
+            a.forward(&frame.iter().copied().collect::<Vec<f32>>(), &mut y);
+            let pred = Array3::from_shape_vec((held_views[t].len(), det.nv, det.nu), y)
+                .map_err(|e| FieldError::Data(e.to_string()))?;
+            held_p += view_scores(&truth_views(seq, t, &held_views[t]), &pred, ppeak)?.0 / nbh;
+        }
+        let mut vm = volume_metrics(
+            truth,
+            &b.volumes,
+            &fitted_frames,
+            &fitted_frames,
+            &seq.regions,
+            &support,
+            cfg.region_scale,
+            vpeak,
+        )?;
+        vm.heldout_psnr = held_p;
+        out.push(BaselineMetrics {
+            method: b.method,
+            volume: vm,
+        });
+    }
+    Ok(out)
 }

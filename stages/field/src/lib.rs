@@ -75,7 +75,7 @@
 //! let ev = evaluate(
 //!     &EvaluateConfig { figures: false, ..EvaluateConfig::default() },
 //!     &model,
-//!     &[EvalCase { sequence: &held, truth: truth.view(), fit: &fit, heldout: None, baselines: &baselines }],
+//!     &[EvalCase { sequence: &held, truth: truth.view(), fit: &fit, heldout: None, baselines: &baselines, baseline_scores: &[] }],
 //! ).unwrap();
 //! let case = &ev.metrics.cases[0];
 //! // View 2 (180°) mirrors the fitted 0° view, and 90°/270° are one direction.

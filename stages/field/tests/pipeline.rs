@@ -40,6 +40,7 @@ fn evaluate_one(
             fit,
             heldout: None,
             baselines,
+            baseline_scores: &[],
         }],
     )
     .unwrap()
@@ -300,6 +301,7 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
             fit: &fit,
             heldout: None,
             baselines: &wrong,
+            baseline_scores: &[],
         }],
     )
     .unwrap_err();
