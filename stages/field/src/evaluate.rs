@@ -690,132 +690,6 @@ pub fn evaluate(
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use sdt_xray::{ConeBeam, Detector, ParallelBeam, VolumeGrid, even_angles};
-
-    fn parallel(views: usize) -> Geometry {
-        let grid = VolumeGrid::covering(1.0, 2.0, 8, 8, 8);
-        Geometry::Parallel(ParallelBeam {
-            angles: even_angles(views),
-            detector: Detector::matching(&grid),
-        })
-    }
-
-    #[test]
-    fn mirrors_of_fitted_views_are_never_held_out_in_a_parallel_beam() {
-        // 8 views over 360° (45° apart), the 0° view fitted: 180° is its mirror.
-        let g = parallel(8);
-        let held = heldout_for(&g, &[0], None, &[], 100);
-        assert_eq!(held, vec![1, 2, 3, 5, 6, 7]);
-        assert_eq!(
-            unique_directions(&g, &held),
-            3,
-            "45°/225°, 90°/270°, 135°/315°"
-        );
-        // The angular table's 180° row is not added back, nor is a requested mirror.
-        let table = [nearest_view(&g, 180.0), nearest_view(&g, 90.0)];
-        assert_eq!(table, [4, 2]);
-        assert_eq!(
-            heldout_for(&g, &[0], None, &table, 1),
-            vec![1, 2],
-            "one subsampled view plus the 90° table view"
-        );
-        assert_eq!(heldout_for(&g, &[0], Some(&[4, 5, 0]), &[], 100), vec![5]);
-        // Two fitted directions (0° and 90°) leave two held-out directions of six views... and
-        // 72 views with 8 fitted every 45° leave 64 views but only 32 directions.
-        assert_eq!(heldout_for(&g, &[0, 2], None, &[], 100), vec![1, 3, 5, 7]);
-        let g72 = parallel(72);
-        let fitted: Vec<usize> = (0..8).map(|k| 9 * k).collect();
-        let held = heldout_for(&g72, &fitted, None, &[], 1000);
-        assert_eq!(held.len(), 64);
-        assert_eq!(unique_directions(&g72, &held), 32);
-        assert!(held.iter().all(|&v| v % 9 != 0));
-    }
-
-    #[test]
-    fn a_cone_beam_has_no_mirror_rule() {
-        let grid = VolumeGrid::covering(1.0, 2.0, 8, 8, 8);
-        let g = Geometry::Cone(ConeBeam {
-            angles: even_angles(8),
-            detector: Detector::matching(&grid),
-            source_distance: 6.0,
-            detector_distance: 3.0,
-        });
-        let held = heldout_for(&g, &[0], None, &[], 100);
-        assert_eq!(held, vec![1, 2, 3, 4, 5, 6, 7]);
-        assert_eq!(unique_directions(&g, &held), 7);
-    }
-
-    #[test]
-    fn a_volume_exact_in_the_support_scores_infinite_inside_and_low_over_the_box() {
-        // 40³: the SSIM windows that fit in the box reach past the cylinder's edge.
-        let n = 40;
-        let grid = VolumeGrid::covering(1.0, 2.0, n, n, n);
-        let support = Support::new(&grid, 1.0);
-        let mask = support.mask();
-        let truth = Array4::from_shape_fn((2, n, n, n), |(t, k, j, i)| {
-            if mask[[k, j, i]] {
-                0.5 + (k as f32 / n as f32) + 0.3 * t as f32
-            } else {
-                0.0
-            }
-        });
-        // Exact inside, a haze of 0.5 outside.
-        let recon = Array4::from_shape_fn(truth.dim(), |(t, k, j, i)| {
-            if mask[[k, j, i]] {
-                truth[[t, k, j, i]]
-            } else {
-                0.5
-            }
-        });
-        let peak = range_of(truth.iter());
-        let m = volume_metrics(
-            truth.view(),
-            &recon,
-            &[0, 1],
-            &[0],
-            &[],
-            &support,
-            1.5,
-            peak,
-        )
-        .unwrap();
-        assert_eq!(m.psnr_per_frame, vec![f64::INFINITY; 2]);
-        assert_eq!(m.mean.psnr, f64::INFINITY);
-        // Box: MSE = 0.25 × (outside fraction ≈ 1 − π/4), peak ≈ 1.8.
-        let outside = (grid.len() - support.voxels()) as f64 / grid.len() as f64;
-        let expect = 10.0 * (peak * peak / (0.25 * outside)).log10();
-        for p in &m.psnr_per_frame_box {
-            assert!((p - expect).abs() < 1e-3, "{p} vs {expect}");
-        }
-        assert!(m.mean_box.psnr < 20.0, "{}", m.mean_box.psnr);
-        assert_eq!(m.fitted_frames_box.psnr, m.psnr_per_frame_box[0]);
-        // SSIM: every support window centre sees exact values inside, the haze outside lowers
-        // the box mean.
-        assert!(m.ssim_per_frame_box[0] < m.ssim_per_frame[0]);
-        // The other way round (air exact, material wrong) the support scores lower than the box.
-        let wrong_inside = Array4::from_shape_fn(truth.dim(), |(t, k, j, i)| {
-            truth[[t, k, j, i]] + if mask[[k, j, i]] { 0.1 } else { 0.0 }
-        });
-        let w = volume_metrics(
-            truth.view(),
-            &wrong_inside,
-            &[0, 1],
-            &[0, 1],
-            &[],
-            &support,
-            1.5,
-            peak,
-        )
-        .unwrap();
-        let inside = 10.0 * (peak * peak / 0.01).log10();
-        assert!((w.mean.psnr - inside).abs() < 1e-3, "{}", w.mean.psnr);
-        assert!(w.mean_box.psnr > w.mean.psnr + 0.5);
-    }
-}
-
 /// Checks that `b` was reconstructed from `views` (a fit's) on the truth's grid and frames.
 fn check_baseline(
     seq: &Sequence,
@@ -944,4 +818,130 @@ pub fn score_baselines(
         });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use sdt_xray::{ConeBeam, Detector, ParallelBeam, VolumeGrid, even_angles};
+
+    fn parallel(views: usize) -> Geometry {
+        let grid = VolumeGrid::covering(1.0, 2.0, 8, 8, 8);
+        Geometry::Parallel(ParallelBeam {
+            angles: even_angles(views),
+            detector: Detector::matching(&grid),
+        })
+    }
+
+    #[test]
+    fn mirrors_of_fitted_views_are_never_held_out_in_a_parallel_beam() {
+        // 8 views over 360° (45° apart), the 0° view fitted: 180° is its mirror.
+        let g = parallel(8);
+        let held = heldout_for(&g, &[0], None, &[], 100);
+        assert_eq!(held, vec![1, 2, 3, 5, 6, 7]);
+        assert_eq!(
+            unique_directions(&g, &held),
+            3,
+            "45°/225°, 90°/270°, 135°/315°"
+        );
+        // The angular table's 180° row is not added back, nor is a requested mirror.
+        let table = [nearest_view(&g, 180.0), nearest_view(&g, 90.0)];
+        assert_eq!(table, [4, 2]);
+        assert_eq!(
+            heldout_for(&g, &[0], None, &table, 1),
+            vec![1, 2],
+            "one subsampled view plus the 90° table view"
+        );
+        assert_eq!(heldout_for(&g, &[0], Some(&[4, 5, 0]), &[], 100), vec![5]);
+        // Two fitted directions (0° and 90°) leave two held-out directions of six views... and
+        // 72 views with 8 fitted every 45° leave 64 views but only 32 directions.
+        assert_eq!(heldout_for(&g, &[0, 2], None, &[], 100), vec![1, 3, 5, 7]);
+        let g72 = parallel(72);
+        let fitted: Vec<usize> = (0..8).map(|k| 9 * k).collect();
+        let held = heldout_for(&g72, &fitted, None, &[], 1000);
+        assert_eq!(held.len(), 64);
+        assert_eq!(unique_directions(&g72, &held), 32);
+        assert!(held.iter().all(|&v| v % 9 != 0));
+    }
+
+    #[test]
+    fn a_cone_beam_has_no_mirror_rule() {
+        let grid = VolumeGrid::covering(1.0, 2.0, 8, 8, 8);
+        let g = Geometry::Cone(ConeBeam {
+            angles: even_angles(8),
+            detector: Detector::matching(&grid),
+            source_distance: 6.0,
+            detector_distance: 3.0,
+        });
+        let held = heldout_for(&g, &[0], None, &[], 100);
+        assert_eq!(held, vec![1, 2, 3, 4, 5, 6, 7]);
+        assert_eq!(unique_directions(&g, &held), 7);
+    }
+
+    #[test]
+    fn a_volume_exact_in_the_support_scores_infinite_inside_and_low_over_the_box() {
+        // 40³: the SSIM windows that fit in the box reach past the cylinder's edge.
+        let n = 40;
+        let grid = VolumeGrid::covering(1.0, 2.0, n, n, n);
+        let support = Support::new(&grid, 1.0);
+        let mask = support.mask();
+        let truth = Array4::from_shape_fn((2, n, n, n), |(t, k, j, i)| {
+            if mask[[k, j, i]] {
+                0.5 + (k as f32 / n as f32) + 0.3 * t as f32
+            } else {
+                0.0
+            }
+        });
+        // Exact inside, a haze of 0.5 outside.
+        let recon = Array4::from_shape_fn(truth.dim(), |(t, k, j, i)| {
+            if mask[[k, j, i]] {
+                truth[[t, k, j, i]]
+            } else {
+                0.5
+            }
+        });
+        let peak = range_of(truth.iter());
+        let m = volume_metrics(
+            truth.view(),
+            &recon,
+            &[0, 1],
+            &[0],
+            &[],
+            &support,
+            1.5,
+            peak,
+        )
+        .unwrap();
+        assert_eq!(m.psnr_per_frame, vec![f64::INFINITY; 2]);
+        assert_eq!(m.mean.psnr, f64::INFINITY);
+        // Box: MSE = 0.25 × (outside fraction ≈ 1 − π/4), peak ≈ 1.8.
+        let outside = (grid.len() - support.voxels()) as f64 / grid.len() as f64;
+        let expect = 10.0 * (peak * peak / (0.25 * outside)).log10();
+        for p in &m.psnr_per_frame_box {
+            assert!((p - expect).abs() < 1e-3, "{p} vs {expect}");
+        }
+        assert!(m.mean_box.psnr < 20.0, "{}", m.mean_box.psnr);
+        assert_eq!(m.fitted_frames_box.psnr, m.psnr_per_frame_box[0]);
+        // SSIM: every support window centre sees exact values inside, the haze outside lowers
+        // the box mean.
+        assert!(m.ssim_per_frame_box[0] < m.ssim_per_frame[0]);
+        // The other way round (air exact, material wrong) the support scores lower than the box.
+        let wrong_inside = Array4::from_shape_fn(truth.dim(), |(t, k, j, i)| {
+            truth[[t, k, j, i]] + if mask[[k, j, i]] { 0.1 } else { 0.0 }
+        });
+        let w = volume_metrics(
+            truth.view(),
+            &wrong_inside,
+            &[0, 1],
+            &[0, 1],
+            &[],
+            &support,
+            1.5,
+            peak,
+        )
+        .unwrap();
+        let inside = 10.0 * (peak * peak / 0.01).log10();
+        assert!((w.mean.psnr - inside).abs() < 1e-3, "{}", w.mean.psnr);
+        assert!(w.mean_box.psnr > w.mean.psnr + 0.5);
+    }
 }
