@@ -11,7 +11,9 @@ frames no view saw (held-out later times), the perturbation region PSNR (sphere 
 held-out projection PSNR and, beside them, every classical baseline's support volume PSNR on the
 same cases and frames (`*_support`: constrained to the support), the best of them and the margin. The family is the `variant` the `truth` artifact of each case records. With `--run`
 (a run record from `CACHE_DIR/runs/`), it also prints the run's wall time and, per stage, the
-nodes that ran and their summed seconds.
+nodes that ran and their summed seconds. With `--per-sequence`, it also prints one row per
+scored sequence: its (A, g, a0) from the `truth` artifact, the field's and Abel's support volume
+PSNR over the fitted frames, and the margin.
 """
 import glob
 import os
@@ -64,14 +66,18 @@ def main():
         i = want.index("--run")
         run_times(want[i + 1])
         want = want[:i] + want[i + 2:]
-    truth, evals = {}, []
+    per_sequence = "--per-sequence" in want
+    want = [w for w in want if w != "--per-sequence"]
+    truth, physical, evals = {}, {}, []
     for d, a in artifacts(cache):
         kind = a.get("sdt", {}).get("kind")
         if kind == "truth":
             truth[a["sdt"]["node"]] = family(a.get("variant"))
+            physical[a["sdt"]["node"]] = a.get("physical") or {}
         elif kind == "evaluate":
             evals.append((d, a))
     evals.sort(key=lambda da: da[1]["sdt"]["node"])
+    rows = []
     print("| node | group | family | n | field vol dB (fitted frames) | unseen frames dB | "
           "region dB | held-out view dB | Abel | FBP | SIRT | CGLS | best baseline | margin |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -107,6 +113,20 @@ def main():
             print(f"| {node} | {role} | {fam} | {len(ids)} | {vol:.2f} | {unseen:.2f} | "
                   f"{region:.2f} | {view:.2f} | {' | '.join(cols)} | "
                   f"{best[0]} {best[1]:.2f} | {vol - best[1]:+.2f} |")
+        if per_sequence:
+            rows.extend((node, c, full[c["id"]]) for c in a["cases"])
+    if per_sequence:
+        print()
+        print("| node | sequence | group | family | A | g | a0 | field vol dB (fitted frames) | Abel | margin |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for node, c, p in rows:
+            ph = physical.get(c["truth"]["node"], {})
+            abel = [b for b in p["baselines"] if b["method"] == "abel"]
+            ab = abel[0]["volume"]["fitted_frames"]["psnr"] if abel else float("nan")
+            vol = p["volume"]["fitted_frames"]["psnr"]
+            print(f"| {node} | {c['id']} | {c['role']} | {truth.get(c['truth']['node'], '?')} | "
+                  f"{ph.get('atwood', float('nan')):g} | {ph.get('gravity', float('nan')):g} | "
+                  f"{ph.get('amplitude', float('nan')):.4f} | {vol:.2f} | {ab:.2f} | {vol - ab:+.2f} |")
 
 
 if __name__ == "__main__":

@@ -67,7 +67,7 @@ impl Attributes for EvaluationAttrs {
 
 /// Starts an evaluation's `reconstruction` (`[sequence, t, z, y, x]`), written one case at a
 /// time ([`ArrayStream::push`] of `[1, t, z, y, x]`), so that an evaluation of many sequences
-/// never holds their volumes at once. Finish it before [`write`].
+/// never holds their volumes at once. Finish it before [`write()`].
 pub fn reconstruction(
     w: &ArtifactWriter,
     shape: [usize; 5],
