@@ -11,7 +11,8 @@ frames no view saw (held-out later times), the perturbation region PSNR (sphere 
 held-out projection PSNR and, beside them, every classical baseline's support volume PSNR on the
 same cases and frames (`*_support`: constrained to the support), the best of them and the margin. The family is the `variant` the `truth` artifact of each case records. With `--run`
 (a run record from `CACHE_DIR/runs/`), it also prints the run's wall time and, per stage, the
-nodes that ran and their summed seconds. With `--per-sequence`, it also prints one row per
+nodes that ran and their summed seconds, and only the evaluations of that run (a cache may hold
+artifacts of the same node at other keys). With `--per-sequence`, it also prints one row per
 scored sequence: its (A, g, a0) from the `truth` artifact, the field's and Abel's support volume
 PSNR over the fitted frames, and the margin.
 """
@@ -45,6 +46,7 @@ def mean(xs):
 
 
 def run_times(path):
+    """Prints the run's wall time and per-stage node seconds; returns the keys of its nodes."""
     r = json.load(open(path))
     per = {}
     for n in r["nodes"]:
@@ -57,14 +59,16 @@ def run_times(path):
     print("|---|---|---|")
     for stage, (k, secs) in per.items():
         print(f"| {stage} | {k} | {secs:.1f} |")
+    return {n["key"] for n in r["nodes"]}
 
 
 def main():
     cache = sys.argv[1]
     want = sys.argv[2:]
+    in_run = None
     if "--run" in want:
         i = want.index("--run")
-        run_times(want[i + 1])
+        in_run = run_times(want[i + 1])
         want = want[:i] + want[i + 2:]
     per_sequence = "--per-sequence" in want
     want = [w for w in want if w != "--per-sequence"]
@@ -74,7 +78,7 @@ def main():
         if kind == "truth":
             truth[a["sdt"]["node"]] = family(a.get("variant"))
             physical[a["sdt"]["node"]] = a.get("physical") or {}
-        elif kind == "evaluate":
+        elif kind == "evaluate" and (in_run is None or os.path.basename(d) in in_run):
             evals.append((d, a))
     evals.sort(key=lambda da: da[1]["sdt"]["node"])
     rows = []

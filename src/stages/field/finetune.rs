@@ -44,7 +44,9 @@ impl Stage for Finetune {
     /// 2: the physics field of `train` version 2; `num_views` of the split's views spread
     /// through them (`sdt_field::spread_views`) instead of the first.
     /// 3: the default model's fits with a residual run at twice its training rate (`lr = 0`).
-    const VERSION: u32 = 3;
+    /// 4: the default model's shape logits step so that the sharpened sigmoid's argument moves
+    /// by at most `FINETUNE_SHAPE_STEP` an iteration.
+    const VERSION: u32 = 4;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

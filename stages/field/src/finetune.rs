@@ -255,6 +255,10 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
     } else {
         trained.model.finetune_lr(&layout, &schedule)
     };
+    let factors =
+        trained
+            .model
+            .finetune_rate_factors(&layout, &weights.net, &weights.latents, lr)?;
     let objective = Objective {
         config: &model.config,
         latent_penalty: cfg.latent_penalty,
@@ -317,7 +321,15 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
             });
         }
         let decay = cfg.lr_decay.powf(it as f64 / cfg.iterations as f64);
-        weights = step(weights, loss.total, &mut optim, 0.0, lr * decay, true);
+        weights = step(
+            weights,
+            loss.total,
+            &mut optim,
+            0.0,
+            lr * decay,
+            true,
+            &factors,
+        );
         let done = it + 1;
         if done.is_multiple_of(cfg.record_every) || done == cfg.iterations {
             let (p, s) = score(&weights)?;

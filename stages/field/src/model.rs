@@ -190,6 +190,18 @@ pub(crate) trait FieldModel:
         schedule.lr_latent
     }
 
+    /// Latent parameters of a fine-tuning under `fitted` at rate `lr` that step at a multiple
+    /// of it, with their factors (none unless a model says otherwise).
+    fn finetune_rate_factors(
+        &self,
+        _fitted: &Self,
+        _net: &Self::Net,
+        _latents: &Self::Latents,
+        _lr: f64,
+    ) -> Result<Vec<(burn::module::ParamId, f64)>, FieldError> {
+        Ok(vec![])
+    }
+
     /// Latents fitted under `fitted` (from [`FieldModel::finetune_layout`]) in this layout's
     /// shapes, as stored in a fine-tuning result.
     fn stored_latents(&self, _fitted: &Self, latents: Self::Latents) -> Self::Latents {

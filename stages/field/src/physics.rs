@@ -38,6 +38,6 @@ mod layout;
 mod render;
 
 pub use layout::{
-    FINETUNE_RESIDUAL_LR, INCLUSION_COLUMNS, INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents,
-    PhysicsLayout, PhysicsNet,
+    FINETUNE_RESIDUAL_LR, FINETUNE_SHAPE_STEP, INCLUSION_COLUMNS, INCLUSION_EDGE, INCLUSION_REACH,
+    PhysicsLatents, PhysicsLayout, PhysicsNet,
 };

@@ -303,6 +303,7 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
                     lr_net,
                     lr_lat,
                     false,
+                    &[],
                 );
             }
             (lv, mv)

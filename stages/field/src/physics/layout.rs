@@ -63,6 +63,13 @@ pub const INCLUSION_REACH: f64 = 5.0;
 /// the residual keeps the training rate (BENCHMARKS.md, "field").
 pub const FINETUNE_RESIDUAL_LR: f64 = 2.0;
 
+/// The most a fine-tuning step moves the argument `β·logit` of the heavy fraction's sigmoid
+/// (see `FieldModel::finetune_rate_factors`). 1.25: `recon64.toml`'s fits at the rate its
+/// validation chose (0.2, with the sharpness its training reaches now, `β` = 6.03: a step of
+/// 1.21) are unchanged by it; at 128³ (`β` = 27) it slows the shape logits of a fit at 0.2 to
+/// 0.046 (BENCHMARKS.md, "128³: the fine-tuning rate").
+pub const FINETUNE_SHAPE_STEP: f64 = 1.25;
+
 /// Sizes and constants of a physics field (serialised with the model).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PhysicsLayout {
