@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::detect;
 use super::layout::{
-    FINETUNE_RESIDUAL_LR, FINETUNE_SHAPE_STEP, PhysicsLatents, PhysicsLayout, PhysicsNet,
+    FINETUNE_RESIDUAL_LR, PhysicsLatents, PhysicsLayout, PhysicsNet, shape_rate_factor,
 };
 use super::render::{self, PhysicsOps, inclusion_values};
 use crate::data::Sequence;
@@ -241,8 +241,8 @@ impl FieldModel for PhysicsLayout {
     /// The heavy fraction is `σ(β·logit)` with a learned sharpness `β`, so a step of the
     /// shape logits at rate `lr` moves the sigmoid's argument by up to `β·lr`; `β` grows with
     /// the resolution (6.0 after training at 64³, 27 at 128³). The shape latent steps at `lr`
-    /// times `min(1, FINETUNE_SHAPE_STEP / (β·lr))`, so that its argument moves by at most
-    /// [`FINETUNE_SHAPE_STEP`] an iteration; the other latents at `lr`.
+    /// times [`shape_rate_factor`], so that its argument moves by at most
+    /// `FINETUNE_SHAPE_STEP` (1.25) an iteration; the other latents at `lr`.
     fn finetune_rate_factors(
         &self,
         _fitted: &Self,
@@ -251,7 +251,7 @@ impl FieldModel for PhysicsLayout {
         lr: f64,
     ) -> Result<Vec<(burn::module::ParamId, f64)>, FieldError> {
         let beta = f64::from(to_vec(net.log_sharpness.val())?[0]).exp();
-        let factor = (FINETUNE_SHAPE_STEP / (beta * lr)).min(1.0);
+        let factor = shape_rate_factor(beta, lr);
         Ok(if factor < 1.0 {
             vec![(latents.shape.id, factor)]
         } else {

@@ -70,6 +70,31 @@ pub const FINETUNE_RESIDUAL_LR: f64 = 2.0;
 /// 0.046 (BENCHMARKS.md, "128³: the fine-tuning rate").
 pub const FINETUNE_SHAPE_STEP: f64 = 1.25;
 
+/// The factor of a fit's rate `lr` at which the shape logits step under sharpness `beta`: at
+/// most 1, and such that `beta · lr · factor` ≤ [`FINETUNE_SHAPE_STEP`].
+pub fn shape_rate_factor(beta: f64, lr: f64) -> f64 {
+    (FINETUNE_SHAPE_STEP / (beta * lr)).min(1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shape_rate_is_capped_at_128_cubed_and_left_alone_at_64_cubed() {
+        // The sharpness the default training reaches: 6.03 at 64³, 27.2 at 128³.
+        for lr in [0.1, 0.2] {
+            assert_eq!(shape_rate_factor(6.03, lr), 1.0, "64³ at {lr}");
+        }
+        for lr in [0.1, 0.2, 0.06] {
+            let f = shape_rate_factor(27.2, lr);
+            assert!(f < 1.0, "128³ at {lr}: {f}");
+            assert!((27.2 * lr * f - FINETUNE_SHAPE_STEP).abs() < 1e-12);
+        }
+        assert_eq!(shape_rate_factor(27.2, 0.01), 1.0);
+    }
+}
+
 /// Sizes and constants of a physics field (serialised with the model).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PhysicsLayout {
