@@ -454,8 +454,9 @@ pub struct FinetuneConfig {
     pub num_views: usize,
     /// Adam learning rate of the latents; 0 = the model's: the paper model's training
     /// `lr_latent`; the default model's the same for a fit without the residual (one view
-    /// direction) and `FINETUNE_RESIDUAL_LR` (2) times it for a fit with it. Default 0, range
-    /// [0, 10].
+    /// direction) and `FINETUNE_RESIDUAL_LR` (2) times it for a fit with it. Whatever the rate,
+    /// the default model's shape logits step at most so fast that its sharpened sigmoid's
+    /// argument moves by `FINETUNE_SHAPE_STEP` (1.25) an iteration. Default 0, range [0, 10].
     #[schemars(range(min = 0.0, max = 10.0))]
     pub lr: f64,
     /// Learning-rate decay: the rate falls exponentially to this fraction of `lr` by the last
