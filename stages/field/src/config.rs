@@ -485,6 +485,17 @@ pub struct FinetuneConfig {
     /// when `"test"`, so configurations written before it existed keep their keys.
     #[serde(skip_serializing_if = "FitSequences::is_test")]
     pub sequences: FitSequences,
+    /// The default model: the most one step moves the argument `β·logit` of its heavy
+    /// fraction's sigmoid (`β`, the trained sharpness): the shape logits step at the rate times
+    /// `min(1, shape_step / (β·rate))`, the other latents at the rate. Default 1.25
+    /// (`FINETUNE_SHAPE_STEP`), range (0, 100]. Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_default_shape_step")]
+    #[schemars(extend("default" = 1.25, "exclusiveMinimum" = 0.0, "maximum" = 100.0))]
+    pub shape_step: f64,
+}
+
+fn is_default_shape_step(v: &f64) -> bool {
+    *v == crate::physics::FINETUNE_SHAPE_STEP
 }
 
 /// Which held-out sequences of a split a fine-tuning fits (`sequences`).
@@ -525,6 +536,7 @@ impl Default for FinetuneConfig {
             seed: 0,
             residual: ResidualMode::Auto,
             sequences: FitSequences::Test,
+            shape_step: crate::physics::FINETUNE_SHAPE_STEP,
         }
     }
 }
@@ -540,6 +552,7 @@ impl FinetuneConfig {
         check_nonneg("lr", self.lr, 10.0)?;
         check_pos("lr_decay", self.lr_decay, 1.0)?;
         check_nonneg("latent_penalty", self.latent_penalty, 1e6)?;
+        check_pos("shape_step", self.shape_step, 100.0)?;
         check_range("record_every", self.record_every, 1, 1_000_000)
     }
 }

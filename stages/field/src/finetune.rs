@@ -258,7 +258,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
     let factors =
         trained
             .model
-            .finetune_rate_factors(&layout, &weights.net, &weights.latents, lr)?;
+            .finetune_rate_factors(cfg, &layout, &weights.net, &weights.latents, lr)?;
     let objective = Objective {
         config: &model.config,
         latent_penalty: cfg.latent_penalty,

@@ -190,10 +190,11 @@ pub(crate) trait FieldModel:
         schedule.lr_latent
     }
 
-    /// Latent parameters of a fine-tuning under `fitted` at rate `lr` that step at a multiple
-    /// of it, with their factors (none unless a model says otherwise).
+    /// Latent parameters of a fine-tuning under `cfg` and `fitted` at rate `lr` that step at a
+    /// multiple of it, with their factors (none unless a model says otherwise).
     fn finetune_rate_factors(
         &self,
+        _cfg: &FinetuneConfig,
         _fitted: &Self,
         _net: &Self::Net,
         _latents: &Self::Latents,

@@ -241,17 +241,19 @@ impl FieldModel for PhysicsLayout {
     /// The heavy fraction is `σ(β·logit)` with a learned sharpness `β`, so a step of the
     /// shape logits at rate `lr` moves the sigmoid's argument by up to `β·lr`; `β` grows with
     /// the resolution (6.0 after training at 64³, 27 at 128³). The shape latent steps at `lr`
-    /// times [`shape_rate_factor`], so that its argument moves by at most
-    /// `FINETUNE_SHAPE_STEP` (1.25) an iteration; the other latents at `lr`.
+    /// times [`shape_rate_factor`], so that its argument moves by at most the configuration's
+    /// `shape_step` (default `FINETUNE_SHAPE_STEP`, 1.25) an iteration; the other latents at
+    /// `lr`.
     fn finetune_rate_factors(
         &self,
+        cfg: &FinetuneConfig,
         _fitted: &Self,
         net: &PhysicsNet,
         latents: &PhysicsLatents,
         lr: f64,
     ) -> Result<Vec<(burn::module::ParamId, f64)>, FieldError> {
         let beta = f64::from(to_vec(net.log_sharpness.val())?[0]).exp();
-        let factor = shape_rate_factor(beta, lr);
+        let factor = shape_rate_factor(cfg.shape_step, beta, lr);
         Ok(if factor < 1.0 {
             vec![(latents.shape.id, factor)]
         } else {

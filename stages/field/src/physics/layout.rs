@@ -71,9 +71,9 @@ pub const FINETUNE_RESIDUAL_LR: f64 = 2.0;
 pub const FINETUNE_SHAPE_STEP: f64 = 1.25;
 
 /// The factor of a fit's rate `lr` at which the shape logits step under sharpness `beta`: at
-/// most 1, and such that `beta · lr · factor` ≤ [`FINETUNE_SHAPE_STEP`].
-pub fn shape_rate_factor(beta: f64, lr: f64) -> f64 {
-    (FINETUNE_SHAPE_STEP / (beta * lr)).min(1.0)
+/// most 1, and such that `beta · lr · factor` ≤ `step` (by default [`FINETUNE_SHAPE_STEP`]).
+pub fn shape_rate_factor(step: f64, beta: f64, lr: f64) -> f64 {
+    (step / (beta * lr)).min(1.0)
 }
 
 #[cfg(test)]
@@ -84,14 +84,19 @@ mod tests {
     fn the_shape_rate_is_capped_at_128_cubed_and_left_alone_at_64_cubed() {
         // The sharpness the default training reaches: 6.03 at 64³, 27.2 at 128³.
         for lr in [0.1, 0.2] {
-            assert_eq!(shape_rate_factor(6.03, lr), 1.0, "64³ at {lr}");
+            assert_eq!(
+                shape_rate_factor(FINETUNE_SHAPE_STEP, 6.03, lr),
+                1.0,
+                "64³ at {lr}"
+            );
         }
         for lr in [0.1, 0.2, 0.06] {
-            let f = shape_rate_factor(27.2, lr);
+            let f = shape_rate_factor(FINETUNE_SHAPE_STEP, 27.2, lr);
             assert!(f < 1.0, "128³ at {lr}: {f}");
             assert!((27.2 * lr * f - FINETUNE_SHAPE_STEP).abs() < 1e-12);
         }
-        assert_eq!(shape_rate_factor(27.2, 0.01), 1.0);
+        assert_eq!(shape_rate_factor(FINETUNE_SHAPE_STEP, 27.2, 0.01), 1.0);
+        assert!((shape_rate_factor(0.5, 27.2, 0.2) - 0.5 / 5.44).abs() < 1e-12);
     }
 }
 
