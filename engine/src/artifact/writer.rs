@@ -63,6 +63,26 @@ impl ArtifactWriter {
         self.array_with_attrs(name, dims, data, serde_json::Map::new())
     }
 
+    /// Checks that `name` is a valid array name not yet written; returns the maker of its
+    /// [`ArtifactError::BadArray`] errors.
+    fn new_array(
+        &self,
+        name: &str,
+    ) -> Result<impl Fn(String) -> ArtifactError + use<>, ArtifactError> {
+        check_name(name)?;
+        let written = self.arrays.contains_key(name);
+        let (path, name) = (self.dir.display().to_string(), name.to_string());
+        let bad = move |message: String| ArtifactError::BadArray {
+            path: path.clone(),
+            name: name.clone(),
+            message,
+        };
+        if written {
+            return Err(bad("written twice".into()));
+        }
+        Ok(bad)
+    }
+
     /// Writes an array with dimension names and array-level attributes (units, descriptions).
     pub fn array_with_attrs<T: Elem>(
         &mut self,
@@ -71,15 +91,7 @@ impl ArtifactWriter {
         data: ArrayViewD<'_, T>,
         attrs: serde_json::Map<String, Json>,
     ) -> Result<&mut Self, ArtifactError> {
-        check_name(name)?;
-        let bad = |message: String| ArtifactError::BadArray {
-            path: self.dir.display().to_string(),
-            name: name.to_string(),
-            message,
-        };
-        if self.arrays.contains_key(name) {
-            return Err(bad("written twice".into()));
-        }
+        let bad = self.new_array(name)?;
         if dims.len() != data.ndim() {
             return Err(bad(format!(
                 "{} dimension names for {} axes",
@@ -126,15 +138,7 @@ impl ArtifactWriter {
         dims: &[&str],
         shape: &[usize],
     ) -> Result<ArrayStream<T>, ArtifactError> {
-        check_name(name)?;
-        let bad = |message: String| ArtifactError::BadArray {
-            path: self.dir.display().to_string(),
-            name: name.to_string(),
-            message,
-        };
-        if self.arrays.contains_key(name) {
-            return Err(bad("written twice".into()));
-        }
+        let bad = self.new_array(name)?;
         if dims.len() != shape.len() || shape.is_empty() {
             return Err(bad(format!(
                 "{} dimension names for {} axes (a stream needs at least one)",
