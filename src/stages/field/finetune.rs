@@ -46,7 +46,8 @@ impl Stage for Finetune {
     /// 3: the default model's fits with a residual run at twice its training rate (`lr = 0`).
     /// 4: the default model's shape logits step so that the sharpened sigmoid's argument moves
     /// by at most `FINETUNE_SHAPE_STEP` an iteration.
-    const VERSION: u32 = 4;
+    /// 5: the default model's fits correct its profile (`profile_weight`, `profile_rate`).
+    const VERSION: u32 = 5;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

@@ -492,6 +492,36 @@ pub struct FinetuneConfig {
     #[serde(skip_serializing_if = "is_default_shape_step")]
     #[schemars(extend("default" = 1.25, "exclusiveMinimum" = 0.0, "maximum" = 100.0))]
     pub shape_step: f64,
+    /// The default model: weight of the L2 penalty (mean square, in units of the attenuation
+    /// scale) on a profile correction, an axisymmetric `[z, r]` grid per time node that a fit
+    /// adds to the profile the network and the shape latent make (a latent of the fit's own,
+    /// network still frozen), so that a fit can place partial-volume values and details the
+    /// sharpened sigmoid cannot; 0 = none (the shape and appearance latents alone). Default 0.3
+    /// (`FINETUNE_PROFILE_WEIGHT`, chosen on the validation sequences of `recon64.toml` and
+    /// `recon128.toml`), range [0, 1e6]. Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_default_profile_weight")]
+    #[schemars(extend("default" = 0.3, "minimum" = 0.0, "maximum" = 1e6))]
+    pub profile_weight: f64,
+    /// The default model: Adam learning rate of the profile correction (in units of the
+    /// attenuation scale per iteration), whatever the other latents' rate. Default 0.03
+    /// (`FINETUNE_PROFILE_RATE`), range (0, 10]. Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_default_profile_rate")]
+    #[schemars(extend("default" = 0.03, "exclusiveMinimum" = 0.0, "maximum" = 10.0))]
+    pub profile_rate: f64,
+}
+
+/// The profile correction's default penalty weight (`profile_weight`).
+pub const FINETUNE_PROFILE_WEIGHT: f64 = 0.3;
+
+fn is_default_profile_weight(v: &f64) -> bool {
+    *v == FINETUNE_PROFILE_WEIGHT
+}
+
+/// The profile correction's default rate (`profile_rate`).
+pub const FINETUNE_PROFILE_RATE: f64 = 0.03;
+
+fn is_default_profile_rate(v: &f64) -> bool {
+    *v == FINETUNE_PROFILE_RATE
 }
 
 fn is_default_shape_step(v: &f64) -> bool {
@@ -537,6 +567,8 @@ impl Default for FinetuneConfig {
             residual: ResidualMode::Auto,
             sequences: FitSequences::Test,
             shape_step: crate::physics::FINETUNE_SHAPE_STEP,
+            profile_weight: FINETUNE_PROFILE_WEIGHT,
+            profile_rate: FINETUNE_PROFILE_RATE,
         }
     }
 }
@@ -553,6 +585,8 @@ impl FinetuneConfig {
         check_pos("lr_decay", self.lr_decay, 1.0)?;
         check_nonneg("latent_penalty", self.latent_penalty, 1e6)?;
         check_pos("shape_step", self.shape_step, 100.0)?;
+        check_nonneg("profile_weight", self.profile_weight, 1e6)?;
+        check_pos("profile_rate", self.profile_rate, 10.0)?;
         check_range("record_every", self.record_every, 1, 1_000_000)
     }
 }

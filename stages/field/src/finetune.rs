@@ -6,7 +6,9 @@ use burn::module::Module;
 use serde::{Deserialize, Serialize};
 
 use crate::fit::{OptimState, iteration_loss, step};
-use crate::model::{FieldModel, Inclusion, Objective, Weights, device, load_module, record_bytes};
+use crate::model::{
+    FieldModel, Inclusion, Objective, Weights, device, load_module, record_bytes, record_len,
+};
 use crate::problem::{Problem, truth_views};
 use crate::registry::{ModelFn, with_model};
 use crate::{FieldError, FinetuneConfig, FitSequences, Sequence, TrainedModel};
@@ -64,7 +66,10 @@ pub(crate) fn fitted_weights<'a, M: FieldModel>(
     fit: &FinetuneResult,
 ) -> Result<(&'a M, Weights<M>), FieldError> {
     let t = model.trained::<M>()?;
-    let start = t.model.fit_start(&t.weights.latents);
+    let start = t.model.fitted_skeleton(
+        t.model.fit_start(&t.weights.latents),
+        record_len(&fit.latents)?,
+    );
     // Neither part tracks gradients: rendering and volumes for scores only, and a tracked leaf
     // would keep every forward pass's graph alive (the paper MLP's 4-view evaluation at 64³
     // ran out of 24 GB with the latents tracked).

@@ -209,6 +209,13 @@ pub(crate) trait FieldModel:
         latents
     }
 
+    /// The module a fit's stored latents (a record of `record_tensors` tensors, from
+    /// [`FieldModel::stored_latents`]) are loaded into, from the [`FieldModel::fit_start`]
+    /// latents `start`: those unless a fit may store parts that the start has not.
+    fn fitted_skeleton(&self, start: Self::Latents, _record_tensors: usize) -> Self::Latents {
+        start
+    }
+
     /// The iteration (of `iterations`) at which [`FieldModel::detect`] runs, if ever.
     fn detect_at(&self, _iterations: usize) -> Option<usize> {
         None
@@ -257,6 +264,13 @@ pub(crate) fn load_module<M: Module>(m: M, bytes: &[u8]) -> Result<M, FieldError
         .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
     m.try_load_record(rec)
         .map_err(|e| FieldError::Checkpoint(e.to_string()))
+}
+
+/// The number of tensors in the burn record `bytes`.
+pub(crate) fn record_len(bytes: &[u8]) -> Result<usize, FieldError> {
+    let rec = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
+        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
+    Ok(rec.len())
 }
 
 /// A tensor's values on the host.

@@ -570,6 +570,57 @@ fn a_symmetric_sequence_fitted_from_one_view_stays_symmetric() {
 }
 
 #[test]
+fn a_profile_correction_matches_the_views_stays_symmetric_and_is_evaluated_as_fitted() {
+    // A model trained 40 iterations cannot reproduce a new sequence; a fit from one view that
+    // may also correct the profile (an axisymmetric grid, penalised) matches that view more
+    // closely, stays symmetric (a 90° view it never saw improves as much), and `evaluate`
+    // renders the stored correction (its fitted view scores as the fit's last record does).
+    // The volume is not asserted: at 16³ the data are voxel projections of a voxelised
+    // cylinder and the fit's operator is the exact Abel transform of the profile, so matching
+    // the views more closely also fits their difference (volume 26.7 → 26.0 dB here).
+    let set = training_set(16);
+    let cfg = TrainConfig {
+        iterations: 40,
+        report_every: 40,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
+    let model = train(&cfg, &set, None, &mut quiet).unwrap();
+    let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
+    let ecfg = EvaluateConfig {
+        angles_deg: vec![0.0, 90.0],
+        figures: false,
+        ..EvaluateConfig::default()
+    };
+    let run = |profile_weight: f64| {
+        let ft = FinetuneConfig {
+            iterations: 120,
+            profile_weight,
+            ..FinetuneConfig::default()
+        };
+        let fit = finetune(&ft, &model, &held).unwrap();
+        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit, &[]);
+        let c = &ev.metrics.cases[0];
+        let (a0, a90) = (&c.angular[0], &c.angular[1]);
+        assert!(a0.fitted && !a90.fitted);
+        let fitted = fit.progression.last().unwrap().psnr;
+        (fitted, a0.scores.psnr, a90.scores.psnr, c.volume.mean.psnr)
+    };
+    let (f_off, e_off, h_off, v_off) = run(0.0);
+    let (f_on, e_on, h_on, v_on) = run(1e-4);
+    eprintln!(
+        "fitted view {f_off:.2} → {f_on:.2} dB (evaluated {e_off:.2} → {e_on:.2}), \
+         90° {h_off:.2} → {h_on:.2} dB, volume {v_off:.2} → {v_on:.2} dB"
+    );
+    assert!(f_on > f_off + 3.0, "fitted view {f_off:.2} → {f_on:.2} dB");
+    assert!(e_on > e_off + 3.0, "evaluated {e_off:.2} → {e_on:.2} dB");
+    assert!(
+        (e_on - f_on).abs() < 1.0,
+        "evaluated {e_on:.2}, fitted {f_on:.2} dB"
+    );
+    assert!(h_on > h_off + 3.0, "90° view {h_off:.2} → {h_on:.2} dB");
+}
+
+#[test]
 fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
     // A held-out sequence with a dense sphere, fitted from 4 directions (0°, 45°, 90°, 135°) by
     // a model trained on symmetric sequences: detection places an inclusion at the sphere, and
@@ -670,14 +721,15 @@ fn a_training_sequence_is_refined_from_its_own_codes() {
         sequences: FitSequences::Test,
         ..refine.clone()
     };
-    // The start: a fit that barely moves (1 step at 1e-9) from a training sequence's own
-    // codes renders the trained codes' volumes; from the mean a new sequence starts from, it
-    // does not.
+    // The start: a fit that barely moves (1 step at 1e-9, the profile correction's own rate
+    // too) from a training sequence's own codes renders the trained codes' volumes; from the
+    // mean a new sequence starts from, it does not.
     let still = |c: &FinetuneConfig| {
         let f = finetune(
             &FinetuneConfig {
                 iterations: 1,
                 lr: 1e-9,
+                profile_rate: 1e-9,
                 ..c.clone()
             },
             &model,

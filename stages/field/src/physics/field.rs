@@ -129,6 +129,9 @@ impl FieldModel for PhysicsLayout {
         if let (true, Some(cells)) = (smoothness > 0.0, self.residual_cells) {
             total = total + render::residual_roughness(lat, cells) * (smoothness * share);
         }
+        if let (true, Some(c)) = (self.profile_weight > 0.0, &lat.profile) {
+            total = total + c.val().square().mean() * self.profile_weight;
+        }
         if objective.latent_penalty > 0.0 {
             let pen = lat.shape.val().square().mean() + lat.appearance.val().square().mean();
             total = total + pen * (0.5 * objective.latent_penalty);
@@ -180,6 +183,7 @@ impl FieldModel for PhysicsLayout {
             residual: row(&latents.residual, i),
             inclusion: row(&latents.inclusion, i),
             displacement: row(&latents.displacement, i),
+            profile: latents.profile.as_ref().map(|p| row(p, i)),
         }
     }
 
@@ -193,12 +197,15 @@ impl FieldModel for PhysicsLayout {
             // A new sequence's deformation is its own: start undeformed.
             displacement: zero_row(&training.displacement),
             inclusion: zero_row(&training.inclusion),
+            // A fit's own (see `finetune_layout`).
+            profile: None,
         }
     }
 
-    /// Unless the residual is fitted (see [`crate::ResidualMode`]): the residual disabled in the
-    /// layout (so its projections are never computed) with one zero cell per time node in the
-    /// latents, and the inclusions off.
+    /// With `profile_weight > 0`, a zero profile correction under that penalty. Unless the
+    /// residual is fitted (see [`crate::ResidualMode`]): the residual disabled in the layout (so
+    /// its projections are never computed) with one zero cell per time node in the latents, and
+    /// the inclusions off.
     fn finetune_layout(
         &self,
         cfg: &FinetuneConfig,
@@ -206,26 +213,16 @@ impl FieldModel for PhysicsLayout {
         views: &[Vec<usize>],
         start: PhysicsLatents,
     ) -> (Self, PhysicsLatents) {
-        if fits_residual(cfg.residual, seq, views) {
-            return (*self, start);
-        }
-        let [rows, nodes, _] = start.residual.val().dims();
-        let zero = Tensor::<3>::zeros([rows, nodes, 1], &start.residual.val().device());
-        let off = start.inclusion.val().zeros_like();
-        let still = Tensor::<3>::zeros([rows, 3, 1], &start.displacement.val().device());
-        let latents = PhysicsLatents {
-            residual: param(zero, start.residual.id.val()),
-            inclusion: param(off, start.inclusion.id.val()),
-            displacement: param(still, start.displacement.id.val()),
-            ..start
-        };
-        let layout = PhysicsLayout {
-            residual_cells: None,
-            inclusions: 0,
-            displacement_cells: None,
+        let corrected = PhysicsLayout {
+            profile_weight: cfg.profile_weight,
             ..*self
         };
-        (layout, latents)
+        let start = PhysicsLatents {
+            profile: (cfg.profile_weight > 0.0)
+                .then(|| self.profile_zero(&start.shape.val().device())),
+            ..start
+        };
+        corrected.fitted_layout(cfg, seq, views, start)
     }
 
     /// A fit with the residual (two or more view directions under `residual = "auto"`) runs at
@@ -242,8 +239,8 @@ impl FieldModel for PhysicsLayout {
     /// shape logits at rate `lr` moves the sigmoid's argument by up to `β·lr`; `β` grows with
     /// the resolution (6.0 after training at 64³, 27 at 128³). The shape latent steps at `lr`
     /// times [`shape_rate_factor`], so that its argument moves by at most the configuration's
-    /// `shape_step` (default `FINETUNE_SHAPE_STEP`, 1.25) an iteration; the other latents at
-    /// `lr`.
+    /// `shape_step` (default `FINETUNE_SHAPE_STEP`, 1.25) an iteration; a profile correction at
+    /// the configuration's `profile_rate`; the other latents at `lr`.
     fn finetune_rate_factors(
         &self,
         cfg: &FinetuneConfig,
@@ -254,11 +251,14 @@ impl FieldModel for PhysicsLayout {
     ) -> Result<Vec<(burn::module::ParamId, f64)>, FieldError> {
         let beta = f64::from(to_vec(net.log_sharpness.val())?[0]).exp();
         let factor = shape_rate_factor(cfg.shape_step, beta, lr);
-        Ok(if factor < 1.0 {
-            vec![(latents.shape.id, factor)]
-        } else {
-            vec![]
-        })
+        let mut factors = vec![];
+        if factor < 1.0 {
+            factors.push((latents.shape.id, factor));
+        }
+        if let Some(c) = &latents.profile {
+            factors.push((c.id, cfg.profile_rate / lr));
+        }
+        Ok(factors)
     }
 
     /// A fit without a residual stores a zero residual of this layout's size.
@@ -275,6 +275,12 @@ impl FieldModel for PhysicsLayout {
             displacement: param(still, latents.displacement.id.val()),
             ..latents
         }
+    }
+
+    /// A record of six tensors holds a profile correction (see [`PhysicsLatents::profile`]).
+    fn fitted_skeleton(&self, start: PhysicsLatents, record_tensors: usize) -> PhysicsLatents {
+        let profile = (record_tensors == 6).then(|| self.profile_zero(&start.shape.val().device()));
+        PhysicsLatents { profile, ..start }
     }
 
     /// A quarter of the way through, once the smooth fields have settled.
@@ -306,5 +312,38 @@ impl FieldModel for PhysicsLayout {
                 }
             })
             .collect()
+    }
+}
+
+impl PhysicsLayout {
+    /// The fitted layout and latents once the profile correction is set (see
+    /// [`FieldModel::finetune_layout`]).
+    fn fitted_layout(
+        &self,
+        cfg: &FinetuneConfig,
+        seq: &Sequence,
+        views: &[Vec<usize>],
+        start: PhysicsLatents,
+    ) -> (Self, PhysicsLatents) {
+        if fits_residual(cfg.residual, seq, views) {
+            return (*self, start);
+        }
+        let [rows, nodes, _] = start.residual.val().dims();
+        let zero = Tensor::<3>::zeros([rows, nodes, 1], &start.residual.val().device());
+        let off = start.inclusion.val().zeros_like();
+        let still = Tensor::<3>::zeros([rows, 3, 1], &start.displacement.val().device());
+        let latents = PhysicsLatents {
+            residual: param(zero, start.residual.id.val()),
+            inclusion: param(off, start.inclusion.id.val()),
+            displacement: param(still, start.displacement.id.val()),
+            ..start
+        };
+        let layout = PhysicsLayout {
+            residual_cells: None,
+            inclusions: 0,
+            displacement_cells: None,
+            ..*self
+        };
+        (layout, latents)
     }
 }

@@ -40,6 +40,11 @@ pub struct PhysicsLatents {
     /// the box centre, radius in voxels, density in units of the scale `m`, and an on/off flag
     /// (set by detection, never by gradients).
     pub inclusion: Param<Tensor<3>>,
+    /// Profile correction `[1, time node, z·r]` (attenuation in units of the scale `m`, added
+    /// to the axisymmetric profile): a fit's own, present only in a fit that corrects the
+    /// profile (`profile_weight > 0`; see [`crate::FinetuneConfig::profile_weight`]). Training
+    /// has none, so a model's latents and their record are those of before it existed.
+    pub profile: Option<Param<Tensor<3>>>,
 }
 
 /// Columns of an inclusion latent.
@@ -132,6 +137,14 @@ pub struct PhysicsLayout {
     /// Displacement grid cells `[z, y, x]`, or `None`.
     #[serde(default)]
     pub displacement_cells: Option<[usize; 3]>,
+    /// Weight of the profile correction's L2 penalty in a fit (0: no correction; a trained
+    /// model's layout is always 0, a fit's is its `profile_weight`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub profile_weight: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl PhysicsLayout {
@@ -200,6 +213,7 @@ impl PhysicsLayout {
             residual_static: cfg.residual_static,
             residual_relative: cfg.residual_relative,
             displacement_cells: coarse(cfg.displacement_stride),
+            profile_weight: 0.0,
         }
     }
 
@@ -239,7 +253,16 @@ impl PhysicsLayout {
             ),
             inclusion: param(self.inclusions_off(n, device), 1004),
             displacement: param(Tensor::zeros([n, 3, self.displacement_len()], device), 1005),
+            profile: None,
         }
+    }
+
+    /// A zero profile correction for one sequence (parameter id 1006).
+    pub(crate) fn profile_zero(&self, device: &Device) -> Param<Tensor<3>> {
+        param(
+            Tensor::zeros([1, self.time.nodes, self.profile_len()], device),
+            1006,
+        )
     }
 
     /// Inclusion latents for `n` rows, all off.

@@ -338,7 +338,14 @@ pub(crate) fn fields(
     let light = a.clone().slice([0..requests.len(), 0..1]);
     let jump = a.slice([0..requests.len(), 1..2]);
     let m = layout.mu_scale as f32;
-    let profile = (light + jump * h) * m;
+    let mut profile = (light + jump * h) * m;
+    if let Some(c) = &lat.profile {
+        // A fit's profile correction, interpolated in time as the shape latent is.
+        let [rows, cnodes, len] = c.val().dims();
+        let c = c.val().reshape([rows * cnodes, len]);
+        let at = |idx: &[i64]| c.clone().select(0, int_tensor(idx.to_vec(), device));
+        profile = profile + (at(&s0) * w0.clone() + at(&s1) * w1.clone()) * m;
+    }
     if layout.residual_cells.is_none() {
         // No residual: nothing is built from its latent (an unused branch of the autodiff graph
         // would never be freed by a backward pass and slows every later iteration).
@@ -732,6 +739,7 @@ mod tests {
             residual_static: false,
             residual_relative: false,
             displacement_cells: None,
+            profile_weight: 0.0,
         }
     }
 
@@ -892,6 +900,64 @@ mod tests {
             e_moved < 0.1 * e_still,
             "first order: {e_moved} against {e_still} unmoved"
         );
+    }
+
+    #[test]
+    fn a_profile_correction_adds_its_attenuation_inside_the_cylinder_and_its_chords_to_the_views() {
+        let device = Default::default();
+        let (ops, geometry) = setup();
+        let (net, mut lat) = weights(&ops, [0.0; 6], &device);
+        let l = ops.layout;
+        let req = [ops.frame(&geometry, 0, 0.0, &[0, 3]).unwrap()];
+        let before = host(render(&ops, &net, &lat, &req, &device)).unwrap();
+        let v0 = volume(&ops, &net, &lat, 0, 0.0, &device).unwrap();
+        let c = 0.25f32;
+        lat.profile = Some(param(
+            Tensor::from_data(
+                TensorData::new(vec![c; l.profile_len()], [1, 1, l.profile_len()]),
+                &device,
+            ),
+            1006,
+        ));
+        let after = host(render(&ops, &net, &lat, &req, &device)).unwrap();
+        let v1 = volume(&ops, &net, &lat, 0, 0.0, &device).unwrap();
+        let add = f64::from(c) * l.mu_scale;
+        let g = l.grid;
+        let mut inside = 0;
+        for ((k, j, i), &a) in v1.indexed_iter() {
+            let r = g.x_centre(i).hypot(g.y_centre(j));
+            let d = f64::from(a) - f64::from(v0[[k, j, i]]);
+            if r < l.radius - g.dx {
+                inside += 1;
+                assert!((d - add).abs() < 1e-5, "r {r:.2}: {d} for {add}");
+            } else if r > l.radius + g.dx {
+                assert!(d.abs() < 1e-6, "r {r:.2}: {d} outside");
+            }
+        }
+        assert!(inside > 0);
+        // Each view's change is the constant times the chord `2·√(R² − u²)` of its column.
+        let det = geometry.detector();
+        let pixels = det.nv * det.nu;
+        for v in 0..2 {
+            for iu in 0..det.nu {
+                let u = det.u_centre(iu);
+                let chord = 2.0 * (l.radius * l.radius - u * u).max(0.0).sqrt();
+                for iv in 0..det.nv {
+                    let q = v * pixels + iv * det.nu + iu;
+                    let d = f64::from(after[q]) - f64::from(before[q]);
+                    let tol = if (u.abs() - l.radius).abs() < 1.5 * g.dx {
+                        0.3 * add
+                    } else {
+                        0.02 * add * chord.max(g.dx)
+                    };
+                    assert!(
+                        (d - add * chord).abs() <= tol,
+                        "u {u:.2}: {d} for {}",
+                        add * chord
+                    );
+                }
+            }
+        }
     }
 
     #[test]
