@@ -496,11 +496,11 @@ pub struct FinetuneConfig {
     /// scale) on a profile correction, an axisymmetric `[z, r]` grid per time node that a fit
     /// adds to the profile the network and the shape latent make (a latent of the fit's own,
     /// network still frozen), so that a fit can place partial-volume values and details the
-    /// sharpened sigmoid cannot; 0 = none (the shape and appearance latents alone). Default 0.3
+    /// sharpened sigmoid cannot; 0 = none (the shape and appearance latents alone). Default 0.1
     /// (`FINETUNE_PROFILE_WEIGHT`, chosen on the validation sequences of `recon64.toml` and
     /// `recon128.toml`), range [0, 1e6]. Left out of the serialised form at its default.
     #[serde(skip_serializing_if = "is_default_profile_weight")]
-    #[schemars(extend("default" = 0.3, "minimum" = 0.0, "maximum" = 1e6))]
+    #[schemars(extend("default" = 0.1, "minimum" = 0.0, "maximum" = 1e6))]
     pub profile_weight: f64,
     /// The default model: Adam learning rate of the profile correction (in units of the
     /// attenuation scale per iteration), whatever the other latents' rate. Default 0.03
@@ -511,7 +511,7 @@ pub struct FinetuneConfig {
 }
 
 /// The profile correction's default penalty weight (`profile_weight`).
-pub const FINETUNE_PROFILE_WEIGHT: f64 = 0.3;
+pub const FINETUNE_PROFILE_WEIGHT: f64 = 0.1;
 
 fn is_default_profile_weight(v: &f64) -> bool {
     *v == FINETUNE_PROFILE_WEIGHT
