@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::fit::{OptimState, iteration_loss, step};
 use crate::model::{
-    FieldModel, Inclusion, Objective, Weights, device, load_module, record_bytes, record_len,
+    FieldModel, Inclusion, Objective, Weights, device, load_record, module_record, record_bytes,
 };
 use crate::problem::{Problem, truth_views};
 use crate::registry::{ModelFn, with_model};
@@ -66,10 +66,10 @@ pub(crate) fn fitted_weights<'a, M: FieldModel>(
     fit: &FinetuneResult,
 ) -> Result<(&'a M, Weights<M>), FieldError> {
     let t = model.trained::<M>()?;
-    let start = t.model.fitted_skeleton(
-        t.model.fit_start(&t.weights.latents),
-        record_len(&fit.latents)?,
-    );
+    let record = module_record(&fit.latents)?;
+    let start = t
+        .model
+        .fitted_skeleton(t.model.fit_start(&t.weights.latents), record.len());
     // Neither part tracks gradients: rendering and volumes for scores only, and a tracked leaf
     // would keep every forward pass's graph alive (the paper MLP's 4-view evaluation at 64³
     // ran out of 24 GB with the latents tracked).
@@ -77,7 +77,7 @@ pub(crate) fn fitted_weights<'a, M: FieldModel>(
         &t.model,
         Weights {
             net: t.weights.net.clone().no_grad(),
-            latents: load_module(start, &fit.latents)?.no_grad(),
+            latents: load_record(start, record)?.no_grad(),
         },
     ))
 }

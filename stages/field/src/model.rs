@@ -258,19 +258,21 @@ pub(crate) fn record_bytes<M: Module>(m: M) -> Result<Vec<u8>, FieldError> {
     Ok(b.to_vec())
 }
 
-/// `m` with the record `bytes` loaded.
-pub(crate) fn load_module<M: Module>(m: M, bytes: &[u8]) -> Result<M, FieldError> {
-    let rec = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
-        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
+/// The burn record `bytes`, decoded.
+pub(crate) fn module_record(bytes: &[u8]) -> Result<ModuleRecord, FieldError> {
+    ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
+        .map_err(|e| FieldError::Checkpoint(e.to_string()))
+}
+
+/// `m` with the record `rec` loaded.
+pub(crate) fn load_record<M: Module>(m: M, rec: ModuleRecord) -> Result<M, FieldError> {
     m.try_load_record(rec)
         .map_err(|e| FieldError::Checkpoint(e.to_string()))
 }
 
-/// The number of tensors in the burn record `bytes`.
-pub(crate) fn record_len(bytes: &[u8]) -> Result<usize, FieldError> {
-    let rec = ModuleRecord::from_bytes(Bytes::from_bytes_vec(bytes.to_vec()))
-        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
-    Ok(rec.len())
+/// `m` with the record `bytes` loaded.
+pub(crate) fn load_module<M: Module>(m: M, bytes: &[u8]) -> Result<M, FieldError> {
+    load_record(m, module_record(bytes)?)
 }
 
 /// A tensor's values on the host.

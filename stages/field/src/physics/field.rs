@@ -222,7 +222,26 @@ impl FieldModel for PhysicsLayout {
                 .then(|| self.profile_zero(&start.shape.val().device())),
             ..start
         };
-        corrected.fitted_layout(cfg, seq, views, start)
+        if fits_residual(cfg.residual, seq, views) {
+            return (corrected, start);
+        }
+        let [rows, nodes, _] = start.residual.val().dims();
+        let zero = Tensor::<3>::zeros([rows, nodes, 1], &start.residual.val().device());
+        let off = start.inclusion.val().zeros_like();
+        let still = Tensor::<3>::zeros([rows, 3, 1], &start.displacement.val().device());
+        let latents = PhysicsLatents {
+            residual: param(zero, start.residual.id.val()),
+            inclusion: param(off, start.inclusion.id.val()),
+            displacement: param(still, start.displacement.id.val()),
+            ..start
+        };
+        let layout = PhysicsLayout {
+            residual_cells: None,
+            inclusions: 0,
+            displacement_cells: None,
+            ..corrected
+        };
+        (layout, latents)
     }
 
     /// A fit with the residual (two or more view directions under `residual = "auto"`) runs at
@@ -312,38 +331,5 @@ impl FieldModel for PhysicsLayout {
                 }
             })
             .collect()
-    }
-}
-
-impl PhysicsLayout {
-    /// The fitted layout and latents once the profile correction is set (see
-    /// [`FieldModel::finetune_layout`]).
-    fn fitted_layout(
-        &self,
-        cfg: &FinetuneConfig,
-        seq: &Sequence,
-        views: &[Vec<usize>],
-        start: PhysicsLatents,
-    ) -> (Self, PhysicsLatents) {
-        if fits_residual(cfg.residual, seq, views) {
-            return (*self, start);
-        }
-        let [rows, nodes, _] = start.residual.val().dims();
-        let zero = Tensor::<3>::zeros([rows, nodes, 1], &start.residual.val().device());
-        let off = start.inclusion.val().zeros_like();
-        let still = Tensor::<3>::zeros([rows, 3, 1], &start.displacement.val().device());
-        let latents = PhysicsLatents {
-            residual: param(zero, start.residual.id.val()),
-            inclusion: param(off, start.inclusion.id.val()),
-            displacement: param(still, start.displacement.id.val()),
-            ..start
-        };
-        let layout = PhysicsLayout {
-            residual_cells: None,
-            inclusions: 0,
-            displacement_cells: None,
-            ..*self
-        };
-        (layout, latents)
     }
 }
