@@ -47,7 +47,9 @@ impl Stage for Finetune {
     /// 4: the default model's shape logits step so that the sharpened sigmoid's argument moves
     /// by at most `FINETUNE_SHAPE_STEP` an iteration.
     /// 5: the default model's fits correct its profile (`profile_weight`, `profile_rate`).
-    const VERSION: u32 = 5;
+    /// 6: the default model's fits project their residual from its own grid and their
+    /// inclusions from the box around them (`projection = "coarse"`).
+    const VERSION: u32 = 6;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

@@ -440,6 +440,28 @@ pub enum ResidualMode {
     Freeze,
 }
 
+/// How a fit of the default model projects its voxel terms (`projection`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum FitProjection {
+    /// The residual from its own grid (the projection of its trilinear interpolant, not of
+    /// that interpolant sampled on the voxels first), and, in parallel beam, the inclusions
+    /// from the box of voxels around them: the same voxel values, a fraction of the work.
+    #[default]
+    Coarse,
+    /// Both upsampled or scattered onto the full voxel grid and projected from it, as training
+    /// and evaluation do.
+    Fine,
+}
+
+impl FitProjection {
+    fn is_coarse(&self) -> bool {
+        *self == Self::Coarse
+    }
+}
+
 /// The `finetune` stage: fit only the latent codes of a new sequence, network frozen.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -508,6 +530,11 @@ pub struct FinetuneConfig {
     #[serde(skip_serializing_if = "is_default_profile_rate")]
     #[schemars(extend("default" = 0.03, "exclusiveMinimum" = 0.0, "maximum" = 10.0))]
     pub profile_rate: f64,
+    /// The default model: how the fit projects its residual and inclusions, `"coarse"`
+    /// (default) or `"fine"` (see [`FitProjection`]). The fitted latents are evaluated on the
+    /// full voxel grid either way. Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "FitProjection::is_coarse")]
+    pub projection: FitProjection,
 }
 
 /// The profile correction's default penalty weight (`profile_weight`).
@@ -569,6 +596,7 @@ impl Default for FinetuneConfig {
             shape_step: crate::physics::FINETUNE_SHAPE_STEP,
             profile_weight: FINETUNE_PROFILE_WEIGHT,
             profile_rate: FINETUNE_PROFILE_RATE,
+            projection: FitProjection::Coarse,
         }
     }
 }

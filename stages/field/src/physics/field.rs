@@ -215,6 +215,7 @@ impl FieldModel for PhysicsLayout {
     ) -> (Self, PhysicsLatents) {
         let corrected = PhysicsLayout {
             profile_weight: cfg.profile_weight,
+            coarse_voxels: cfg.projection == crate::FitProjection::Coarse,
             ..*self
         };
         let start = PhysicsLatents {

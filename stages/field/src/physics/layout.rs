@@ -141,6 +141,16 @@ pub struct PhysicsLayout {
     /// model's layout is always 0, a fit's is its `profile_weight`).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub profile_weight: f64,
+    /// Project the residual from its own grid and the inclusions from the box around them
+    /// (parallel beam), instead of both from the full voxel grid (a fit's layout under
+    /// `projection = "coarse"`, see [`crate::FitProjection`]; a trained model's is always
+    /// false, so that training and evaluation project every voxel term on the full grid).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub coarse_voxels: bool,
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -214,6 +224,7 @@ impl PhysicsLayout {
             residual_relative: cfg.residual_relative,
             displacement_cells: coarse(cfg.displacement_stride),
             profile_weight: 0.0,
+            coarse_voxels: false,
         }
     }
 

@@ -7,7 +7,10 @@ use std::sync::{Arc, Mutex};
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, softplus};
 use ndarray::Array3;
-use sdt_xray::{AbelOperator, Geometry, VolumeProjector};
+use sdt_xray::{
+    AbelOperator, Geometry, LinearOperator, ParallelBeam, ParallelProjector, VolumeGrid,
+    VolumeProjector,
+};
 
 use super::layout::{INCLUSION_EDGE, INCLUSION_REACH, PhysicsLatents, PhysicsLayout, PhysicsNet};
 use crate::FieldError;
@@ -28,6 +31,12 @@ pub(crate) struct FrameRequest {
     /// One voxel projector for all the frame's views at once, when the layout has a term on
     /// voxels: it reorders the frame's volume once for every view, not once per view.
     pub volume: Option<SharedOperator>,
+    /// The residual grid's projector for all the frame's views, in a layout that projects its
+    /// voxel terms coarsely ([`PhysicsLayout::coarse_voxels`]) and has an additive residual.
+    pub residual: Option<SharedOperator>,
+    /// The parallel beam of the frame's views, in a layout that projects its voxel terms
+    /// coarsely: the inclusions are projected from the box around them through it.
+    pub beam: Option<ParallelBeam>,
 }
 
 impl std::fmt::Debug for FrameRequest {
@@ -77,9 +86,28 @@ pub(crate) struct PhysicsOps {
     upsample: Option<SharedOperator>,
     displacement: Option<DisplacementOps>,
     relative: Option<RelativeOps>,
+    /// The residual's own grid, when the layout projects its voxel terms coarsely and the
+    /// residual is additive.
+    coarse: Option<VolumeGrid>,
     views: Mutex<HashMap<(String, u64), ViewOps>>,
     /// Multi-view voxel projectors, by geometry and list of angles.
     frames: Mutex<HashMap<(String, Vec<u64>), SharedOperator>>,
+    /// Multi-view projectors of the residual grid, by geometry and list of angles.
+    coarse_frames: Mutex<HashMap<(String, Vec<u64>), SharedOperator>>,
+}
+
+/// The grid of residual `cells = [z, y, x]` covering `grid`'s box (cell centres where
+/// [`Upsampling`] puts them).
+fn cell_grid(grid: &VolumeGrid, cells: [usize; 3]) -> VolumeGrid {
+    VolumeGrid {
+        nx: cells[2],
+        ny: cells[1],
+        nz: cells[0],
+        dx: grid.nx as f64 * grid.dx / cells[2] as f64,
+        dy: grid.ny as f64 * grid.dy / cells[1] as f64,
+        dz: grid.nz as f64 * grid.dz / cells[0] as f64,
+        z0: grid.z0,
+    }
 }
 
 fn angle_key(theta: f64) -> u64 {
@@ -124,13 +152,19 @@ impl PhysicsOps {
                 lift: Arc::new(voxel_operator(&layout.grid, &profile)) as SharedOperator,
             }
         });
+        let coarse = match (layout.coarse_voxels, layout.residual_cells, &relative) {
+            (true, Some(cells), None) => Some(cell_grid(&layout.grid, cells)),
+            _ => None,
+        };
         Self {
             layout,
             upsample,
             displacement,
             relative,
+            coarse,
             views: Mutex::new(HashMap::new()),
             frames: Mutex::new(HashMap::new()),
+            coarse_frames: Mutex::new(HashMap::new()),
         }
     }
 
@@ -147,34 +181,50 @@ impl PhysicsOps {
             .iter()
             .map(|&v| self.view(geometry, v))
             .collect::<Result<Vec<_>, _>>()?;
-        let volume = if vo.iter().any(|v| v.volume.is_some()) {
-            let key = (
+        let key = || {
+            (
                 geometry_key(geometry),
                 views
                     .iter()
                     .map(|&v| angle_key(geometry.angles()[v]))
-                    .collect(),
+                    .collect::<Vec<_>>(),
+            )
+        };
+        let cached = |cache: &Mutex<HashMap<(String, Vec<u64>), SharedOperator>>,
+                      grid: VolumeGrid|
+         -> Result<SharedOperator, FieldError> {
+            let mut cache = cache.lock().expect("operator cache");
+            let key = key();
+            if let Some(p) = cache.get(&key) {
+                return Ok(p.clone());
+            }
+            let p: SharedOperator = Arc::new(
+                VolumeProjector::new(grid, &restrict(geometry, views))
+                    .map_err(|e| FieldError::Data(e.to_string()))?,
             );
-            let mut cache = self.frames.lock().expect("operator cache");
-            Some(match cache.get(&key) {
-                Some(p) => p.clone(),
-                None => {
-                    let p: SharedOperator = Arc::new(
-                        VolumeProjector::new(self.layout.grid, &restrict(geometry, views))
-                            .map_err(|e| FieldError::Data(e.to_string()))?,
-                    );
-                    cache.insert(key, p.clone());
-                    p
-                }
-            })
+            cache.insert(key, p.clone());
+            Ok(p)
+        };
+        let volume = if vo.iter().any(|v| v.volume.is_some()) {
+            Some(cached(&self.frames, self.layout.grid)?)
         } else {
             None
+        };
+        let residual = match self.coarse {
+            Some(cg) if !views.is_empty() => Some(cached(&self.coarse_frames, cg)?),
+            _ => None,
+        };
+        let beam = match (self.layout.coarse_voxels, restrict(geometry, views)) {
+            (true, Geometry::Parallel(p)) => Some(p),
+            _ => None,
         };
         Ok(FrameRequest {
             latent,
             time,
             views: vo,
             volume,
+            residual,
+            beam,
         })
     }
 
@@ -420,8 +470,8 @@ fn inclusion_support(
 
 /// The inclusions' contribution `Σ_k m_k·(ρ_k − μ_axi)` on the voxels of each frame
 /// (`[frames, voxels]`) from the frames' profiles `[frames, z·r]`, or `None` when every
-/// inclusion of the frames' latent rows is off. Only the voxels near a ball are computed (the
-/// soft indicator is below 1e-14 elsewhere) and scattered into the full grid.
+/// inclusion of the frames' latent rows is off: [`inclusion_terms`] scattered into the full
+/// grid.
 fn inclusion_volumes(
     ops: &PhysicsOps,
     lat: &PhysicsLatents,
@@ -429,6 +479,184 @@ fn inclusion_volumes(
     latents: &[usize],
     device: &Device,
 ) -> Option<Tensor<2>> {
+    let (terms, support) = inclusion_terms(ops, lat, profile, latents, device)?;
+    let idx = int_tensor(support.iter().map(|&v| v as i64).collect(), device);
+    Some(
+        Tensor::<2>::zeros([latents.len(), ops.layout.grid.len()], device).select_assign(
+            1,
+            idx,
+            terms,
+            burn::tensor::IndexingUpdateOp::Add,
+        ),
+    )
+}
+
+/// The inclusions' contribution projected into the views of `frames` (`[Σ views, pixels]`),
+/// from the box of voxels around the balls (every frame has its parallel beam): the terms of
+/// [`inclusion_terms`] scattered into that box, whose projection into the full detector is
+/// the full grid's projection of them (the voxels outside the box hold none). `None` when
+/// every inclusion is off.
+fn inclusion_projections(
+    ops: &PhysicsOps,
+    lat: &PhysicsLatents,
+    profile: Tensor<2>,
+    frames: &[FrameRequest],
+    pixels: usize,
+    device: &Device,
+) -> Option<Tensor<2>> {
+    let latents: Vec<usize> = frames.iter().map(|f| f.latent).collect();
+    let (terms, support) = inclusion_terms(ops, lat, profile, &latents, device)?;
+    let g = ops.layout.grid;
+    let kji = |v: usize| [v / (g.ny * g.nx), (v / g.nx) % g.ny, v % g.nx];
+    let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
+    for &v in &support {
+        for (a, c) in kji(v).into_iter().enumerate() {
+            lo[a] = lo[a].min(c);
+            hi[a] = hi[a].max(c);
+        }
+    }
+    let bx = VolumeGrid {
+        nx: hi[2] - lo[2] + 1,
+        ny: hi[1] - lo[1] + 1,
+        nz: hi[0] - lo[0] + 1,
+        z0: g.z0 + lo[0] as f64 * g.dz,
+        ..g
+    };
+    let shift = [
+        g.x_centre(lo[2]) - bx.x_centre(0),
+        g.y_centre(lo[1]) - bx.y_centre(0),
+    ];
+    let local: Vec<i64> = support
+        .iter()
+        .map(|&v| {
+            let [k, j, i] = kji(v);
+            bx.index(k - lo[0], j - lo[1], i - lo[2]) as i64
+        })
+        .collect();
+    let boxed = Tensor::<2>::zeros([frames.len(), bx.len()], device).select_assign(
+        1,
+        int_tensor(local, device),
+        terms,
+        burn::tensor::IndexingUpdateOp::Add,
+    );
+    let fops: Vec<Option<SharedOperator>> = frames
+        .iter()
+        .map(|f| {
+            let beam = f.beam.as_ref().filter(|_| !f.views.is_empty())?;
+            let op = BoxViews::new(bx, beam, shift, g.z_mid())
+                .expect("a box of a valid grid in a valid beam is valid");
+            Some(Arc::new(op) as SharedOperator)
+        })
+        .collect();
+    let ks: Vec<usize> = frames.iter().map(|f| f.views.len()).collect();
+    Some(project_frames(boxed, &fops, &ks, pixels))
+}
+
+/// The parallel-beam projection of a box of voxels, lying `shift = (x, y)` off the centre of
+/// the grid it was cut from, into that grid's detector: one projector per view, the detector
+/// of each moved along u by the shift's component `x·cos θ + y·sin θ`.
+struct BoxViews {
+    parts: Vec<ParallelProjector>,
+    domain: usize,
+    part: usize,
+}
+
+impl BoxViews {
+    fn new(
+        bx: VolumeGrid,
+        beam: &ParallelBeam,
+        shift: [f64; 2],
+        z_mid: f64,
+    ) -> Result<Self, sdt_xray::XrayError> {
+        let parts = beam
+            .angles
+            .iter()
+            .map(|&a| {
+                let mut detector = beam.detector.clone();
+                detector.offset_u -= shift[0] * a.cos() + shift[1] * a.sin();
+                // The full grid's rows: its centre, not the box's.
+                detector.v_centre = Some(detector.v_centre.unwrap_or(z_mid));
+                ParallelProjector::new(
+                    bx,
+                    &ParallelBeam {
+                        angles: vec![a],
+                        detector,
+                    },
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            parts,
+            domain: bx.len(),
+            part: beam.detector.nu * beam.detector.nv,
+        })
+    }
+}
+
+impl LinearOperator for BoxViews {
+    fn domain_len(&self) -> usize {
+        self.domain
+    }
+    fn range_len(&self) -> usize {
+        self.parts.len() * self.part
+    }
+    fn forward(&self, x: &[f32], y: &mut [f32]) {
+        for (p, y) in self.parts.iter().zip(y.chunks_mut(self.part)) {
+            p.forward(x, y);
+        }
+    }
+    fn adjoint(&self, y: &[f32], x: &mut [f32]) {
+        x.fill(0.0);
+        let mut one = vec![0.0f32; self.domain];
+        for (p, y) in self.parts.iter().zip(y.chunks(self.part)) {
+            p.adjoint(y, &mut one);
+            for (a, b) in x.iter_mut().zip(&one) {
+                *a += *b;
+            }
+        }
+    }
+}
+
+/// `[Σ views, pixels]`: row `i` of `x` projected by `ops[i]`, the operator of frame `i`'s
+/// `ks[i]` views (`None` for a frame with none), in frame order.
+fn project_frames(
+    x: Tensor<2>,
+    ops: &[Option<SharedOperator>],
+    ks: &[usize],
+    pixels: usize,
+) -> Tensor<2> {
+    let n: usize = ks.iter().sum();
+    if let Some(all) = ops
+        .iter()
+        .cloned()
+        .collect::<Option<Vec<_>>>()
+        .filter(|_| ks.iter().all(|&k| k == ks[0]))
+    {
+        return project(x, &OperatorBatch::new(all)).reshape([n, pixels]);
+    }
+    let d = x.dims()[1];
+    let parts: Vec<Tensor<2>> = ops
+        .iter()
+        .enumerate()
+        .filter_map(|(i, op)| {
+            let op = op.clone().filter(|_| ks[i] > 0)?;
+            let xi = x.clone().slice([i..i + 1, 0..d]);
+            Some(project(xi, &OperatorBatch::new(vec![op])).reshape([ks[i], pixels]))
+        })
+        .collect();
+    Tensor::cat(parts, 0)
+}
+
+/// The inclusions' terms `Σ_k m_k·(ρ_k − μ_axi)` of each frame (`[frames, support]`) on the
+/// voxels near a ball (the soft indicator is below 1e-14 elsewhere), with those voxels' sorted
+/// indices, or `None` when every inclusion of the frames' latent rows is off.
+fn inclusion_terms(
+    ops: &PhysicsOps,
+    lat: &PhysicsLatents,
+    profile: Tensor<2>,
+    latents: &[usize],
+    device: &Device,
+) -> Option<(Tensor<2>, Vec<usize>)> {
     let layout = &ops.layout;
     if layout.inclusions == 0 {
         return None;
@@ -500,13 +728,7 @@ fn inclusion_volumes(
             Some(a) => a + term,
         });
     }
-    let idx = int_tensor(support.iter().map(|&v| v as i64).collect(), device);
-    Some(Tensor::<2>::zeros([f, g.len()], device).select_assign(
-        1,
-        idx,
-        acc?,
-        burn::tensor::IndexingUpdateOp::Add,
-    ))
+    Some((acc?, support))
 }
 
 /// Render the views of `frames`: `[Σ views, nv·nu]` projections in attenuation-path units.
@@ -532,7 +754,18 @@ pub(crate) fn render(
     // Each of these is `None` unless the layout has its part (and then every view has its voxel
     // projector).
     let latents: Vec<usize> = frames.iter().map(|f| f.latent).collect();
-    let inclusions = inclusion_volumes(ops, lat, profile.clone(), &latents, device);
+    // A fit's layout projects the inclusions from the box around them and the residual from
+    // its own grid (`coarse_voxels`); training and evaluation from the full grid.
+    let boxed = layout.coarse_voxels && frames.iter().all(|f| f.beam.is_some());
+    let coarse = ops.coarse.is_some()
+        && frames
+            .iter()
+            .all(|f| f.residual.is_some() || f.views.is_empty());
+    let inclusions = if boxed {
+        None
+    } else {
+        inclusion_volumes(ops, lat, profile.clone(), &latents, device)
+    };
     let moved = displacement_volumes(ops, lat, profile.clone(), &latents, device);
     let relative = relative_volumes(ops, profile.clone(), residual.clone());
     let others = [inclusions, moved, relative]
@@ -541,15 +774,32 @@ pub(crate) fn render(
         .reduce(|a, b| a + b);
     // The residual is upsampled to voxels once per frame, not once per view: with 8 views a
     // frame, the upsampling and its adjoint were most of a fit's time.
-    let residual = ops.additive_residual().map(|up| {
-        project(
-            residual,
-            &OperatorBatch::new(vec![up.clone(); frames.len()]),
-        )
-    });
+    let (residual, coarse_residual) = if coarse {
+        (None, Some(residual))
+    } else {
+        let fine = ops.additive_residual().map(|up| {
+            project(
+                residual,
+                &OperatorBatch::new(vec![up.clone(); frames.len()]),
+            )
+        });
+        (fine, None)
+    };
     let n_rows = rows.len();
     let rows = int_tensor(rows, device);
-    let out = project(profile.select(0, rows.clone()), &OperatorBatch::new(pops));
+    let mut out = project(
+        profile.clone().select(0, rows.clone()),
+        &OperatorBatch::new(pops),
+    );
+    let pixels = out.dims()[1];
+    if let Some(r) = coarse_residual {
+        let rops: Vec<Option<SharedOperator>> = frames.iter().map(|f| f.residual.clone()).collect();
+        let ks: Vec<usize> = frames.iter().map(|f| f.views.len()).collect();
+        out = out + project_frames(r, &rops, &ks, pixels);
+    }
+    if boxed && let Some(p) = inclusion_projections(ops, lat, profile, frames, pixels, device) {
+        out = out + p;
+    }
     // Every voxel term goes through one projection (projection is linear): one multi-view
     // projector per frame when every frame has as many views (its output rows are the frame's
     // views in order, so `[frames, k·pixels]` is `[Σ views, pixels]`), else one per view.
@@ -565,7 +815,6 @@ pub(crate) fn render(
         .collect();
     match per_frame {
         Some(fops) if k > 0 => {
-            let pixels = out.dims()[1];
             out + project(v, &OperatorBatch::new(fops)).reshape([n_rows, pixels])
         }
         _ => out + project(v.select(0, rows), &OperatorBatch::new(vops)),
@@ -740,6 +989,7 @@ mod tests {
             residual_relative: false,
             displacement_cells: None,
             profile_weight: 0.0,
+            coarse_voxels: false,
         }
     }
 
@@ -1001,6 +1251,139 @@ mod tests {
                 "gradient {a} vs {b}"
             );
         }
+    }
+
+    /// The projections of `frames` and the gradients of the inclusion and residual latents of
+    /// a weighted sum of them.
+    fn projections_and_gradients(
+        ops: &PhysicsOps,
+        net: &PhysicsNet,
+        lat: &PhysicsLatents,
+        frames: &[FrameRequest],
+        device: &Device,
+    ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let y = render(ops, net, lat, frames, device);
+        let [r, c] = y.dims();
+        let w: Vec<f32> = (0..r * c).map(|i| ((i * 31 % 17) as f32) / 17.0).collect();
+        let loss = (y.clone() * Tensor::<2>::from_data(TensorData::new(w, [r, c]), device)).sum();
+        let grads = loss.backward();
+        let g = |t: Tensor<3>| {
+            t.grad(&grads)
+                .map(|g| g.into_data().try_to_vec::<f32>().unwrap())
+                .unwrap_or_default()
+        };
+        (
+            y.into_data().try_to_vec::<f32>().unwrap(),
+            g(lat.inclusion.val()),
+            g(lat.residual.val()),
+        )
+    }
+
+    fn max_abs(v: &[f32]) -> f32 {
+        v.iter().fold(0.0f32, |a, &b| a.max(b.abs()))
+    }
+
+    #[test]
+    fn a_fits_inclusions_projected_from_their_box_match_the_full_grid() {
+        let device = Device::flex().autodiff();
+        let grid = VolumeGrid::covering(1.0, 2.0, 24, 24, 20);
+        let geometry = Geometry::Parallel(ParallelBeam {
+            angles: even_angles(9),
+            detector: Detector::matching(&grid),
+        });
+        let fine = PhysicsOps::new(static_layout(grid, 13, 1.3, 1));
+        let coarse = PhysicsOps::new(PhysicsLayout {
+            coarse_voxels: true,
+            ..fine.layout
+        });
+        // A ball off the axis and off the grid's centres, seen from views at odd angles, in
+        // two frames with different numbers of views (the per-frame path of the projection).
+        let (net, lat) = weights(&fine, [3.3, -4.6, 2.2, 2.7, 2.1, 1.0], &device);
+        let frames = |ops: &PhysicsOps| {
+            [
+                ops.frame(&geometry, 0, 0.0, &[0, 2, 5]).unwrap(),
+                ops.frame(&geometry, 0, 0.0, &[1, 7]).unwrap(),
+            ]
+        };
+        let (rc, fc) = (frames(&coarse), frames(&fine));
+        assert!(rc.iter().all(|f| f.beam.is_some()) && fc.iter().all(|f| f.beam.is_none()));
+        let (y1, g1, _) = projections_and_gradients(&coarse, &net, &lat, &rc, &device);
+        let (y2, g2, _) = projections_and_gradients(&fine, &net, &lat, &fc, &device);
+        assert_eq!(y1.len(), 5 * 24 * 20);
+        // The ball's own part of the views, so that the check is not of the profile alone.
+        let (_, lat_off) = weights(&fine, [3.3, -4.6, 2.2, 2.7, 2.1, 0.0], &device);
+        let (y0, _, _) = projections_and_gradients(&fine, &net, &lat_off, &fc, &device);
+        let ball: Vec<f32> = y2.iter().zip(&y0).map(|(a, b)| a - b).collect();
+        assert!(max_abs(&ball) > 0.05 * max_abs(&y2), "the ball is seen");
+        let peak = max_abs(&y2);
+        for (a, b) in y1.iter().zip(&y2) {
+            assert!((a - b).abs() <= 2e-5 * peak, "projection {a} vs {b}");
+        }
+        let gpeak = max_abs(&g2);
+        assert!(gpeak > 0.0);
+        for (a, b) in g1.iter().zip(&g2) {
+            assert!((a - b).abs() <= 1e-4 * gpeak, "gradient {a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn a_fits_residual_projected_from_its_grid_matches_its_upsampled_voxels() {
+        let device = Device::flex().autodiff();
+        let grid = VolumeGrid::covering(1.0, 2.0, 24, 24, 24);
+        let geometry = Geometry::Parallel(ParallelBeam {
+            angles: even_angles(8),
+            detector: Detector::matching(&grid),
+        });
+        let cells = [12, 12, 12];
+        let fine = PhysicsOps::new(PhysicsLayout {
+            residual_cells: Some(cells),
+            ..static_layout(grid, 13, 1.3, 0)
+        });
+        let coarse = PhysicsOps::new(PhysicsLayout {
+            coarse_voxels: true,
+            ..fine.layout
+        });
+        let (net, mut lat) = weights(&fine, [0.0; 6], &device);
+        // A smooth, non-axisymmetric bump inside the box, as a fit's residual is.
+        let cg = cell_grid(&grid, cells);
+        let r: Vec<f32> = (0..cg.len())
+            .map(|v| {
+                let [x, y, z] = cg.voxel_centre(v);
+                let d2 = (x - 0.3).powi(2) + (y + 0.2).powi(2) + (z - 1.1).powi(2);
+                (0.4 * (-d2 / 0.08).exp() * (1.0 + x)) as f32
+            })
+            .collect();
+        lat.residual = param(
+            Tensor::from_data(TensorData::new(r, [1, 1, cg.len()]), &device),
+            1003,
+        );
+        let frames = |ops: &PhysicsOps| [ops.frame(&geometry, 0, 0.0, &[0, 3, 6]).unwrap()];
+        let (rc, fc) = (frames(&coarse), frames(&fine));
+        assert!(rc[0].residual.is_some() && fc[0].residual.is_none());
+        let (y1, _, g1) = projections_and_gradients(&coarse, &net, &lat, &rc, &device);
+        let (y2, _, g2) = projections_and_gradients(&fine, &net, &lat, &fc, &device);
+        // The residual's part of the views, against which the difference is measured.
+        let (_, zero) = weights(&fine, [0.0; 6], &device);
+        let (y0, _, _) = projections_and_gradients(&fine, &net, &zero, &fc, &device);
+        let part: Vec<f32> = y2.iter().zip(&y0).map(|(a, b)| a - b).collect();
+        let rel = |a: &[f32], b: &[f32]| {
+            let d: f64 = a.iter().zip(b).map(|(x, y)| f64::from(x - y).powi(2)).sum();
+            let n: f64 = b.iter().map(|y| f64::from(*y).powi(2)).sum();
+            (d / n).sqrt()
+        };
+        let diff: Vec<f32> = y1.iter().zip(&y0).map(|(a, b)| a - b).collect();
+        // The two quadratures of one interpolant differ by 2% on this bump, about one cell wide
+        // (the upsampled voxels are the interpolant sampled once more), and their adjoints by 4%
+        // on the weights' pixel-scale pattern; a cell's shift of the grid, or its z offset, is
+        // tens of percent.
+        let e = rel(&diff, &part);
+        assert!(
+            e < 0.03,
+            "the residual's projection differs by {e:.4} (relative L2)"
+        );
+        assert!(e > 0.0, "two quadratures of one interpolant");
+        let eg = rel(&g1, &g2);
+        assert!(eg < 0.06, "its gradient differs by {eg:.4} (relative L2)");
     }
 
     #[test]
