@@ -214,8 +214,12 @@ impl PhysicsOps {
             Some(cg) if !views.is_empty() => Some(cached(&self.coarse_frames, cg)?),
             _ => None,
         };
-        let beam = match (self.layout.coarse_voxels, restrict(geometry, views)) {
-            (true, Geometry::Parallel(p)) => Some(p),
+        // Only a coarse layout needs the frame's beam (training requests frames every step).
+        let beam = match geometry {
+            Geometry::Parallel(_) if self.layout.coarse_voxels => match restrict(geometry, views) {
+                Geometry::Parallel(p) => Some(p),
+                Geometry::Cone(_) => None,
+            },
             _ => None,
         };
         Ok(FrameRequest {
