@@ -132,6 +132,8 @@ impl Stage for Finetune {
             seed: ctx.seed ^ c.seed,
             ..c.clone()
         };
+        let iterations = sdt_field::fit_iterations(&cfg, &model)
+            .map_err(|err| field_error("input `model`", err))?;
         let scratch = ctx.scratch_dir()?.to_path_buf();
         let n = held.len();
         let mut results: Vec<FinetuneResult> = Vec::with_capacity(n);
@@ -164,13 +166,13 @@ impl Stage for Finetune {
             let ctx_ref = &*ctx;
             let mut report = |r: &FinetuneRecord| {
                 ctx_ref.progress(
-                    (k as f64 + r.iteration as f64 / cfg.iterations as f64) / n as f64,
+                    (k as f64 + r.iteration as f64 / iterations as f64) / n as f64,
                     &format!(
                         "{} ({}/{n}): iter {}/{} psnr {:.2} dB ssim {:.3}",
                         e.id,
                         k + 1,
                         r.iteration,
-                        cfg.iterations,
+                        iterations,
                         r.psnr,
                         r.ssim
                     ),

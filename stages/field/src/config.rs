@@ -466,8 +466,13 @@ impl FitProjection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FinetuneConfig {
-    /// Optimisation steps. Default 300, range 1..=1_000_000.
-    #[schemars(range(min = 1, max = 1_000_000))]
+    /// Optimisation steps; 0 (the default) = the model's (`FieldModel::fit_iterations`, see
+    /// [`fit_iterations`](crate::fit_iterations)): 300 for the paper model; for the default
+    /// model 300 at 64³ and fewer voxels, growing with the grid's largest side `n` as
+    /// `300·n/64` (600 at 128³), chosen on the validation sequences of `recon64.toml` (where
+    /// 600 iterations lose up to 0.58 dB) and `recon128.toml` (where they gain 0.06–0.93 dB).
+    /// Range 0..=1_000_000.
+    #[schemars(range(min = 0, max = 1_000_000))]
     pub iterations: usize,
     /// Views per frame used: this many of the usable ones, spread evenly through them in view
     /// order (`sdt_field::spread_views`: 1 is the first; 2 of 8 directions 22.5° apart are 0°
@@ -584,7 +589,7 @@ impl FitSequences {
 impl Default for FinetuneConfig {
     fn default() -> Self {
         Self {
-            iterations: 300,
+            iterations: 0,
             num_views: 1,
             lr: 0.0,
             lr_decay: 1.0,
@@ -607,7 +612,7 @@ impl FinetuneConfig {
     /// # Errors
     /// A [`ParamError`] naming the TOML key.
     pub fn validate(&self) -> Result<(), ParamError> {
-        check_range("iterations", self.iterations, 1, 1_000_000)?;
+        check_range("iterations", self.iterations, 0, 1_000_000)?;
         check_range("num_views", self.num_views, 1, 100_000)?;
         check_nonneg("lr", self.lr, 10.0)?;
         check_pos("lr_decay", self.lr_decay, 1.0)?;

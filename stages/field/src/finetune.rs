@@ -206,6 +206,30 @@ pub fn finetune_with(
     )
 }
 
+/// The iterations of a fine-tuning under `cfg` of `model`: `cfg.iterations`, or the model's
+/// own count when that is 0 (its default; see [`FinetuneConfig::iterations`]).
+///
+/// # Errors
+/// A model that cannot be read.
+pub fn fit_iterations(cfg: &FinetuneConfig, model: &TrainedModel) -> Result<usize, FieldError> {
+    struct Count<'a>(&'a FinetuneConfig, &'a TrainedModel);
+    impl ModelFn for Count<'_> {
+        type Output = Result<usize, FieldError>;
+        fn call<M: FieldModel>(self) -> Self::Output {
+            Ok(resolved_iterations(self.0, &self.1.trained::<M>()?.model))
+        }
+    }
+    with_model(model.kind(), Count(cfg, model))
+}
+
+fn resolved_iterations<M: FieldModel>(cfg: &FinetuneConfig, model: &M) -> usize {
+    if cfg.iterations > 0 {
+        cfg.iterations
+    } else {
+        model.fit_iterations()
+    }
+}
+
 /// One fine-tuning, for a model type chosen by [`with_model`].
 struct Run<'a> {
     cfg: &'a FinetuneConfig,
@@ -306,8 +330,9 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
         elapsed_s: 0.0,
     });
     progress(&progression[0]);
-    let detect_at = layout.detect_at(cfg.iterations);
-    for it in 0..cfg.iterations {
+    let iterations = resolved_iterations(cfg, &trained.model);
+    let detect_at = layout.detect_at(iterations);
+    for it in 0..iterations {
         if cancelled() {
             return Err(FieldError::Cancelled { iteration: it });
         }
@@ -325,7 +350,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
                 last_good: 0,
             });
         }
-        let decay = cfg.lr_decay.powf(it as f64 / cfg.iterations as f64);
+        let decay = cfg.lr_decay.powf(it as f64 / iterations as f64);
         weights = step(
             weights,
             loss.total,
@@ -336,7 +361,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
             &factors,
         );
         let done = it + 1;
-        if done.is_multiple_of(cfg.record_every) || done == cfg.iterations {
+        if done.is_multiple_of(cfg.record_every) || done == iterations {
             let (p, s) = score(&weights)?;
             let r = FinetuneRecord {
                 iteration: done,

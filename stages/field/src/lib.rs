@@ -143,9 +143,10 @@ pub use directions::{fits_residual, spread_views, unique_directions};
 pub use error::{FieldError, ParamError};
 pub use evaluate::*;
 pub use finetune::{
-    FinetuneRecord, FinetuneResult, finetune, finetune_with, fitted_inclusions, training_latents,
+    FinetuneRecord, FinetuneResult, finetune, finetune_with, fit_iterations, fitted_inclusions,
+    training_latents,
 };
-pub use model::{Inclusion, device};
+pub use model::{FINETUNE_ITERATIONS, Inclusion, device};
 pub use support::Support;
 pub use train::{TrainProgress, train, train_with};
 pub use trained::TrainedModel;

@@ -86,6 +86,10 @@ pub(crate) struct Weights<M: FieldModel> {
 /// same bytes. Hooks with a default (`finetune_layout`, `stored_latents`, `detect_at`,
 /// `detect`, `inclusions`) are for models with parts that only some fits may use.
 #[allow(clippy::too_many_arguments)]
+/// Iterations of a fine-tuning that leaves them to the model (`iterations = 0`), unless the
+/// model says otherwise ([`crate::fit_iterations`]).
+pub const FINETUNE_ITERATIONS: usize = 300;
+
 pub(crate) trait FieldModel:
     Clone + PartialEq + std::fmt::Debug + Serialize + DeserializeOwned + Send + Sync + 'static
 {
@@ -181,6 +185,12 @@ pub(crate) trait FieldModel:
         start: Self::Latents,
     ) -> (Self, Self::Latents) {
         (self.clone(), start)
+    }
+
+    /// Iterations of a fine-tuning whose configuration leaves them to the model
+    /// (`iterations = 0`): [`FINETUNE_ITERATIONS`] unless a model says otherwise.
+    fn fit_iterations(&self) -> usize {
+        FINETUNE_ITERATIONS
     }
 
     /// The latents' learning rate of a fine-tuning under `fitted` (from

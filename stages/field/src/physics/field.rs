@@ -13,7 +13,9 @@ use super::render::{self, PhysicsOps, inclusion_values};
 use crate::data::Sequence;
 use crate::directions::fits_residual;
 use crate::loss::{SsimFilter, image_loss};
-use crate::model::{FieldModel, Inclusion, Loss, Objective, Schedule, Weights, param, to_vec};
+use crate::model::{
+    FINETUNE_ITERATIONS, FieldModel, Inclusion, Loss, Objective, Schedule, Weights, param, to_vec,
+};
 use crate::problem::{Problem, pick};
 use crate::time_axis::TimeAxis;
 use crate::{FieldError, FinetuneConfig, ModelKind, TrainConfig, TrainingSet};
@@ -243,6 +245,16 @@ impl FieldModel for PhysicsLayout {
             ..corrected
         };
         (layout, latents)
+    }
+
+    /// [`FINETUNE_ITERATIONS`] at 64 voxels on the grid's largest side and fewer, growing in
+    /// proportion to it above (to the nearest 10): 600 at 128³. On the validation sequences,
+    /// 600 iterations lost 0.17–0.58 dB at 64³ (1 view) and gained 0.06–0.93 dB at 128³, where
+    /// 300 leave some frames unconverged (BENCHMARKS.md, "Where in time the 128³ fits lose").
+    fn fit_iterations(&self) -> usize {
+        let n = self.grid.nx.max(self.grid.ny).max(self.grid.nz);
+        let scaled = (FINETUNE_ITERATIONS as f64 * n as f64 / 64.0 / 10.0).round() as usize * 10;
+        scaled.max(FINETUNE_ITERATIONS)
     }
 
     /// A fit with the residual (two or more view directions under `residual = "auto"`) runs at

@@ -997,6 +997,23 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_fit_of_the_default_model_takes_more_iterations_on_a_finer_grid() {
+        use crate::model::{FINETUNE_ITERATIONS, FieldModel};
+        let count = |n: usize, nz: usize| {
+            static_layout(VolumeGrid::covering(1.0, 2.0, n, n, nz), 8, 1.0, 0).fit_iterations()
+        };
+        assert_eq!(count(32, 32), FINETUNE_ITERATIONS);
+        assert_eq!(count(64, 64), 300);
+        assert_eq!(
+            count(64, 96),
+            450,
+            "the largest side counts, whichever axis"
+        );
+        assert_eq!(count(128, 128), 600);
+        assert_eq!(count(100, 100), 470, "to the nearest 10");
+    }
+
     fn setup() -> (PhysicsOps, Geometry) {
         let grid = VolumeGrid::covering(1.0, 2.0, 12, 12, 12);
         let layout = static_layout(grid, 7, 1.3, 1);
