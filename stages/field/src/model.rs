@@ -79,6 +79,10 @@ pub(crate) struct Weights<M: FieldModel> {
     pub latents: M::Latents,
 }
 
+/// Iterations of a fine-tuning that leaves them to the model (`iterations = 0`), unless the
+/// model says otherwise ([`crate::fit_iterations`]).
+pub const FINETUNE_ITERATIONS: usize = 300;
+
 /// A field model: everything training, fine-tuning and evaluation need to know of one.
 ///
 /// Implemented by a model's layout. Every method is deterministic given its inputs (random
@@ -86,10 +90,6 @@ pub(crate) struct Weights<M: FieldModel> {
 /// same bytes. Hooks with a default (`finetune_layout`, `stored_latents`, `detect_at`,
 /// `detect`, `inclusions`) are for models with parts that only some fits may use.
 #[allow(clippy::too_many_arguments)]
-/// Iterations of a fine-tuning that leaves them to the model (`iterations = 0`), unless the
-/// model says otherwise ([`crate::fit_iterations`]).
-pub const FINETUNE_ITERATIONS: usize = 300;
-
 pub(crate) trait FieldModel:
     Clone + PartialEq + std::fmt::Debug + Serialize + DeserializeOwned + Send + Sync + 'static
 {
