@@ -466,12 +466,11 @@ impl FitProjection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FinetuneConfig {
-    /// Optimisation steps; 0 (the default) = the model's (`FieldModel::fit_iterations`, see
-    /// [`fit_iterations`](crate::fit_iterations)): 300 for the paper model; for the default
-    /// model 300 at 64³ and fewer voxels, growing with the grid's largest side `n` as
-    /// `300·n/64` (600 at 128³), chosen on the validation sequences of `recon64.toml` (where
-    /// 600 iterations lose up to 0.58 dB) and `recon128.toml` (where they gain 0.06–0.93 dB).
-    /// Range 0..=1_000_000.
+    /// Optimisation steps; 0 (the default) = the model's (see `sdt_field::fit_iterations`):
+    /// 300 for the paper model; for the default model 300 at 64³ and fewer voxels, growing
+    /// with the grid's largest side `n` as `300·n/64` (600 at 128³), chosen on the validation
+    /// sequences of `recon64.toml` (where 600 iterations lose up to 0.58 dB) and
+    /// `recon128.toml` (where they gain 0.06–0.93 dB). Range 0..=1_000_000.
     #[schemars(range(min = 0, max = 1_000_000))]
     pub iterations: usize,
     /// Views per frame used: this many of the usable ones, spread evenly through them in view
