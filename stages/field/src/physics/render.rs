@@ -215,13 +215,14 @@ impl PhysicsOps {
             _ => None,
         };
         // Only a coarse layout needs the frame's beam (training requests frames every step).
-        let beam = match geometry {
-            Geometry::Parallel(_) if self.layout.coarse_voxels => match restrict(geometry, views) {
+        let beam = self
+            .layout
+            .coarse_voxels
+            .then(|| restrict(geometry, views))
+            .and_then(|g| match g {
                 Geometry::Parallel(p) => Some(p),
                 Geometry::Cone(_) => None,
-            },
-            _ => None,
-        };
+            });
         Ok(FrameRequest {
             latent,
             time,
