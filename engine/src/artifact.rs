@@ -29,7 +29,7 @@ pub use error::ArtifactError;
 pub use reader::ArtifactReader;
 pub use records::{ArrayRecord, InputRecord, KeyRecipe, Provenance};
 pub use store::{chunk_shape, store_array};
-pub use writer::{ArrayStream, ArtifactWriter};
+pub use writer::{ArrayStream, ArtifactWriter, ZSTD_LEVEL};
 
 /// The artifact layout version, recorded in every artifact.
 pub const ARTIFACT_FORMAT: u32 = 1;
