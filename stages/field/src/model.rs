@@ -261,11 +261,14 @@ pub(crate) fn param<const D: usize>(t: Tensor<D>, id: u64) -> burn::module::Para
 
 /// The burn record of a module, as bytes.
 pub(crate) fn record_bytes<M: Module>(m: M) -> Result<Vec<u8>, FieldError> {
-    let b = m
-        .into_record()
+    Ok(record_buffer(m)?.to_vec())
+}
+
+/// The burn record of a module, in burn's own buffer (no copy into a `Vec`).
+pub(crate) fn record_buffer<M: Module>(m: M) -> Result<Bytes, FieldError> {
+    m.into_record()
         .into_bytes()
-        .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
-    Ok(b.to_vec())
+        .map_err(|e| FieldError::Checkpoint(e.to_string()))
 }
 
 /// The burn record `bytes`, decoded.

@@ -210,22 +210,45 @@ impl RowAdam {
     }
 
     /// The Adam state (moments and step counts; the values are the checkpoint's latents).
+    #[cfg(test)]
     pub(crate) fn state_bytes(&self) -> Vec<u8> {
-        let mut out = vec![];
-        let put = |out: &mut Vec<u8>, x: u64| out.extend_from_slice(&x.to_le_bytes());
-        put(&mut out, self.params.len() as u64);
+        let mut out = Vec::with_capacity(self.state_len());
+        self.write_state(&mut out)
+            .expect("writing to a Vec does not fail");
+        out
+    }
+
+    /// The length of [`RowAdam::write_state`]'s bytes.
+    pub(crate) fn state_len(&self) -> usize {
+        8 + self
+            .params
+            .iter()
+            .map(|p| 24 + 4 * (p.moment_1.len() + p.moment_2.len() + p.steps.len()))
+            .sum::<usize>()
+    }
+
+    /// The Adam state (moments and step counts; the values are the checkpoint's latents),
+    /// written to `w` a slab at a time (never a copy of the moments in memory).
+    pub(crate) fn write_state(&self, w: &mut impl std::io::Write) -> std::io::Result<()> {
+        const SLAB: usize = 1 << 16;
+        let mut buf = Vec::with_capacity(4 * SLAB);
+        w.write_all(&(self.params.len() as u64).to_le_bytes())?;
         for p in &self.params {
-            put(&mut out, p.id.val());
-            put(&mut out, p.moment_1.len() as u64);
-            put(&mut out, p.steps.len() as u64);
-            for x in p.moment_1.iter().chain(&p.moment_2) {
-                out.extend_from_slice(&x.to_le_bytes());
+            w.write_all(&p.id.val().to_le_bytes())?;
+            w.write_all(&(p.moment_1.len() as u64).to_le_bytes())?;
+            w.write_all(&(p.steps.len() as u64).to_le_bytes())?;
+            for slab in p.moment_1.chunks(SLAB).chain(p.moment_2.chunks(SLAB)) {
+                buf.clear();
+                buf.extend(slab.iter().flat_map(|x| x.to_le_bytes()));
+                w.write_all(&buf)?;
             }
-            for s in &p.steps {
-                out.extend_from_slice(&s.to_le_bytes());
+            for slab in p.steps.chunks(SLAB) {
+                buf.clear();
+                buf.extend(slab.iter().flat_map(|s| s.to_le_bytes()));
+                w.write_all(&buf)?;
             }
         }
-        out
+        Ok(())
     }
 
     /// The state `bytes` (from [`RowAdam::state_bytes`]) loaded into this one (same module).
@@ -400,6 +423,8 @@ mod tests {
         let gp = GradientsParams::from_module(&mut grads, &g);
         rows.step(&g, &gp, &[1], 0.1).unwrap();
         let bytes = rows.state_bytes();
+        // The checkpoint writes this length before the streamed state.
+        assert_eq!(bytes.len(), rows.state_len());
         let mut back = RowAdam::new(&rows.module(codes(2, &[0.0], &device), &device)).unwrap();
         back.load_state(&bytes).unwrap();
         assert_eq!(back, rows);

@@ -18,7 +18,7 @@ use crate::model::{FieldModel, Objective, Weights, device};
 use crate::problem::{Problem, pick};
 use crate::registry::{ModelFn, with_model};
 use crate::rows::RowAdam;
-use crate::trained::{Header, Trained, TrainedModel, decode, encode};
+use crate::trained::{EncodeError, Header, Trained, TrainedModel, decode, encode_to};
 use crate::{FieldError, TrainConfig, TrainingSet};
 
 /// A progress report, sent every `report_every` iterations and at the end.
@@ -69,16 +69,39 @@ fn fingerprint(cfg: &TrainConfig, set: &TrainingSet) -> u64 {
     h
 }
 
-fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), FieldError> {
+/// Writes what `write` writes to `dir/name` through a temporary file (a crash leaves the old
+/// file or the new one, never half of one).
+fn write_atomic_with(
+    dir: &Path,
+    name: &str,
+    write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> Result<(), EncodeError>,
+) -> Result<(), FieldError> {
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| FieldError::Io { path, source }
     };
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let tmp = dir.join(format!("{name}.tmp"));
-    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    let file = std::fs::File::create(&tmp).map_err(io(&tmp))?;
+    let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
+    write(&mut w).map_err(|e| e.into_field_error(io(&tmp)))?;
+    w.into_inner()
+        .map_err(|e| e.into_error())
+        .map_err(io(&tmp))?;
     let dst = dir.join(name);
     std::fs::rename(&tmp, &dst).map_err(io(&dst))
+}
+
+/// A checkpoint of `trained` and `optim` at `header`'s iteration, streamed to `dir`.
+fn write_checkpoint<M: FieldModel>(
+    dir: &Path,
+    header: &Header,
+    trained: &Trained<M>,
+    optim: &OptimState,
+) -> Result<(), FieldError> {
+    write_atomic_with(dir, CHECKPOINT, |w| {
+        encode_to(w, header, trained, Some(optim))
+    })
 }
 
 /// Train a field on `set` (see [`train_with`]; this one cannot be cancelled).
@@ -254,7 +277,7 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
                 && it > last_good
             {
                 sync(&mut trained, &optim);
-                write_atomic(dir, CHECKPOINT, &encode(&header, &trained, Some(&optim))?)?;
+                write_checkpoint(dir, &header, &trained, &optim)?;
             }
             return Err(FieldError::Cancelled { iteration: it });
         }
@@ -333,7 +356,7 @@ fn run<M: FieldModel>(r: Run) -> Result<TrainedModel, FieldError> {
             && (done.is_multiple_of(cfg.checkpoint_every) || done == cfg.iterations)
         {
             sync(&mut trained, &optim);
-            write_atomic(dir, CHECKPOINT, &encode(&header, &trained, Some(&optim))?)?;
+            write_checkpoint(dir, &header, &trained, &optim)?;
             shrink(&mut trained, &optim);
             last_good = done;
         }

@@ -7,6 +7,7 @@
 //! sequence ids, the projection peak, the iterations done and the run's fingerprint.
 
 use std::any::Any;
+use std::io::Write;
 
 use burn::tensor::Bytes;
 use rand::SeedableRng;
@@ -14,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::fit::OptimState;
-use crate::model::{FieldModel, Weights, device, load_module, record_bytes};
+use crate::model::{FieldModel, Weights, device, load_module, record_buffer};
 use crate::registry::{ModelFn, with_model};
 use crate::{FieldError, ModelKind, TrainConfig};
 
@@ -135,9 +136,10 @@ impl Clone for TrainedModel {
     }
 }
 
-fn push_block(out: &mut Vec<u8>, b: &[u8]) {
-    out.extend_from_slice(&(b.len() as u64).to_le_bytes());
-    out.extend_from_slice(b);
+/// A block of model bytes: its length, then the bytes.
+fn put_block(w: &mut impl Write, b: &[u8]) -> std::io::Result<()> {
+    w.write_all(&(b.len() as u64).to_le_bytes())?;
+    w.write_all(b)
 }
 
 fn take_block<'a>(bytes: &mut &'a [u8]) -> Result<&'a [u8], FieldError> {
@@ -161,8 +163,23 @@ pub(crate) fn encode<M: FieldModel>(
     optim: Option<&OptimState>,
 ) -> Result<Vec<u8>, FieldError> {
     let mut out = Vec::new();
-    out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&VERSION.to_le_bytes());
+    encode_to(&mut out, header, trained, optim)
+        .map_err(|e| e.into_field_error(|source| FieldError::Checkpoint(source.to_string())))?;
+    Ok(out)
+}
+
+/// What [`encode`] makes, written to `w` block by block: each part is made, written and
+/// dropped before the next, so that a checkpoint never holds its parts and their concatenation
+/// at once (at paper scale the latents are 1.8 GB and their Adam moments 3.6 GB, and a
+/// checkpoint assembled in memory added 10 GB to the training's 7 GB).
+pub(crate) fn encode_to<M: FieldModel>(
+    w: &mut impl Write,
+    header: &Header,
+    trained: &Trained<M>,
+    optim: Option<&OptimState>,
+) -> Result<(), EncodeError> {
+    w.write_all(MAGIC)?;
+    w.write_all(&VERSION.to_le_bytes())?;
     let json = serde_json::to_vec(&HeaderOut {
         config: &header.config,
         layout: Tagged {
@@ -175,18 +192,51 @@ pub(crate) fn encode<M: FieldModel>(
         fingerprint: header.fingerprint,
     })
     .map_err(|e| FieldError::Checkpoint(e.to_string()))?;
-    push_block(&mut out, &json);
-    push_block(&mut out, &record_bytes(trained.weights.net.clone())?);
-    push_block(&mut out, &record_bytes(trained.weights.latents.clone())?);
+    put_block(w, &json)?;
+    put_block(w, &record_buffer(trained.weights.net.clone())?)?;
+    put_block(w, &record_buffer(trained.weights.latents.clone())?)?;
     if let Some(o) = optim {
         let ck = |e: burn::store::RecordError| FieldError::Checkpoint(e.to_string());
-        push_block(&mut out, &o.net.into_bytes().map_err(ck)?);
-        push_block(&mut out, &o.lat.into_bytes().map_err(ck)?);
+        put_block(w, &o.net.into_bytes().map_err(ck)?)?;
+        put_block(w, &o.lat.into_bytes().map_err(ck)?)?;
         if let Some(rows) = &o.rows {
-            push_block(&mut out, &rows.state_bytes());
+            w.write_all(&(rows.state_len() as u64).to_le_bytes())?;
+            rows.write_state(w)?;
         }
     }
-    Ok(out)
+    Ok(())
+}
+
+/// Why [`encode_to`] failed: making a part, or writing it.
+#[derive(Debug)]
+pub(crate) enum EncodeError {
+    Field(FieldError),
+    Io(std::io::Error),
+}
+
+impl EncodeError {
+    /// The error as a [`FieldError`], a write error turned into one by `io`.
+    pub(crate) fn into_field_error(
+        self,
+        io: impl FnOnce(std::io::Error) -> FieldError,
+    ) -> FieldError {
+        match self {
+            EncodeError::Field(e) => e,
+            EncodeError::Io(e) => io(e),
+        }
+    }
+}
+
+impl From<FieldError> for EncodeError {
+    fn from(e: FieldError) -> Self {
+        EncodeError::Field(e)
+    }
+}
+
+impl From<std::io::Error> for EncodeError {
+    fn from(e: std::io::Error) -> Self {
+        EncodeError::Io(e)
+    }
 }
 
 /// Model bytes split into their parts, the layout not yet typed.
