@@ -137,6 +137,49 @@ impl<'a> Projections<'a> {
     /// photon counts `N`.
     pub fn line_integrals(&self) -> Result<Array4<f32>, StageError> {
         let mut p = self.projections()?;
+        self.to_line_integrals(p.view_mut().into_dyn());
+        Ok(p)
+    }
+
+    /// [`Projections::line_integrals`] of `views` only (indices into the views, in the order
+    /// given), `[t, view, v, u]`. It reads one frame at a time, and only the chunks between the
+    /// first and last of `views`: training on 8 of 72 views never holds the others' images.
+    pub fn line_integrals_of(&self, views: &[usize]) -> Result<Array4<f32>, StageError> {
+        let [nt, nv, rows, cols] = self.shape()?;
+        if let Some(&bad) = views.iter().find(|&&v| v >= nv) {
+            return Err(StageError::failed(format!(
+                "input {}: no view {bad} in projections of {nv} views",
+                self.artifact.provenance().node
+            )));
+        }
+        let mut out = Array4::<f32>::zeros((nt, views.len(), rows, cols));
+        let (Some(&lo), Some(&hi)) = (views.iter().min(), views.iter().max()) else {
+            return Ok(out);
+        };
+        for t in 0..nt {
+            let frame = self.artifact.read_subset::<f32>(
+                "projections",
+                &[
+                    t as u64..t as u64 + 1,
+                    lo as u64..hi as u64 + 1,
+                    0..rows as u64,
+                    0..cols as u64,
+                ],
+            )?;
+            let frame = frame
+                .into_shape_with_order((hi + 1 - lo, rows, cols))
+                .map_err(|e| StageError::failed(format!("projections: {e}")))?;
+            for (k, &v) in views.iter().enumerate() {
+                out.slice_mut(ndarray::s![t, k, .., ..])
+                    .assign(&frame.slice(ndarray::s![v - lo, .., ..]));
+            }
+        }
+        self.to_line_integrals(out.view_mut().into_dyn());
+        Ok(out)
+    }
+
+    /// Recorded values turned into line integrals in place (nothing to do for line integrals).
+    fn to_line_integrals(&self, mut p: ndarray::ArrayViewMutD<'_, f32>) {
         let params = &self.attrs.project_params;
         if params.output == Output::Intensity {
             let (i0, floor) = match params.noise {
@@ -145,7 +188,6 @@ impl<'a> Projections<'a> {
             };
             p.mapv_inplace(|i| -(f64::from(i).max(floor) / i0).ln() as f32);
         }
-        Ok(p)
     }
 
     /// What the detector recorded in frame `t`, `[view, v, u]` (reads that frame only).

@@ -255,10 +255,35 @@ pub(crate) fn read_sequence(
     id: &str,
     usable: Array2<bool>,
 ) -> Result<Sequence, StageError> {
+    read_views(b, id, usable, None)
+}
+
+/// [`read_sequence`] restricted to the views `usable` marks in some frame, as
+/// [`Sequence::with_usable_views_only`] would leave it, but reading only those views' images
+/// (one frame at a time), never the others'.
+pub(crate) fn read_usable_views(
+    b: &BoundInput,
+    id: &str,
+    usable: Array2<bool>,
+) -> Result<Sequence, StageError> {
+    let keep = Sequence::views_in_use(&usable);
+    let all = Projections::open(&b.artifact)?.shape()?[1];
+    if keep.is_empty() || keep.len() == all {
+        return Ok(read_sequence(b, id, usable)?.with_usable_views_only());
+    }
+    read_views(b, id, usable, Some(&keep))
+}
+
+/// A sequence of `views` (all of them when `None`), its mask `usable` given over all views.
+fn read_views(
+    b: &BoundInput,
+    id: &str,
+    usable: Array2<bool>,
+    views: Option<&[usize]>,
+) -> Result<Sequence, StageError> {
     let p = Projections::open(&b.artifact)?;
-    let projections = p.line_integrals()?;
+    let [nt, nviews, _, _] = p.shape()?;
     let times = p.time()?;
-    let (nt, nviews) = (projections.dim().0, projections.dim().1);
     if usable.dim() != (nt, nviews) {
         return Err(StageError::failed(format!(
             "input `projections`: {} has {nt} frames × {nviews} views, but the split's roles for `{id}` are {} × {}: bind the projections the split was made from",
@@ -267,6 +292,14 @@ pub(crate) fn read_sequence(
             usable.dim().1
         )));
     }
+    let (projections, usable, geometry) = match views {
+        None => (p.line_integrals()?, usable, p.attrs.geometry.clone()),
+        Some(keep) => (
+            p.line_integrals_of(keep)?,
+            usable.select(ndarray::Axis(1), keep),
+            sdt_field::restrict_views(&p.attrs.geometry, keep),
+        ),
+    };
     let a = p.attrs;
     let params = a.physical.ok_or_else(|| {
         StageError::failed(format!(
@@ -278,7 +311,7 @@ pub(crate) fn read_sequence(
         id: id.to_string(),
         params,
         times,
-        geometry: a.geometry,
+        geometry,
         grid: a.grid,
         radius: a.radius,
         attenuation: a.attenuation,

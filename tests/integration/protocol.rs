@@ -362,6 +362,18 @@ fn fits_read_only_the_samples_their_role_allows() {
             })
             .collect()
     };
+    // What training reads, a few views one frame at a time, is those views of the whole.
+    for id in &project_nodes {
+        let orig = artifact(cache.path(), &r, id);
+        let p = Projections::open(&orig).unwrap();
+        let views = [5, 0, 2];
+        assert_eq!(
+            p.line_integrals_of(&views).unwrap(),
+            p.line_integrals().unwrap().select(Axis(1), &views),
+            "{id}"
+        );
+        assert!(p.line_integrals_of(&[p.shape().unwrap()[1]]).is_err());
+    }
     let split_input = || bound("split", artifact(cache.path(), &r, "split"));
     // Training: the test and validation sequences, and the training sequences' held-out views
     // and later frames, are noise; the model and its loss history are the same bytes.

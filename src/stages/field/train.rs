@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use sdt_field::{TrainConfig, TrainProgress, TrainingSet};
 
 use super::{
-    by_sequence_id, field_error, lookup, param_error, read_sequence, role, source, to_json,
+    by_sequence_id, field_error, lookup, param_error, read_usable_views, role, source, to_json,
 };
 use crate::schema;
 use crate::schema::model::ModelAttrs;
@@ -85,9 +85,8 @@ impl Stage for Train {
         for s in split.indices(Group::Training) {
             let e = &split.sequences()[s];
             let b = lookup("projections", &projections, e, &split)?;
-            // Training reads only its views: the others' images are not held.
-            let seq = read_sequence(b, &e.id, split.mask(s, &[role::TRAIN]))?;
-            sequences.push(seq.with_usable_views_only());
+            // Training reads only its views: the others' images are not read or held.
+            sequences.push(read_usable_views(b, &e.id, split.mask(s, &[role::TRAIN]))?);
             sources.push(source(&e.id, b));
         }
         if sequences.is_empty() {
@@ -129,6 +128,8 @@ impl Stage for Train {
             })
             .map_err(|e| field_error("training failed", e))?
         };
+        // The training views are not needed to write the model: give their memory back first.
+        drop(set);
         if let Some(e) = write_error {
             return Err(e);
         }

@@ -157,7 +157,8 @@ pub fn reconstruct_baselines(
 }
 
 /// `geometry` with only the views `views`.
-pub(crate) fn restrict(geometry: &Geometry, views: &[usize]) -> Geometry {
+/// The geometry of `views` of `geometry` (indices into its views), in the order given.
+pub fn restrict(geometry: &Geometry, views: &[usize]) -> Geometry {
     let pick = |a: &[f64]| views.iter().map(|&v| a[v]).collect::<Vec<_>>();
     match geometry {
         Geometry::Parallel(p) => Geometry::Parallel(sdt_xray::ParallelBeam {

@@ -121,9 +121,7 @@ impl Sequence {
     /// them). Frames keep their times; frame `t`'s usable views are the same images at the same
     /// angles, renumbered.
     pub fn with_usable_views_only(self) -> Self {
-        let keep: Vec<usize> = (0..self.usable.ncols())
-            .filter(|&v| self.usable.column(v).iter().any(|&u| u))
-            .collect();
+        let keep = Self::views_in_use(&self.usable);
         if keep.is_empty() || keep.len() == self.usable.ncols() {
             return self;
         }
@@ -135,6 +133,14 @@ impl Sequence {
             usable,
             ..self
         }
+    }
+
+    /// The views that `usable` (`[frame, view]`) marks in some frame, in view order: those
+    /// [`Sequence::with_usable_views_only`] keeps.
+    pub fn views_in_use(usable: &Array2<bool>) -> Vec<usize> {
+        (0..usable.ncols())
+            .filter(|&v| usable.column(v).iter().any(|&u| u))
+            .collect()
     }
 
     /// The usable views of frame `t`, in view order.

@@ -136,7 +136,9 @@ mod support;
 pub mod time_axis;
 mod train;
 mod trained;
-pub use baseline::{BaselineConfig, BaselineVolumes, reconstruct_baselines};
+pub use baseline::{
+    BaselineConfig, BaselineVolumes, reconstruct_baselines, restrict as restrict_views,
+};
 pub use config::*;
 pub use data::*;
 pub use directions::{fits_residual, spread_views, unique_directions};
