@@ -14,9 +14,12 @@ fn main() {
 /// training or fitting step allocates and frees tensors of tens of megabytes hundreds of times,
 /// so the kernel zeroes and maps the same pages again every time: at 128³ a training step spent
 /// a third of its wall time in page faults. One arena, no `mmap` and no trimming serve the same
-/// blocks from the heap again: minor faults ÷ 10, system time ÷ 4, wall × 0.66–0.87 (fits and
-/// evaluations × 0.7–0.93), max RSS × 1.26, artifacts bit for bit the same (BENCHMARKS.md, "One
-/// malloc arena that keeps what it frees, and zstd level 1").
+/// blocks from the heap again: minor faults ÷ 10, system time ÷ 4, wall × 0.66–0.87 at 128³
+/// (fits and evaluations × 0.7–0.93), × 0.90 for the paper experiment's training, artifacts bit
+/// for bit the same. The cost is memory: a heap that is never trimmed holds its high-water mark
+/// (the paper's training, 11 GB while it steps against 7 GB; its peak, 13.3 GB since its
+/// checkpoints are streamed, was 17.5 GB with glibc's default before). BENCHMARKS.md, "One
+/// malloc arena that keeps what it frees, and zstd level 1".
 ///
 /// A user who sets any `glibc.malloc.*` tunable in `GLIBC_TUNABLES` keeps glibc's behaviour
 /// and their own settings (for instance `glibc.malloc.arena_max` on a machine with many cores,
