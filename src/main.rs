@@ -15,10 +15,10 @@ fn main() {
 /// so the kernel zeroes and maps the same pages again every time: at 128³ a training step spent
 /// a third of its wall time in page faults. One arena, no `mmap` and no trimming serve the same
 /// blocks from the heap again: minor faults ÷ 10, system time ÷ 4, wall × 0.66–0.87 at 128³
-/// (fits and evaluations × 0.7–0.93), × 0.90 for the paper experiment's training, artifacts bit
-/// for bit the same. The cost is memory: a heap that is never trimmed holds its high-water mark
-/// (the paper's training, 11 GB while it steps against 7 GB; its peak, 13.3 GB since its
-/// checkpoints are streamed, was 17.5 GB with glibc's default before). BENCHMARKS.md, "One
+/// (fits and evaluations × 0.7–0.93), × 0.90 to × 1.00 for the paper experiment's training,
+/// artifacts bit for bit the same. The cost is memory: a heap that is never trimmed holds its
+/// high-water mark (the paper's training, 11 GB while it steps against 7 GB, and a peak of
+/// 13.3 GB against glibc's 12.1 GB). BENCHMARKS.md, "One
 /// malloc arena that keeps what it frees, and zstd level 1".
 ///
 /// A user who sets any `glibc.malloc.*` tunable in `GLIBC_TUNABLES` keeps glibc's behaviour
