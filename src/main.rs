@@ -18,8 +18,8 @@ fn main() {
 /// (fits and evaluations × 0.7–0.93), × 0.90 to × 1.00 for the paper experiment's training,
 /// artifacts bit for bit the same. The cost is memory: a heap that is never trimmed holds its
 /// high-water mark (the paper's training, 11 GB while it steps against 7 GB, and a peak of
-/// 13.3 GB against glibc's 12.1 GB). BENCHMARKS.md, "One
-/// malloc arena that keeps what it frees, and zstd level 1".
+/// 13.3 GB against glibc's 12.1 GB). BENCHMARKS.md, "One malloc arena that keeps what it
+/// frees, and zstd level 1".
 ///
 /// A user who sets any `glibc.malloc.*` tunable in `GLIBC_TUNABLES` keeps glibc's behaviour
 /// and their own settings (for instance `glibc.malloc.arena_max` on a machine with many cores,

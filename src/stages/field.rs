@@ -267,11 +267,8 @@ pub(crate) fn read_usable_views(
     usable: Array2<bool>,
 ) -> Result<Sequence, StageError> {
     let keep = Sequence::views_in_use(&usable);
-    let all = Projections::open(&b.artifact)?.shape()?[1];
-    if keep.is_empty() || keep.len() == all {
-        return Ok(read_sequence(b, id, usable)?.with_usable_views_only());
-    }
-    read_views(b, id, usable, Some(&keep))
+    let some = !keep.is_empty() && keep.len() < usable.ncols();
+    read_views(b, id, usable, some.then_some(keep.as_slice()))
 }
 
 /// A sequence of `views` (all of them when `None`), its mask `usable` given over all views.

@@ -24,8 +24,9 @@ use crate::key::Digest;
 /// reconstruction (float32, 12.6 MB of chunks) it compresses 4.8 times faster (531 against
 /// 111 MB/s) to 2% larger chunks (0.798 against 0.782 of the raw bytes). Floats of measured
 /// data compress little at any level, and at level 3 the compression was a fifth of a 128³
-/// `evaluate` (BENCHMARKS.md, "One malloc arena that keeps what it frees, and zstd level 1"). Digests are of the values, so the level changes no key. A release
-/// (`sdt release`) keeps level 3: it is written once and read many times.
+/// `evaluate` (BENCHMARKS.md, "One malloc arena that keeps what it frees, and zstd level 1").
+/// Digests are of the values, so the level changes no key. A release (`sdt release`) keeps
+/// level 3: it is written once and read many times.
 pub const ZSTD_LEVEL: i32 = 1;
 
 /// Writes one artifact into a (temporary) directory.

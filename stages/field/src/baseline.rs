@@ -156,7 +156,6 @@ pub fn reconstruct_baselines(
     Ok(out)
 }
 
-/// `geometry` with only the views `views`.
 /// The geometry of `views` of `geometry` (indices into its views), in the order given.
 pub fn restrict(geometry: &Geometry, views: &[usize]) -> Geometry {
     let pick = |a: &[f64]| views.iter().map(|&v| a[v]).collect::<Vec<_>>();

@@ -65,7 +65,7 @@ impl<M: FieldModel> DynTrained for Trained<M> {
         .unwrap_or(serde_json::Value::Null)
     }
     fn encode(&self, header: &Header) -> Result<Vec<u8>, FieldError> {
-        encode(header, self, None)
+        encode(header, self)
     }
 }
 
@@ -156,14 +156,14 @@ fn take_block<'a>(bytes: &mut &'a [u8]) -> Result<&'a [u8], FieldError> {
     Ok(b)
 }
 
-/// The bytes of `trained` under `header`, with the optimizers' states for a checkpoint.
+/// The bytes of `trained` under `header` (a checkpoint, with the optimizers' states, is
+/// written by [`encode_to`]).
 pub(crate) fn encode<M: FieldModel>(
     header: &Header,
     trained: &Trained<M>,
-    optim: Option<&OptimState>,
 ) -> Result<Vec<u8>, FieldError> {
     let mut out = Vec::new();
-    encode_to(&mut out, header, trained, optim)
+    encode_to(&mut out, header, trained, None)
         .map_err(|e| e.into_field_error(|source| FieldError::Checkpoint(source.to_string())))?;
     Ok(out)
 }
