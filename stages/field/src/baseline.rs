@@ -222,19 +222,7 @@ fn baseline_volume(
         }
         (Baseline::Abel, Geometry::Parallel(p)) => {
             let nr = g.nx / 2 + 1;
-            let dr = seq.radius / (nr - 1) as f64;
-            let inv = AbelInversion::new(&p.detector, nr, dr, cfg.abel_lambda).map_err(xerr)?;
-            let det = &p.detector;
-            let mut mean = vec![0.0f32; det.nv * nr];
-            for k in 0..views.len() {
-                let prof = inv
-                    .invert(&b[k * det.len()..(k + 1) * det.len()])
-                    .map_err(xerr)?;
-                for (m, v) in mean.iter_mut().zip(prof) {
-                    *m += v / views.len() as f32;
-                }
-            }
-            let rows = rows_to_grid(&mean, det, &g, nr);
+            let rows = abel_profile(p, &g, &b, views.len(), nr, seq.radius, cfg.abel_lambda)?;
             let prof = Array3::from_shape_vec((1, g.nz, nr), rows)
                 .map_err(|e| FieldError::Data(e.to_string()))?;
             let lifted = LiftedSequence::from_profiles(g, prof, seq.radius, 3)
@@ -248,4 +236,40 @@ fn baseline_volume(
         }
     };
     Array3::from_shape_vec(g.shape(), flat).map_err(|e| FieldError::Data(e.to_string()))
+}
+
+/// The Abel inversion of `count` views `b` (concatenated, each `beam.detector.len()` values) of a
+/// frame on grid `g`: the mean of the views' regularised inversions on `nr` radial nodes spaced
+/// `radius / (nr − 1)`, as a `[z, r]` profile on the grid's rows (`g.nz × nr`, row-major).
+///
+/// # Errors
+/// Fewer than 2 nodes, a bad radius or weight, or views of the wrong length.
+pub(crate) fn abel_profile(
+    beam: &sdt_xray::ParallelBeam,
+    g: &sdt_xray::VolumeGrid,
+    b: &[f32],
+    count: usize,
+    nr: usize,
+    radius: f64,
+    lambda: f64,
+) -> Result<Vec<f32>, FieldError> {
+    let det = &beam.detector;
+    if count == 0 || b.len() != count * det.len() || nr < 2 {
+        return Err(FieldError::Data(format!(
+            "an Abel inversion needs at least one view of {} values and 2 radial nodes \
+             (got {} values for {count} views, {nr} nodes)",
+            det.len(),
+            b.len()
+        )));
+    }
+    let dr = radius / (nr - 1) as f64;
+    let inv = AbelInversion::new(det, nr, dr, lambda).map_err(xerr)?;
+    let mut mean = vec![0.0f32; det.nv * nr];
+    for view in b.chunks_exact(det.len()) {
+        let prof = inv.invert(view).map_err(xerr)?;
+        for (m, v) in mean.iter_mut().zip(prof) {
+            *m += v / count as f32;
+        }
+    }
+    Ok(rows_to_grid(&mean, det, g, nr))
 }

@@ -440,6 +440,30 @@ pub enum ResidualMode {
     Freeze,
 }
 
+/// Where a fit of the default model's profile correction starts (`profile_start`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum ProfileStart {
+    /// At zero: the fit starts from the profile the trained network and the mean shape latent
+    /// make.
+    #[default]
+    Zero,
+    /// At the regularised Abel inversion of the fitted views (parallel beam only): the
+    /// correction starts as the difference between that inversion (per frame, the mean over
+    /// the frame's views, least squares over the time nodes) and the profile the fit starts
+    /// from, so the fit starts at the classical reconstruction's axisymmetric profile and its
+    /// penalty pulls it towards the trained model from there.
+    Abel,
+}
+
+impl ProfileStart {
+    fn is_zero(&self) -> bool {
+        *self == Self::Zero
+    }
+}
+
 /// How a fit of the default model projects its voxel terms (`projection`).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
@@ -534,6 +558,11 @@ pub struct FinetuneConfig {
     #[serde(skip_serializing_if = "is_default_profile_rate")]
     #[schemars(extend("default" = 0.03, "exclusiveMinimum" = 0.0, "maximum" = 10.0))]
     pub profile_rate: f64,
+    /// The default model: where the profile correction starts, `"zero"` (default) or
+    /// `"abel"` (see [`ProfileStart`]; needs `profile_weight > 0` and a parallel beam). Left
+    /// out of the serialised form at its default.
+    #[serde(skip_serializing_if = "ProfileStart::is_zero")]
+    pub profile_start: ProfileStart,
     /// The default model: how the fit projects its residual and inclusions, `"coarse"`
     /// (default) or `"fine"` (see [`FitProjection`]). The fitted latents are evaluated on the
     /// full voxel grid either way. Left out of the serialised form at its default.
@@ -600,6 +629,7 @@ impl Default for FinetuneConfig {
             shape_step: crate::physics::FINETUNE_SHAPE_STEP,
             profile_weight: FINETUNE_PROFILE_WEIGHT,
             profile_rate: FINETUNE_PROFILE_RATE,
+            profile_start: ProfileStart::Zero,
             projection: FitProjection::Coarse,
         }
     }
@@ -619,6 +649,13 @@ impl FinetuneConfig {
         check_pos("shape_step", self.shape_step, 100.0)?;
         check_nonneg("profile_weight", self.profile_weight, 1e6)?;
         check_pos("profile_rate", self.profile_rate, 10.0)?;
+        if self.profile_start == ProfileStart::Abel && self.profile_weight == 0.0 {
+            return Err(ParamError::new(
+                "profile_start",
+                "abel",
+                "\"zero\" when profile_weight = 0 (there is no profile correction to start)",
+            ));
+        }
         check_range("record_every", self.record_every, 1, 1_000_000)
     }
 }

@@ -272,7 +272,10 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
     } else {
         trained.model.fit_start(&trained.weights.latents)
     };
-    let (layout, latents) = trained.model.finetune_layout(cfg, sequence, &views, start);
+    let (layout, latents) =
+        trained
+            .model
+            .finetune_layout(cfg, &trained.weights.net, sequence, &views, start)?;
     let mut weights = Weights::<M> {
         net: trained.weights.net.clone().no_grad(),
         latents,

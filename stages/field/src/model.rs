@@ -177,14 +177,18 @@ pub(crate) trait FieldModel:
 
     /// The layout and starting latents a fine-tuning of `seq` on `views` (per frame) runs with:
     /// a model may leave out parts that these views cannot determine.
+    ///
+    /// # Errors
+    /// A start the model cannot compute for these data.
     fn finetune_layout(
         &self,
         _cfg: &FinetuneConfig,
+        _net: &Self::Net,
         _seq: &Sequence,
         _views: &[Vec<usize>],
         start: Self::Latents,
-    ) -> (Self, Self::Latents) {
-        (self.clone(), start)
+    ) -> Result<(Self, Self::Latents), FieldError> {
+        Ok((self.clone(), start))
     }
 
     /// Iterations of a fine-tuning whose configuration leaves them to the model

@@ -621,6 +621,91 @@ fn a_profile_correction_matches_the_views_stays_symmetric_and_is_evaluated_as_fi
 }
 
 #[test]
+fn a_fit_started_at_the_abel_inversion_starts_at_its_volume() {
+    // With `profile_start = "abel"` the profile correction starts as the Abel inversion of the
+    // fitted views minus the profile the trained model makes, so a fit that barely moves (one
+    // step at a rate of 1e-9) renders the Abel baseline's volume, frame by frame; from zero it
+    // renders the model's own, another volume.
+    let set = training_set(16);
+    let cfg = TrainConfig {
+        iterations: 40,
+        report_every: 40,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
+    let model = train(&cfg, &set, None, &mut quiet).unwrap();
+    let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
+    let ecfg = EvaluateConfig {
+        angles_deg: vec![0.0, 90.0],
+        figures: false,
+        ..EvaluateConfig::default()
+    };
+    let abel = BaselineConfig {
+        methods: vec![Baseline::Abel],
+        ..BaselineConfig::default()
+    };
+    for num_views in [1, 4] {
+        let run = |profile_start: ProfileStart| {
+            let ft = FinetuneConfig {
+                iterations: 1,
+                num_views,
+                lr: 1e-9,
+                profile_rate: 1e-9,
+                profile_start,
+                ..FinetuneConfig::default()
+            };
+            let fit = finetune(&ft, &model, &held).unwrap();
+            let baselines = reconstruct_baselines(&abel, &held, &fit.views).unwrap();
+            let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit, &baselines);
+            let c = ev.metrics.cases[0].clone();
+            let b = c.baselines[0].volume.clone();
+            (c.volume, b)
+        };
+        let (field, abel_scores) = run(ProfileStart::Abel);
+        let (zero, _) = run(ProfileStart::Zero);
+        eprintln!(
+            "{num_views} views: Abel {:.2} dB, started at Abel {:.2}, at zero {:.2}",
+            abel_scores.mean.psnr, field.mean.psnr, zero.mean.psnr
+        );
+        for (t, (f, a)) in field
+            .psnr_per_frame
+            .iter()
+            .zip(&abel_scores.psnr_per_frame)
+            .enumerate()
+        {
+            assert!(
+                (f - a).abs() < 0.05,
+                "{num_views} views, frame {t}: {f:.3} against {a:.3}"
+            );
+        }
+        let apart = zero
+            .psnr_per_frame
+            .iter()
+            .zip(&abel_scores.psnr_per_frame)
+            .map(|(z, a)| (z - a).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            apart > 0.3,
+            "{num_views} views: from zero {:?}, Abel {:?}",
+            zero.psnr_per_frame,
+            abel_scores.psnr_per_frame
+        );
+    }
+    // Without a profile correction there is nothing to start: an error that names both keys.
+    let err = FinetuneConfig {
+        profile_start: ProfileStart::Abel,
+        profile_weight: 0.0,
+        ..FinetuneConfig::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("profile_start") && err.contains("profile_weight"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
     // A held-out sequence with a dense sphere, fitted from 4 directions (0°, 45°, 90°, 135°) by
     // a model trained on symmetric sequences: detection places an inclusion at the sphere, and

@@ -18,7 +18,7 @@ use crate::model::{
 };
 use crate::problem::{Problem, pick};
 use crate::time_axis::TimeAxis;
-use crate::{FieldError, FinetuneConfig, ModelKind, TrainConfig, TrainingSet};
+use crate::{FieldError, FinetuneConfig, ModelKind, ProfileStart, TrainConfig, TrainingSet};
 
 /// The mean of the rows of a latent parameter, as a one-row parameter with the same id.
 fn mean_row<const D: usize>(p: &Param<Tensor<D>>) -> Param<Tensor<D>> {
@@ -204,29 +204,36 @@ impl FieldModel for PhysicsLayout {
         }
     }
 
-    /// With `profile_weight > 0`, a zero profile correction under that penalty. Unless the
+    /// With `profile_weight > 0`, a profile correction under that penalty, starting at zero or
+    /// at the Abel inversion of the fitted views (see [`crate::ProfileStart`]). Unless the
     /// residual is fitted (see [`crate::ResidualMode`]): the residual disabled in the layout (so
     /// its projections are never computed) with one zero cell per time node in the latents, and
     /// the inclusions off.
     fn finetune_layout(
         &self,
         cfg: &FinetuneConfig,
+        net: &PhysicsNet,
         seq: &Sequence,
         views: &[Vec<usize>],
         start: PhysicsLatents,
-    ) -> (Self, PhysicsLatents) {
+    ) -> Result<(Self, PhysicsLatents), FieldError> {
         let corrected = PhysicsLayout {
             profile_weight: cfg.profile_weight,
             coarse_voxels: cfg.projection == crate::FitProjection::Coarse,
             ..*self
         };
-        let start = PhysicsLatents {
-            profile: (cfg.profile_weight > 0.0)
-                .then(|| self.profile_zero(&start.shape.val().device())),
-            ..start
+        let device = start.shape.val().device();
+        let profile = match (cfg.profile_weight > 0.0, cfg.profile_start) {
+            (false, _) => None,
+            (true, ProfileStart::Zero) => Some(self.profile_zero(&device)),
+            (true, ProfileStart::Abel) => Some(param(
+                self.abel_start(net, &start, seq, views, &device)?,
+                self.profile_zero(&device).id.val(),
+            )),
         };
+        let start = PhysicsLatents { profile, ..start };
         if fits_residual(cfg.residual, seq, views) {
-            return (corrected, start);
+            return Ok((corrected, start));
         }
         let [rows, nodes, _] = start.residual.val().dims();
         let zero = Tensor::<3>::zeros([rows, nodes, 1], &start.residual.val().device());
@@ -244,7 +251,7 @@ impl FieldModel for PhysicsLayout {
             displacement_cells: None,
             ..corrected
         };
-        (layout, latents)
+        Ok((layout, latents))
     }
 
     /// [`FINETUNE_ITERATIONS`] at 64 voxels on the grid's largest side and fewer, growing in
@@ -344,5 +351,171 @@ impl FieldModel for PhysicsLayout {
                 }
             })
             .collect()
+    }
+}
+
+impl PhysicsLayout {
+    /// The profile correction `[1, time node, z·r]` (units of the scale `m`) at which a fit
+    /// of `seq` on `views` (per frame) starts under `profile_start = "abel"`: at each time
+    /// node, the least-squares fit (over the fitted frames, as the nodes interpolate them) of
+    /// the difference between the frame's Abel inversion ([`crate::baseline::abel_profile`],
+    /// λ = [`ABEL_START_LAMBDA`]) and the profile the network and the `start` latents make.
+    /// Nodes that no fitted frame reaches start at zero.
+    ///
+    /// # Errors
+    /// A cone beam (the Abel inversion needs a parallel one), or views it cannot invert.
+    pub(crate) fn abel_start(
+        &self,
+        net: &PhysicsNet,
+        start: &PhysicsLatents,
+        seq: &Sequence,
+        views: &[Vec<usize>],
+        device: &Device,
+    ) -> Result<Tensor<3>, FieldError> {
+        let nodes = self.time.nodes;
+        let len = self.profile_len();
+        let m = self.mu_scale;
+        // Normal equations of the per-frame targets under the nodes' linear interpolation.
+        let mut gram = vec![0.0f64; nodes * nodes];
+        let mut rhs = vec![0.0f64; nodes * len];
+        let bare = PhysicsLatents {
+            profile: None,
+            ..start.clone()
+        };
+        for (t, v) in views.iter().enumerate() {
+            if v.is_empty() {
+                continue;
+            }
+            let geo = crate::baseline::restrict(&seq.geometry, v).resolved(&self.grid);
+            let sdt_xray::Geometry::Parallel(beam) = &geo else {
+                return Err(FieldError::Data(format!(
+                    "sequence `{}`: profile_start = \"abel\" needs a parallel beam; use \
+                     profile_start = \"zero\" in a cone beam",
+                    seq.id
+                )));
+            };
+            let b: Vec<f32> = crate::problem::truth_views(seq, t, v)
+                .iter()
+                .copied()
+                .collect();
+            let abel = crate::baseline::abel_profile(
+                beam,
+                &self.grid,
+                &b,
+                v.len(),
+                self.nr,
+                self.radius,
+                ABEL_START_LAMBDA,
+            )?;
+            let key = self.time.key(&seq.times, t);
+            let (model, _) = render::fields(self, net, &bare, &[(0, key)], device);
+            let model = to_vec(model)?;
+            let (a, b, w) = self.time.weights(key);
+            let pairs = [(a, 1.0 - w), (b, w)];
+            for &(i, wi) in &pairs {
+                for &(j, wj) in &pairs {
+                    gram[i * nodes + j] += wi * wj;
+                }
+                let row = &mut rhs[i * len..(i + 1) * len];
+                for ((r, &ab), &mo) in row.iter_mut().zip(&abel).zip(&model) {
+                    *r += wi * (f64::from(ab) - f64::from(mo)) / m;
+                }
+            }
+        }
+        // Nodes no frame reaches (and only those, up to rounding) are held at zero.
+        let peak = (0..nodes).map(|i| gram[i * nodes + i]).fold(0.0, f64::max);
+        for i in 0..nodes {
+            gram[i * nodes + i] += 1e-9 * peak.max(1.0);
+        }
+        let solved = solve_spd(&mut gram, nodes, rhs, len)?;
+        let data: Vec<f32> = solved.iter().map(|&v| v as f32).collect();
+        Ok(Tensor::<3>::from_data(
+            TensorData::new(data, [1, nodes, len]),
+            device,
+        ))
+    }
+}
+
+/// The Abel inversion's λ at which `profile_start = "abel"` starts a fit: the `baseline`
+/// stage's default (`BaselineConfig::abel_lambda`), so that a fit starts where the Abel
+/// baseline it is scored beside ends.
+pub const ABEL_START_LAMBDA: f64 = 1e-3;
+
+/// Solves `A X = B` for a symmetric positive-definite `n × n` matrix `a` (row-major, overwritten
+/// by its Cholesky factor) and `cols` right-hand sides `b` (row-major `n × cols`).
+fn solve_spd(
+    a: &mut [f64],
+    n: usize,
+    mut b: Vec<f64>,
+    cols: usize,
+) -> Result<Vec<f64>, FieldError> {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if !(d > 0.0) {
+            return Err(FieldError::Data(format!(
+                "the Abel start's normal matrix is not positive definite at node {j}"
+            )));
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut v = a[i * n + j];
+            for k in 0..j {
+                v -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = v / d;
+        }
+    }
+    // Forward (L y = b), then back (Lᵀ x = y), every column at once.
+    for i in 0..n {
+        for k in 0..i {
+            let l = a[i * n + k];
+            let (head, tail) = b.split_at_mut(i * cols);
+            for (x, &y) in tail[..cols].iter_mut().zip(&head[k * cols..(k + 1) * cols]) {
+                *x -= l * y;
+            }
+        }
+        let d = a[i * n + i];
+        b[i * cols..(i + 1) * cols].iter_mut().for_each(|x| *x /= d);
+    }
+    for i in (0..n).rev() {
+        for k in i + 1..n {
+            let l = a[k * n + i];
+            let (head, tail) = b.split_at_mut(k * cols);
+            for (x, &y) in head[i * cols..(i + 1) * cols].iter_mut().zip(&tail[..cols]) {
+                *x -= l * y;
+            }
+        }
+        let d = a[i * n + i];
+        b[i * cols..(i + 1) * cols].iter_mut().for_each(|x| *x /= d);
+    }
+    Ok(b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::solve_spd;
+
+    #[test]
+    fn the_abel_starts_normal_equations_are_solved_for_every_column() {
+        // A tridiagonal SPD matrix as linear interpolation between nodes makes, two columns.
+        let a0 = [2.0, 0.5, 0.0, 0.5, 1.5, 0.25, 0.0, 0.25, 1.0];
+        let x = [1.0, -2.0, 0.5, 3.0, -1.0, 4.0];
+        let mut b = vec![0.0; 6];
+        for i in 0..3 {
+            for c in 0..2 {
+                b[i * 2 + c] = (0..3).map(|k| a0[i * 3 + k] * x[k * 2 + c]).sum();
+            }
+        }
+        let mut a = a0;
+        let got = solve_spd(&mut a, 3, b, 2).unwrap();
+        for (g, w) in got.iter().zip(x) {
+            assert!((g - w).abs() < 1e-12, "{got:?}");
+        }
+        let mut singular = [1.0, 1.0, 1.0, 1.0];
+        assert!(solve_spd(&mut singular, 2, vec![1.0, 1.0], 1).is_err());
     }
 }
