@@ -558,6 +558,13 @@ pub struct FinetuneConfig {
     #[serde(skip_serializing_if = "is_default_profile_rate")]
     #[schemars(extend("default" = 0.03, "exclusiveMinimum" = 0.0, "maximum" = 10.0))]
     pub profile_rate: f64,
+    /// What an iteration draws: this many of the fitted frames (the default model) or images
+    /// (the paper model); 0 (the default) = the training batch. As many as there are fitted
+    /// frames (images) or more = every one every iteration, the same gradient whatever the
+    /// seed. Range 0..=4096. Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_zero_usize")]
+    #[schemars(range(min = 0, max = 4096))]
+    pub batch: usize,
     /// The default model: where the profile correction starts, `"zero"` (default) or
     /// `"abel"` (see [`ProfileStart`]; needs `profile_weight > 0` and a parallel beam). Left
     /// out of the serialised form at its default.
@@ -582,6 +589,10 @@ pub const FINETUNE_PROFILE_RATE: f64 = 0.03;
 
 fn is_default_profile_rate(v: &f64) -> bool {
     *v == FINETUNE_PROFILE_RATE
+}
+
+fn is_zero_usize(v: &usize) -> bool {
+    *v == 0
 }
 
 fn is_default_shape_step(v: &f64) -> bool {
@@ -630,6 +641,7 @@ impl Default for FinetuneConfig {
             profile_weight: FINETUNE_PROFILE_WEIGHT,
             profile_rate: FINETUNE_PROFILE_RATE,
             profile_start: ProfileStart::Zero,
+            batch: 0,
             projection: FitProjection::Coarse,
         }
     }
@@ -656,6 +668,7 @@ impl FinetuneConfig {
                 "\"zero\" when profile_weight = 0 (there is no profile correction to start)",
             ));
         }
+        check_range("batch", self.batch, 0, 4096)?;
         check_range("record_every", self.record_every, 1, 1_000_000)
     }
 }

@@ -294,7 +294,11 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
     let objective = Objective {
         config: &model.config,
         latent_penalty: cfg.latent_penalty,
-        batch: schedule.batch,
+        batch: if cfg.batch > 0 {
+            cfg.batch
+        } else {
+            schedule.batch
+        },
         row_share: 1.0,
     };
     let mut optim = OptimState::new();

@@ -706,6 +706,42 @@ fn a_fit_started_at_the_abel_inversion_starts_at_its_volume() {
 }
 
 #[test]
+fn a_fit_that_draws_every_frame_is_the_same_whatever_its_seed() {
+    // Six fitted frames: the training batch (4) draws some of them, so the seed chooses which
+    // and the fit depends on it; `batch = 6` draws every frame every iteration.
+    let set = training_set(16);
+    let cfg = TrainConfig {
+        iterations: 20,
+        report_every: 20,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
+    let model = train(&cfg, &set, None, &mut quiet).unwrap();
+    let times = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
+    let (held, _) = common::sequence("held", 16, 0.4, 0.06, &times, 8, None);
+    let fit = |batch: usize, seed: u64| {
+        let ft = FinetuneConfig {
+            iterations: 8,
+            num_views: 4,
+            batch,
+            seed,
+            ..FinetuneConfig::default()
+        };
+        finetune(&ft, &model, &held).unwrap().latents
+    };
+    assert_eq!(fit(6, 1), fit(6, 2));
+    assert_eq!(fit(100, 1), fit(6, 2));
+    assert_ne!(fit(0, 1), fit(0, 2));
+    let err = FinetuneConfig {
+        batch: 5000,
+        ..FinetuneConfig::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("batch") && err.contains("4096"), "{err}");
+}
+
+#[test]
 fn a_dense_sphere_is_found_from_four_views_and_sharpens_its_region() {
     // A held-out sequence with a dense sphere, fitted from 4 directions (0°, 45°, 90°, 135°) by
     // a model trained on symmetric sequences: detection places an inclusion at the sphere, and
