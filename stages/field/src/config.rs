@@ -454,7 +454,10 @@ pub enum ProfileStart {
     /// correction starts as the difference between that inversion (per frame, the mean over
     /// the frame's views, least squares over the time nodes) and the profile the fit starts
     /// from, so the fit starts at the classical reconstruction's axisymmetric profile and its
-    /// penalty pulls it towards the trained model from there.
+    /// penalty pulls it towards the trained model from there. On the validation sequences of
+    /// `recon64.toml` (1 and 4 views, four families) and `recon128.toml` (1, 4 and 8 views,
+    /// symmetric and sphere) it scored 0.03–1.02 dB under `"zero"` in every case
+    /// (BENCHMARKS.md, "A fit started at the Abel inversion"), so it is not the default.
     Abel,
 }
 
