@@ -22,6 +22,25 @@ fn training_set(n: usize) -> TrainingSet {
 
 fn quiet(_: &TrainProgress) {}
 
+/// The default model trained `iterations` on `training_set(16)`, the quick configuration.
+fn default_model(iterations: usize) -> TrainedModel {
+    let cfg = TrainConfig {
+        iterations,
+        report_every: iterations,
+        ..TrainConfig::quick(ModelKind::Default)
+    };
+    train(&cfg, &training_set(16), None, &mut quiet).unwrap()
+}
+
+/// An evaluation at 0° and 90°, without figures.
+fn two_angles() -> EvaluateConfig {
+    EvaluateConfig {
+        angles_deg: vec![0.0, 90.0],
+        figures: false,
+        ..EvaluateConfig::default()
+    }
+}
+
 /// `evaluate` on one case, every view not fitted held out, beside `baselines`.
 fn evaluate_one(
     cfg: &EvaluateConfig,
@@ -536,11 +555,7 @@ fn a_symmetric_sequence_fitted_from_one_view_stays_symmetric() {
     cfg.physics.residual_weight = 1e-3;
     let model = train(&cfg, &set, None, &mut quiet).unwrap();
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
-    let ecfg = EvaluateConfig {
-        angles_deg: vec![0.0, 90.0],
-        figures: false,
-        ..EvaluateConfig::default()
-    };
+    let ecfg = two_angles();
     let angular = |residual: ResidualMode| {
         let ft = FinetuneConfig {
             iterations: 150,
@@ -578,19 +593,9 @@ fn a_profile_correction_matches_the_views_stays_symmetric_and_is_evaluated_as_fi
     // The volume is not asserted: at 16³ the data are voxel projections of a voxelised
     // cylinder and the fit's operator is the exact Abel transform of the profile, so matching
     // the views more closely also fits their difference (volume 26.7 → 26.0 dB here).
-    let set = training_set(16);
-    let cfg = TrainConfig {
-        iterations: 40,
-        report_every: 40,
-        ..TrainConfig::quick(ModelKind::Default)
-    };
-    let model = train(&cfg, &set, None, &mut quiet).unwrap();
+    let model = default_model(40);
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
-    let ecfg = EvaluateConfig {
-        angles_deg: vec![0.0, 90.0],
-        figures: false,
-        ..EvaluateConfig::default()
-    };
+    let ecfg = two_angles();
     let run = |profile_weight: f64| {
         let ft = FinetuneConfig {
             iterations: 120,
@@ -626,19 +631,9 @@ fn a_fit_started_at_the_abel_inversion_starts_at_its_volume() {
     // fitted views minus the profile the trained model makes, so a fit that barely moves (one
     // step at a rate of 1e-9) renders the Abel baseline's volume, frame by frame; from zero it
     // renders the model's own, another volume.
-    let set = training_set(16);
-    let cfg = TrainConfig {
-        iterations: 40,
-        report_every: 40,
-        ..TrainConfig::quick(ModelKind::Default)
-    };
-    let model = train(&cfg, &set, None, &mut quiet).unwrap();
+    let model = default_model(40);
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
-    let ecfg = EvaluateConfig {
-        angles_deg: vec![0.0, 90.0],
-        figures: false,
-        ..EvaluateConfig::default()
-    };
+    let ecfg = two_angles();
     let abel = BaselineConfig {
         methods: vec![Baseline::Abel],
         ..BaselineConfig::default()
@@ -709,13 +704,7 @@ fn a_fit_started_at_the_abel_inversion_starts_at_its_volume() {
 fn a_fit_that_draws_every_frame_is_the_same_whatever_its_seed() {
     // Six fitted frames: the training batch (4) draws some of them, so the seed chooses which
     // and the fit depends on it; `batch = 6` draws every frame every iteration.
-    let set = training_set(16);
-    let cfg = TrainConfig {
-        iterations: 20,
-        report_every: 20,
-        ..TrainConfig::quick(ModelKind::Default)
-    };
-    let model = train(&cfg, &set, None, &mut quiet).unwrap();
+    let model = default_model(20);
     let times = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
     let (held, _) = common::sequence("held", 16, 0.4, 0.06, &times, 8, None);
     let fit = |batch: usize, seed: u64| {

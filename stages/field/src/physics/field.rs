@@ -7,7 +7,8 @@ use rand_chacha::ChaCha8Rng;
 
 use super::detect;
 use super::layout::{
-    FINETUNE_RESIDUAL_LR, PhysicsLatents, PhysicsLayout, PhysicsNet, shape_rate_factor,
+    FINETUNE_RESIDUAL_LR, PhysicsLatents, PhysicsLayout, PhysicsNet, profile_param,
+    shape_rate_factor,
 };
 use super::render::{self, PhysicsOps, inclusion_values};
 use crate::data::Sequence;
@@ -226,9 +227,8 @@ impl FieldModel for PhysicsLayout {
         let profile = match (cfg.profile_weight > 0.0, cfg.profile_start) {
             (false, _) => None,
             (true, ProfileStart::Zero) => Some(self.profile_zero(&device)),
-            (true, ProfileStart::Abel) => Some(param(
+            (true, ProfileStart::Abel) => Some(profile_param(
                 self.abel_start(net, &start, seq, views, &device)?,
-                self.profile_zero(&device).id.val(),
             )),
         };
         let start = PhysicsLatents { profile, ..start };

@@ -47,6 +47,11 @@ pub struct PhysicsLatents {
     pub profile: Option<Param<Tensor<3>>>,
 }
 
+/// A profile correction `[1, time node, z·r]` as the fit's parameter (id 1006).
+pub(crate) fn profile_param(values: Tensor<3>) -> Param<Tensor<3>> {
+    param(values, 1006)
+}
+
 /// Columns of an inclusion latent.
 pub const INCLUSION_COLUMNS: usize = 6;
 /// Edge width of an inclusion's soft indicator, in voxels along the ball's normal: its spread
@@ -268,12 +273,12 @@ impl PhysicsLayout {
         }
     }
 
-    /// A zero profile correction for one sequence (parameter id 1006).
+    /// A zero profile correction for one sequence.
     pub(crate) fn profile_zero(&self, device: &Device) -> Param<Tensor<3>> {
-        param(
-            Tensor::zeros([1, self.time.nodes, self.profile_len()], device),
-            1006,
-        )
+        profile_param(Tensor::zeros(
+            [1, self.time.nodes, self.profile_len()],
+            device,
+        ))
     }
 
     /// Inclusion latents for `n` rows, all off.
