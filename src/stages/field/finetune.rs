@@ -49,7 +49,9 @@ impl Stage for Finetune {
     /// 5: the default model's fits correct its profile (`profile_weight`, `profile_rate`).
     /// 6: the default model's fits project their residual from its own grid and their
     /// inclusions from the box around them (`projection = "coarse"`).
-    const VERSION: u32 = 6;
+    /// 7: the default model's fits at `iterations = 0` run `300·(n/64)²` iterations above 64³
+    /// (1200 at 128³, where they ran `300·n/64`).
+    const VERSION: u32 = 7;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

@@ -495,9 +495,10 @@ impl FitProjection {
 pub struct FinetuneConfig {
     /// Optimisation steps; 0 (the default) = the model's (see `sdt_field::fit_iterations`):
     /// 300 for the paper model; for the default model 300 at 64³ and fewer voxels, growing
-    /// with the grid's largest side `n` as `300·n/64` (600 at 128³), chosen on the validation
-    /// sequences of `recon64.toml` (where 600 iterations lose up to 0.58 dB) and
-    /// `recon128.toml` (where they gain 0.06–0.93 dB). Range 0..=1_000_000.
+    /// with the grid's largest side `n` as `300·(n/64)²` (1200 at 128³), chosen on the
+    /// validation sequences of `recon64.toml` (where 600 iterations lose up to 0.58 dB) and
+    /// `recon128.toml` (where 1200 gain 0.38–1.47 dB over 600 on the symmetric family at 1, 4
+    /// and 8 views). Range 0..=1_000_000.
     #[schemars(range(min = 0, max = 1_000_000))]
     pub iterations: usize,
     /// Views per frame used: this many of the usable ones, spread evenly through them in view

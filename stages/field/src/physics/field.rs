@@ -254,13 +254,16 @@ impl FieldModel for PhysicsLayout {
         Ok((layout, latents))
     }
 
-    /// [`FINETUNE_ITERATIONS`] at 64 voxels on the grid's largest side and fewer, growing in
-    /// proportion to it above (to the nearest 10): 600 at 128³. On the validation sequences,
-    /// 600 iterations lost 0.17–0.58 dB at 64³ (1 view) and gained 0.06–0.93 dB at 128³, where
-    /// 300 leave some frames unconverged (BENCHMARKS.md, "Where in time the 128³ fits lose").
+    /// [`FINETUNE_ITERATIONS`] at 64 voxels on the grid's largest side `n` and fewer, growing
+    /// as `(n/64)²` above (to the nearest 10): 1200 at 128³. On the validation sequences,
+    /// 600 iterations lost 0.17–0.58 dB at 64³ (1 view); at 128³, 600 gained 0.06–0.93 dB over
+    /// 300 and 1200 gained again over 600, at 1, 4 and 8 views (symmetric +0.38 / +1.10 /
+    /// +1.47 dB; BENCHMARKS.md, "A fit started at the Abel inversion, frames per iteration, and
+    /// 8 views on validation"): a fit of 4 frames an iteration is step-limited there.
     fn fit_iterations(&self) -> usize {
         let n = self.grid.nx.max(self.grid.ny).max(self.grid.nz);
-        let scaled = (FINETUNE_ITERATIONS as f64 * n as f64 / 64.0 / 10.0).round() as usize * 10;
+        let side = n as f64 / 64.0;
+        let scaled = (FINETUNE_ITERATIONS as f64 * side * side / 10.0).round() as usize * 10;
         scaled.max(FINETUNE_ITERATIONS)
     }
 

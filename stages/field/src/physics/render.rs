@@ -1008,11 +1008,11 @@ mod tests {
         assert_eq!(count(64, 64), 300);
         assert_eq!(
             count(64, 96),
-            450,
+            680,
             "the largest side counts, whichever axis"
         );
-        assert_eq!(count(128, 128), 600);
-        assert_eq!(count(100, 100), 470, "to the nearest 10");
+        assert_eq!(count(128, 128), 1200);
+        assert_eq!(count(100, 100), 730, "to the nearest 10");
     }
 
     fn setup() -> (PhysicsOps, Geometry) {
