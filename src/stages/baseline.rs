@@ -173,7 +173,9 @@ impl Stage for Baselines {
     const OUTPUTS: &'static [ArtifactType] = &[schema::baseline::TYPE];
     /// 2: `num_views` of the split's views spread through them, as `finetune` (version 2)
     /// picks them, instead of the first.
-    const VERSION: u32 = 2;
+    /// 3: CGLS sums its inner products in an order fixed by the data, so that its
+    /// reconstructions are the same bits whatever the thread count (they were not).
+    const VERSION: u32 = 3;
     const SUMMARY: &'static str = "classical reconstructions (FBP, SIRT, CGLS, Abel) of one sequence from the views its fit sees";
 
     fn inputs(&self) -> &'static [InputSlot] {

@@ -390,11 +390,16 @@ pub fn sart(
 /// Returns the solution and the residual norms `‖b − A x_k‖`.
 pub fn cgls(a: &dyn LinearOperator, b: &[f32], iterations: usize) -> (Vec<f32>, Vec<f64>) {
     let (n, m) = (a.domain_len(), a.range_len());
+    // Fixed chunks, each summed in order, then the chunk sums in order: the same bits whatever
+    // the thread count (a parallel `sum` adds in the order its work splitting happened to take).
     let dot = |u: &[f32], v: &[f32]| -> f64 {
-        u.par_iter()
-            .zip(v)
-            .map(|(&p, &q)| f64::from(p) * f64::from(q))
-            .sum()
+        const CHUNK: usize = 1 << 14;
+        let partial: Vec<f64> = u
+            .par_chunks(CHUNK)
+            .zip(v.par_chunks(CHUNK))
+            .map(|(a, b)| crate::dot_f64(a, b))
+            .collect();
+        partial.iter().sum()
     };
     let mut x = vec![0.0f32; n];
     let mut r = b.to_vec();

@@ -215,3 +215,44 @@ fn abel_inversion_recovers_a_profile_from_one_noisy_view() {
     let clean = inv.invert(&view).unwrap();
     assert!(rel_l2(&clean, &prof) < e + 1e-3);
 }
+
+fn run_in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(f)
+}
+
+/// The `baseline` stage's artifacts must not depend on the thread count: every reduction in
+/// the iterative solvers sums in an order fixed by the data, not by the work splitting.
+#[test]
+fn iterative_baselines_are_bit_identical_across_thread_counts() {
+    let (grid, g, _, b) = setup();
+    let a = VolumeProjector::new(grid, &g).unwrap();
+    let solve = || {
+        let c = cgls(&a, &b, 12);
+        let s = sirt(
+            &a,
+            &b,
+            None,
+            IterOptions {
+                iterations: 12,
+                ..IterOptions::default()
+            },
+        );
+        (c, s)
+    };
+    let one = run_in_pool(1, solve);
+    for threads in [2, 3, 4] {
+        let other = run_in_pool(threads, solve);
+        assert!(
+            one.0 == other.0,
+            "CGLS differs between 1 and {threads} threads"
+        );
+        assert!(
+            one.1 == other.1,
+            "SIRT differs between 1 and {threads} threads"
+        );
+    }
+}
