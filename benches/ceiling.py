@@ -18,7 +18,6 @@ axisymmetric part exact (issue 12's target for these families). With
 
 Needs numpy and zarr (the CI's venv: `$HOME/.cache/sdt-venv/bin/python`).
 """
-import glob
 import json
 import os
 import sys
@@ -26,14 +25,8 @@ import sys
 import numpy as np
 import zarr
 
-
-def artifacts(cache):
-    for p in sorted(glob.glob(f"{cache}/artifacts/*/*/zarr.json")):
-        try:
-            a = json.load(open(p))["attributes"]
-        except (OSError, KeyError, ValueError):
-            continue
-        yield os.path.dirname(p), a
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from recon_table import artifacts  # noqa: E402  (the same cache walk)
 
 
 def support(grid, radius):

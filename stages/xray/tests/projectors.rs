@@ -1,6 +1,9 @@
 //! Volume projectors and the Abel operator: adjoint identities, analytic line integrals,
 //! symmetries, determinism.
 
+mod common;
+
+use common::run_in_pool;
 use sdt_xray::{
     AbelAllViews, AbelOperator, ConeBeam, Detector, Geometry, LinearOperator, ParallelBeam, Ray,
     VolumeGrid, VolumeProjector, adjoint_mismatch,
@@ -110,14 +113,6 @@ fn abel_adjoint_identity() {
     let all = AbelAllViews { abel, num_views: 5 };
     let y = noise(all.range_len(), 7);
     assert!(adjoint_mismatch(&all, &x, &y) < 1e-6);
-}
-
-fn run_in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap()
-        .install(f)
 }
 
 #[test]

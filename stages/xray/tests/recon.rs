@@ -1,5 +1,8 @@
 //! Classical reconstruction baselines reconstruct phantoms to stated accuracy.
 
+mod common;
+
+use common::run_in_pool;
 use sdt_xray::{
     AbelInversion, AbelOperator, ConeBeam, Detector, Filter, Geometry, IterOptions, LinearOperator,
     ParallelBeam, VolumeGrid, VolumeProjector, cgls, even_angles, fbp, fdk, sart, sirt,
@@ -214,14 +217,6 @@ fn abel_inversion_recovers_a_profile_from_one_noisy_view() {
     assert!(e < eu, "regularisation helps with noise: {e} vs {eu}");
     let clean = inv.invert(&view).unwrap();
     assert!(rel_l2(&clean, &prof) < e + 1e-3);
-}
-
-fn run_in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap()
-        .install(f)
 }
 
 /// The `baseline` stage's artifacts must not depend on the thread count: every reduction in

@@ -1,6 +1,9 @@
 //! The scene projector: Abel and superposition paths against ray marching and analytic chords,
 //! noise statistics, records, determinism.
 
+mod common;
+
+use common::run_in_pool;
 use ndarray::Array3;
 use sdt_volume::{
     LiftParams, LiftedSequence, PerturbParams, SphereParams, Variant, VariantSpec, lift, perturb,
@@ -341,13 +344,7 @@ fn records_serialise_and_runs_are_deterministic() {
         blur: 0.7,
         ..ProjectParams::default()
     };
-    let run = |threads| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| project_scene(&seq, &perts, &p, 9).unwrap())
-    };
+    let run = |threads| run_in_pool(threads, || project_scene(&seq, &perts, &p, 9).unwrap());
     let (a, rec) = run(1);
     let (b, _) = run(3);
     assert_eq!(a, b);
