@@ -253,6 +253,24 @@ pub(crate) fn abel_profile(
     radius: f64,
     lambda: f64,
 ) -> Result<Vec<f32>, FieldError> {
+    abel_profile_with_ridge(beam, g, b, count, nr, radius, lambda, 0.0)
+}
+
+/// [`abel_profile`] with a ridge as well ([`AbelInversion::with_ridge`]).
+///
+/// # Errors
+/// As [`abel_profile`], or a bad ridge.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn abel_profile_with_ridge(
+    beam: &sdt_xray::ParallelBeam,
+    g: &sdt_xray::VolumeGrid,
+    b: &[f32],
+    count: usize,
+    nr: usize,
+    radius: f64,
+    lambda: f64,
+    ridge: f64,
+) -> Result<Vec<f32>, FieldError> {
     let det = &beam.detector;
     if count == 0 || b.len() != count * det.len() || nr < 2 {
         return Err(FieldError::Data(format!(
@@ -263,7 +281,7 @@ pub(crate) fn abel_profile(
         )));
     }
     let dr = radius / (nr - 1) as f64;
-    let inv = AbelInversion::new(det, nr, dr, lambda).map_err(xerr)?;
+    let inv = AbelInversion::with_ridge(det, nr, dr, lambda, ridge).map_err(xerr)?;
     let mut mean = vec![0.0f32; det.nv * nr];
     for view in b.chunks_exact(det.len()) {
         let prof = inv.invert(view).map_err(xerr)?;

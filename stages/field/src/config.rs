@@ -579,6 +579,25 @@ pub struct FinetuneConfig {
     /// full voxel grid either way. Left out of the serialised form at its default.
     #[serde(skip_serializing_if = "FitProjection::is_coarse")]
     pub projection: FitProjection,
+    /// The default model, parallel beam: after the last iteration, solve for the profile
+    /// correction in closed form, the rest of the fit held. Each fitted frame's residual views
+    /// (its data minus the fit's projections of them) are Abel-inverted with the `baseline`
+    /// stage's smoothing (λ = 1e-3) and a ridge of this weight divided by the frame's number of
+    /// views (a Gaussian prior centred on the fit, against the views' mean), and the inversion
+    /// is added to the correction (least squares over the time nodes). So what the views
+    /// determine comes from the data, as in the Abel baseline, and what they leave free from the
+    /// model. 0 = no solve. Needs `profile_weight > 0`; a cone-beam fit has no solve. Range
+    /// [0, 1e6]. Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_default_profile_solve")]
+    #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 1e6))]
+    pub profile_solve: f64,
+}
+
+/// The closed-form profile solve's default ridge (`profile_solve`).
+pub const FINETUNE_PROFILE_SOLVE: f64 = 0.0;
+
+fn is_default_profile_solve(v: &f64) -> bool {
+    *v == FINETUNE_PROFILE_SOLVE
 }
 
 /// The profile correction's default penalty weight (`profile_weight`).
@@ -647,6 +666,7 @@ impl Default for FinetuneConfig {
             profile_start: ProfileStart::Zero,
             batch: 0,
             projection: FitProjection::Coarse,
+            profile_solve: FINETUNE_PROFILE_SOLVE,
         }
     }
 }
@@ -670,6 +690,14 @@ impl FinetuneConfig {
                 "profile_start",
                 "abel",
                 "\"zero\" when profile_weight = 0 (there is no profile correction to start)",
+            ));
+        }
+        check_nonneg("profile_solve", self.profile_solve, 1e6)?;
+        if self.profile_solve > 0.0 && self.profile_weight == 0.0 {
+            return Err(ParamError::new(
+                "profile_solve",
+                self.profile_solve,
+                "0 when profile_weight = 0 (there is no profile correction to solve for)",
             ));
         }
         check_range("batch", self.batch, 0, 4096)?;

@@ -368,6 +368,9 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
             &factors,
         );
         let done = it + 1;
+        if done == iterations {
+            weights = layout.finish_fit(cfg, &ops, weights, sequence, &views, &device)?;
+        }
         if done.is_multiple_of(cfg.record_every) || done == iterations {
             let (p, s) = score(&weights)?;
             let r = FinetuneRecord {

@@ -249,6 +249,24 @@ pub(crate) trait FieldModel:
         Ok(weights)
     }
 
+    /// The last step of a fine-tuning under `cfg`, after its iterations, with this layout's
+    /// `ops`: a model may solve for part of its latents in closed form, the rest held (nothing
+    /// unless a model says otherwise). `seq` is fitted on `views` (per frame).
+    ///
+    /// # Errors
+    /// As [`FieldModel::render_views`].
+    fn finish_fit(
+        &self,
+        _cfg: &FinetuneConfig,
+        _ops: &Self::Ops,
+        weights: Weights<Self>,
+        _seq: &Sequence,
+        _views: &[Vec<usize>],
+        _device: &Device,
+    ) -> Result<Weights<Self>, FieldError> {
+        Ok(weights)
+    }
+
     /// The inclusions switched on in one-row latents.
     fn inclusions(&self, _latents: &Self::Latents) -> Vec<Inclusion> {
         vec![]

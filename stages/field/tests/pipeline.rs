@@ -701,6 +701,66 @@ fn a_fit_started_at_the_abel_inversion_starts_at_its_volume() {
 }
 
 #[test]
+fn a_fit_that_ends_with_the_profile_solve_matches_its_views_and_stays_symmetric() {
+    // `profile_solve` adds, after the last iteration, the Abel inversion of the fitted views'
+    // residual (ridge / views) to the profile correction. A 40-iteration model's fit leaves a
+    // misfit that a weak ridge takes out of the fitted views; a 90° view that no fit saw
+    // improves with them (the correction is axisymmetric); a huge ridge changes nothing; and
+    // the fit's last record is the solved state, as `evaluate` renders it.
+    let model = default_model(40);
+    let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
+    let ecfg = two_angles();
+    let run = |profile_solve: f64| {
+        let ft = FinetuneConfig {
+            iterations: 30,
+            profile_solve,
+            ..FinetuneConfig::default()
+        };
+        let fit = finetune(&ft, &model, &held).unwrap();
+        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit, &[]);
+        let c = &ev.metrics.cases[0];
+        let (a0, a90) = (&c.angular[0], &c.angular[1]);
+        assert!(a0.fitted && !a90.fitted);
+        let last = fit.progression.last().unwrap().psnr;
+        (last, a0.scores.psnr, a90.scores.psnr)
+    };
+    let (l_off, f_off, h_off) = run(0.0);
+    let (l_on, f_on, h_on) = run(1e-6);
+    let (l_big, f_big, _) = run(1e6);
+    eprintln!(
+        "fitted view {f_off:.2} → {f_on:.2} dB (ridge 1e6: {f_big:.2}), 90° {h_off:.2} → \
+         {h_on:.2} dB, last record {l_off:.2} → {l_on:.2}"
+    );
+    assert!(f_on > f_off + 3.0, "fitted view {f_off:.2} → {f_on:.2} dB");
+    assert!(h_on > h_off + 3.0, "90° view {h_off:.2} → {h_on:.2} dB");
+    assert!(
+        (f_big - f_off).abs() < 0.05,
+        "{f_big:.3} against {f_off:.3}"
+    );
+    assert!(
+        (l_big - l_off).abs() < 0.05,
+        "{l_big:.3} against {l_off:.3}"
+    );
+    assert!(
+        l_on > l_off + 3.0 && (l_on - f_on).abs() < 1.0,
+        "{l_on:.2}, {f_on:.2}"
+    );
+    // Without a profile correction there is nothing to solve for: an error naming both keys.
+    let err = FinetuneConfig {
+        profile_solve: 0.1,
+        profile_weight: 0.0,
+        ..FinetuneConfig::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("profile_solve") && err.contains("profile_weight"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_fit_that_draws_every_frame_is_the_same_whatever_its_seed() {
     // Six fitted frames: the training batch (4) draws some of them, so the seed chooses which
     // and the fit depends on it; `batch = 6` draws every frame every iteration.

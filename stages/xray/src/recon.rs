@@ -457,6 +457,26 @@ impl AbelInversion {
     /// # Errors
     /// Fewer than 2 nodes, a bad spacing or weight, or a singular system.
     pub fn new(detector: &Detector, nr: usize, dr: f64, lambda: f64) -> Result<Self, XrayError> {
+        Self::with_ridge(detector, nr, dr, lambda, 0.0)
+    }
+
+    /// [`AbelInversion::new`] with a ridge as well: `min ‖A f − p‖² + s·(λ·‖D f‖² + ridge·‖f‖²)`,
+    /// which pulls `f` towards zero where the view leaves it free. Inverting a residual
+    /// `p − A f₀` with it gives the correction of a prior guess `f₀` under a Gaussian prior
+    /// centred on that guess.
+    ///
+    /// # Errors
+    /// As [`AbelInversion::new`], or a ridge that is negative or not finite.
+    pub fn with_ridge(
+        detector: &Detector,
+        nr: usize,
+        dr: f64,
+        lambda: f64,
+        ridge: f64,
+    ) -> Result<Self, XrayError> {
+        if !(ridge.is_finite() && ridge >= 0.0) {
+            return Err(crate::ParamError::new("ridge", ridge, "finite and ≥ 0").into());
+        }
         detector.validate()?;
         if nr < 2 {
             return Err(crate::ParamError::new("radial nodes", nr, "≥ 2").into());
@@ -493,7 +513,7 @@ impl AbelInversion {
         }
         // A tiny ridge keeps nodes that no ray constrains (beyond the detector) well-posed.
         for i in 0..nr {
-            m[i * nr + i] += 1e-12 * scale.max(1e-300);
+            m[i * nr + i] += ridge * scale + 1e-12 * scale.max(1e-300);
         }
         let l = cholesky(&m, nr).ok_or_else(|| XrayError::Unsupported {
             method: "Abel inversion".into(),

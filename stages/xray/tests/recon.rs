@@ -219,6 +219,89 @@ fn abel_inversion_recovers_a_profile_from_one_noisy_view() {
     assert!(rel_l2(&clean, &prof) < e + 1e-3);
 }
 
+/// The ridge enters the normal equations as `s·ridge·I` (`s = tr(AᵀA)/nr`): the inversion of a
+/// row satisfies `(AᵀA + s(λDᵀD + ridge·I)) f = Aᵀp`, and a larger ridge shrinks the solution.
+#[test]
+fn abel_inversion_with_a_ridge_solves_its_normal_equations() {
+    let (nr, dr) = (17, 1.0 / 16.0);
+    let det = Detector::matching(&VolumeGrid {
+        nx: 40,
+        ny: 40,
+        nz: 1,
+        dx: 1.0 / 16.0,
+        dy: 1.0 / 16.0,
+        dz: 0.1,
+        z0: 0.0,
+    });
+    let a: Vec<Vec<f64>> = (0..det.nu)
+        .map(|iu| sdt_xray::abel_row(det.u_centre(iu), nr, dr))
+        .collect();
+    let p: Vec<f32> = (0..det.nu)
+        .map(|i| (0.3 + (i as f32 * 0.37).sin()).abs())
+        .collect();
+    let (lambda, ridge) = (1e-3, 0.2);
+    let mut scale = 0.0;
+    for row in &a {
+        scale += row.iter().map(|v| v * v).sum::<f64>();
+    }
+    scale /= nr as f64;
+    let f = AbelInversion::with_ridge(&det, nr, dr, lambda, ridge)
+        .unwrap()
+        .invert(&p)
+        .unwrap();
+    let f: Vec<f64> = f.iter().map(|&v| f64::from(v)).collect();
+    let af: Vec<f64> = a
+        .iter()
+        .map(|row| row.iter().zip(&f).map(|(x, y)| x * y).sum())
+        .collect();
+    let mut worst: f64 = 0.0;
+    let mut size: f64 = 0.0;
+    for j in 0..nr {
+        let atr: f64 = a
+            .iter()
+            .zip(&af)
+            .zip(&p)
+            .map(|((row, &q), &pv)| row[j] * (q - f64::from(pv)))
+            .sum();
+        let mut d = 0.0;
+        if j > 0 {
+            d += f[j] - f[j - 1];
+        }
+        if j + 1 < nr {
+            d += f[j] - f[j + 1];
+        }
+        let g = atr + scale * (lambda * d + ridge * f[j]);
+        let atp: f64 = a
+            .iter()
+            .zip(&p)
+            .map(|(row, &pv)| row[j] * f64::from(pv))
+            .sum();
+        worst = worst.max(g.abs());
+        size = size.max(atp.abs());
+    }
+    assert!(
+        worst < 1e-5 * size,
+        "normal equations off by {worst} (scale {size})"
+    );
+    let norm = |v: &[f32]| v.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>().sqrt();
+    let f0 = AbelInversion::new(&det, nr, dr, lambda)
+        .unwrap()
+        .invert(&p)
+        .unwrap();
+    let zero = AbelInversion::with_ridge(&det, nr, dr, lambda, 0.0)
+        .unwrap()
+        .invert(&p)
+        .unwrap();
+    assert_eq!(f0, zero, "no ridge is `new`");
+    let big = AbelInversion::with_ridge(&det, nr, dr, lambda, 5.0)
+        .unwrap()
+        .invert(&p)
+        .unwrap();
+    let fr: Vec<f32> = f.iter().map(|&v| v as f32).collect();
+    assert!(norm(&big) < norm(&fr) && norm(&fr) < norm(&f0));
+    assert!(AbelInversion::with_ridge(&det, nr, dr, lambda, -1.0).is_err());
+}
+
 /// The `baseline` stage's artifacts must not depend on the thread count: every reduction in
 /// the iterative solvers sums in an order fixed by the data, not by the work splitting.
 #[test]

@@ -340,6 +340,35 @@ impl FieldModel for PhysicsLayout {
         detect::detect_inclusions(self, ops, weights, problem, device)
     }
 
+    /// Under `profile_solve > 0`, with a profile correction and a parallel beam: the
+    /// correction plus [`PhysicsLayout::profile_solve`]'s.
+    fn finish_fit(
+        &self,
+        cfg: &FinetuneConfig,
+        ops: &PhysicsOps,
+        weights: Weights<Self>,
+        seq: &Sequence,
+        views: &[Vec<usize>],
+        device: &Device,
+    ) -> Result<Weights<Self>, FieldError> {
+        let parallel = matches!(seq.geometry, sdt_xray::Geometry::Parallel(_));
+        let Some(current) = weights.latents.profile.clone() else {
+            return Ok(weights);
+        };
+        if cfg.profile_solve == 0.0 || !parallel {
+            return Ok(weights);
+        }
+        let delta = self.profile_solve(ops, &weights, seq, views, cfg.profile_solve, device)?;
+        let profile = Some(profile_param((current.val() + delta).detach()));
+        Ok(Weights {
+            latents: PhysicsLatents {
+                profile,
+                ..weights.latents
+            },
+            ..weights
+        })
+    }
+
     fn inclusions(&self, latents: &PhysicsLatents) -> Vec<Inclusion> {
         let (values, [_, k_max, cols]) = inclusion_values(latents);
         (0..k_max)
@@ -375,16 +404,91 @@ impl PhysicsLayout {
         views: &[Vec<usize>],
         device: &Device,
     ) -> Result<Tensor<3>, FieldError> {
+        let bare = PhysicsLatents {
+            profile: None,
+            ..start.clone()
+        };
+        self.profile_over_nodes(
+            seq,
+            views,
+            "profile_start = \"abel\"",
+            device,
+            |t, v, beam| {
+                let b: Vec<f32> = crate::problem::truth_views(seq, t, v)
+                    .iter()
+                    .copied()
+                    .collect();
+                let abel = crate::baseline::abel_profile(
+                    beam,
+                    &self.grid,
+                    &b,
+                    v.len(),
+                    self.nr,
+                    self.radius,
+                    ABEL_START_LAMBDA,
+                )?;
+                let key = self.time.key(&seq.times, t);
+                let (model, _) = render::fields(self, net, &bare, &[(0, key)], device);
+                let model = to_vec(model)?;
+                Ok(abel.iter().zip(&model).map(|(&a, &m)| a - m).collect())
+            },
+        )
+    }
+
+    /// The closed-form profile solve that ends a fit under `profile_solve > 0` (see
+    /// [`crate::FinetuneConfig::profile_solve`]): the correction `[1, time node, z·r]` (units
+    /// of the scale `m`) to add to the fitted one. Per fitted frame, the Abel inversion of the
+    /// mean of its residual views (data minus the fit's projections, through the fit's own
+    /// operators `ops`) with the `baseline` stage's smoothing and a ridge of `ridge / views`;
+    /// least squares over the time nodes as [`PhysicsLayout::abel_start`]'s.
+    ///
+    /// # Errors
+    /// A cone beam, or views it cannot render or invert.
+    pub(crate) fn profile_solve(
+        &self,
+        ops: &PhysicsOps,
+        weights: &Weights<Self>,
+        seq: &Sequence,
+        views: &[Vec<usize>],
+        ridge: f64,
+        device: &Device,
+    ) -> Result<Tensor<3>, FieldError> {
+        self.profile_over_nodes(seq, views, "profile_solve", device, |t, v, beam| {
+            let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
+            let data = crate::problem::truth_views(seq, t, v);
+            let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
+            crate::baseline::abel_profile_with_ridge(
+                beam,
+                &self.grid,
+                &residual,
+                v.len(),
+                self.nr,
+                self.radius,
+                ABEL_START_LAMBDA,
+                ridge / v.len() as f64,
+            )
+        })
+    }
+
+    /// A profile correction `[1, time node, z·r]` (units of the scale `m`) fitted by least
+    /// squares, as the nodes interpolate the frames, to per-frame targets `[z·r]` in
+    /// attenuation units: `target(frame, its views, its beam)` for every frame with views.
+    /// Nodes that no fitted frame reaches come out zero. `what` names the option in the error
+    /// a cone beam gets.
+    fn profile_over_nodes(
+        &self,
+        seq: &Sequence,
+        views: &[Vec<usize>],
+        what: &str,
+        device: &Device,
+        mut target: impl FnMut(usize, &[usize], &sdt_xray::ParallelBeam) -> Result<Vec<f32>, FieldError>,
+    ) -> Result<Tensor<3>, FieldError> {
         let nodes = self.time.nodes;
         let len = self.profile_len();
         let m = self.mu_scale;
         // Normal equations of the per-frame targets under the nodes' linear interpolation.
         let mut gram = vec![0.0f64; nodes * nodes];
         let mut rhs = vec![0.0f64; nodes * len];
-        let bare = PhysicsLatents {
-            profile: None,
-            ..start.clone()
-        };
         for (t, v) in views.iter().enumerate() {
             if v.is_empty() {
                 continue;
@@ -392,27 +496,12 @@ impl PhysicsLayout {
             let geo = crate::baseline::restrict(&seq.geometry, v).resolved(&self.grid);
             let sdt_xray::Geometry::Parallel(beam) = &geo else {
                 return Err(FieldError::Data(format!(
-                    "sequence `{}`: profile_start = \"abel\" needs a parallel beam; use \
-                     profile_start = \"zero\" in a cone beam",
+                    "sequence `{}`: {what} needs a parallel beam (an Abel inversion)",
                     seq.id
                 )));
             };
-            let b: Vec<f32> = crate::problem::truth_views(seq, t, v)
-                .iter()
-                .copied()
-                .collect();
-            let abel = crate::baseline::abel_profile(
-                beam,
-                &self.grid,
-                &b,
-                v.len(),
-                self.nr,
-                self.radius,
-                ABEL_START_LAMBDA,
-            )?;
+            let goal = target(t, v, beam)?;
             let key = self.time.key(&seq.times, t);
-            let (model, _) = render::fields(self, net, &bare, &[(0, key)], device);
-            let model = to_vec(model)?;
             let (a, b, w) = self.time.weights(key);
             let pairs = [(a, 1.0 - w), (b, w)];
             for &(i, wi) in &pairs {
@@ -420,8 +509,8 @@ impl PhysicsLayout {
                     gram[i * nodes + j] += wi * wj;
                 }
                 let row = &mut rhs[i * len..(i + 1) * len];
-                for ((r, &ab), &mo) in row.iter_mut().zip(&abel).zip(&model) {
-                    *r += wi * (f64::from(ab) - f64::from(mo)) / m;
+                for (r, &g) in row.iter_mut().zip(&goal) {
+                    *r += wi * f64::from(g) / m;
                 }
             }
         }
