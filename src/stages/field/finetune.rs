@@ -51,7 +51,9 @@ impl Stage for Finetune {
     /// inclusions from the box around them (`projection = "coarse"`).
     /// 7: the default model's fits at `iterations = 0` run `300·(n/64)²` iterations above 64³
     /// (1200 at 128³, where they ran `300·n/64`).
-    const VERSION: u32 = 7;
+    /// 8: the default model's fits end with a closed-form solve of their profile correction
+    /// (`profile_solve = 10`).
+    const VERSION: u32 = 8;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

@@ -579,22 +579,24 @@ pub struct FinetuneConfig {
     /// full voxel grid either way. Left out of the serialised form at its default.
     #[serde(skip_serializing_if = "FitProjection::is_coarse")]
     pub projection: FitProjection,
-    /// The default model, parallel beam: after the last iteration, solve for the profile
-    /// correction in closed form, the rest of the fit held. Each fitted frame's residual views
+    /// The default model, parallel beam: the ridge weight of a closed-form solve for the
+    /// profile correction after the last iteration, the rest of the fit held (0 = none). Each fitted frame's residual views
     /// (its data minus the fit's projections of them) are Abel-inverted with the `baseline`
     /// stage's smoothing (λ = 1e-3) and a ridge of this weight divided by the frame's number of
     /// views (a Gaussian prior centred on the fit, against the views' mean), and the inversion
     /// is added to the correction (least squares over the time nodes). So what the views
     /// determine comes from the data, as in the Abel baseline, and what they leave free from the
-    /// model. 0 = no solve. Needs `profile_weight > 0`; a cone-beam fit has no solve. Range
-    /// [0, 1e6]. Left out of the serialised form at its default.
+    /// model. Default 10, chosen on `pipelines/recon64.toml`'s validation sequences against 0.1
+    /// to 100 and 0 (BENCHMARKS.md, "A closed-form profile solve at the end of a fit"); 0 = no
+    /// solve. A fit without a profile correction (`profile_weight = 0`) or in a cone beam has
+    /// none. Range [0, 1e6]. Left out of the serialised form at its default.
     #[serde(skip_serializing_if = "is_default_profile_solve")]
-    #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 1e6))]
+    #[schemars(extend("default" = 10.0, "minimum" = 0.0, "maximum" = 1e6))]
     pub profile_solve: f64,
 }
 
 /// The closed-form profile solve's default ridge (`profile_solve`).
-pub const FINETUNE_PROFILE_SOLVE: f64 = 0.0;
+pub const FINETUNE_PROFILE_SOLVE: f64 = 10.0;
 
 fn is_default_profile_solve(v: &f64) -> bool {
     *v == FINETUNE_PROFILE_SOLVE
@@ -693,13 +695,6 @@ impl FinetuneConfig {
             ));
         }
         check_nonneg("profile_solve", self.profile_solve, 1e6)?;
-        if self.profile_solve > 0.0 && self.profile_weight == 0.0 {
-            return Err(ParamError::new(
-                "profile_solve",
-                self.profile_solve,
-                "0 when profile_weight = 0 (there is no profile correction to solve for)",
-            ));
-        }
         check_range("batch", self.batch, 0, 4096)?;
         check_range("record_every", self.record_every, 1, 1_000_000)
     }

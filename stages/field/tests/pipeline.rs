@@ -745,18 +745,22 @@ fn a_fit_that_ends_with_the_profile_solve_matches_its_views_and_stays_symmetric(
         l_on > l_off + 3.0 && (l_on - f_on).abs() < 1.0,
         "{l_on:.2}, {f_on:.2}"
     );
-    // Without a profile correction there is nothing to solve for: an error naming both keys.
-    let err = FinetuneConfig {
-        profile_solve: 0.1,
-        profile_weight: 0.0,
-        ..FinetuneConfig::default()
-    }
-    .validate()
-    .unwrap_err()
-    .to_string();
-    assert!(
-        err.contains("profile_solve") && err.contains("profile_weight"),
-        "{err}"
+    // Without a profile correction (`profile_weight = 0`) there is nothing to solve for: the
+    // default solve leaves that fit as it was, to the bit.
+    let bare = |profile_solve: f64| {
+        let ft = FinetuneConfig {
+            iterations: 10,
+            profile_weight: 0.0,
+            profile_solve,
+            ..FinetuneConfig::default()
+        };
+        ft.validate().unwrap();
+        let fit = finetune(&ft, &model, &held).unwrap();
+        fit.progression.last().unwrap().psnr
+    };
+    assert_eq!(
+        bare(0.0).to_bits(),
+        bare(sdt_field::FINETUNE_PROFILE_SOLVE).to_bits()
     );
 }
 
