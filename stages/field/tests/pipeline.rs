@@ -107,10 +107,12 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
         fit.progression
     );
     // `lr_decay`: with a rate that has fallen a million-fold by the halfway point the codes
-    // stop moving there, where the constant rate's still move.
+    // stop moving there, where the constant rate's still move (no closing profile solve,
+    // which would move the last record).
     let frozen_late = finetune(
         &FinetuneConfig {
             lr_decay: 1e-12,
+            profile_solve: 0.0,
             ..ft.clone()
         },
         &model,
@@ -896,14 +898,15 @@ fn a_training_sequence_is_refined_from_its_own_codes() {
         ..refine.clone()
     };
     // The start: a fit that barely moves (1 step at 1e-9, the profile correction's own rate
-    // too) from a training sequence's own codes renders the trained codes' volumes; from the
-    // mean a new sequence starts from, it does not.
+    // too, and no closing profile solve) from a training sequence's own codes renders the
+    // trained codes' volumes; from the mean a new sequence starts from, it does not.
     let still = |c: &FinetuneConfig| {
         let f = finetune(
             &FinetuneConfig {
                 iterations: 1,
                 lr: 1e-9,
                 profile_rate: 1e-9,
+                profile_solve: 0.0,
                 ..c.clone()
             },
             &model,
