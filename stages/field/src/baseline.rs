@@ -222,7 +222,7 @@ fn baseline_volume(
         }
         (Baseline::Abel, Geometry::Parallel(p)) => {
             let nr = g.nx / 2 + 1;
-            let rows = abel_profile(p, &g, &b, views.len(), nr, seq.radius, cfg.abel_lambda)?;
+            let rows = abel_profile(p, &g, &b, views.len(), nr, seq.radius, cfg.abel_lambda, 0.0)?;
             let prof = Array3::from_shape_vec((1, g.nz, nr), rows)
                 .map_err(|e| FieldError::Data(e.to_string()))?;
             let lifted = LiftedSequence::from_profiles(g, prof, seq.radius, 3)
@@ -240,28 +240,13 @@ fn baseline_volume(
 
 /// The Abel inversion of `count` views `b` (concatenated, each `beam.detector.len()` values) of a
 /// frame on grid `g`: the mean of the views' regularised inversions on `nr` radial nodes spaced
-/// `radius / (nr − 1)`, as a `[z, r]` profile on the grid's rows (`g.nz × nr`, row-major).
+/// `radius / (nr − 1)`, smoothing `lambda` and ridge `ridge` ([`AbelInversion::with_ridge`]; 0
+/// for the baseline), as a `[z, r]` profile on the grid's rows (`g.nz × nr`, row-major).
 ///
 /// # Errors
-/// Fewer than 2 nodes, a bad radius or weight, or views of the wrong length.
-pub(crate) fn abel_profile(
-    beam: &sdt_xray::ParallelBeam,
-    g: &sdt_xray::VolumeGrid,
-    b: &[f32],
-    count: usize,
-    nr: usize,
-    radius: f64,
-    lambda: f64,
-) -> Result<Vec<f32>, FieldError> {
-    abel_profile_with_ridge(beam, g, b, count, nr, radius, lambda, 0.0)
-}
-
-/// [`abel_profile`] with a ridge as well ([`AbelInversion::with_ridge`]).
-///
-/// # Errors
-/// As [`abel_profile`], or a bad ridge.
+/// Fewer than 2 nodes, a bad radius, weight or ridge, or views of the wrong length.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn abel_profile_with_ridge(
+pub(crate) fn abel_profile(
     beam: &sdt_xray::ParallelBeam,
     g: &sdt_xray::VolumeGrid,
     b: &[f32],

@@ -41,6 +41,23 @@ fn two_angles() -> EvaluateConfig {
     }
 }
 
+/// A fit of `sequence` under `ft`, evaluated on the 0° (fitted) and 90° (unseen) views of
+/// [`two_angles`]: its last record's PSNR, the two views' PSNR and the volume PSNR.
+fn fit_two_angles(
+    model: &TrainedModel,
+    sequence: &Sequence,
+    truth: &ndarray::Array4<f32>,
+    ft: &FinetuneConfig,
+) -> (f64, f64, f64, f64) {
+    let fit = finetune(ft, model, sequence).unwrap();
+    let ev = evaluate_one(&two_angles(), model, sequence, truth, &fit, &[]);
+    let c = &ev.metrics.cases[0];
+    let (a0, a90) = (&c.angular[0], &c.angular[1]);
+    assert!(a0.fitted && !a90.fitted);
+    let last = fit.progression.last().unwrap().psnr;
+    (last, a0.scores.psnr, a90.scores.psnr, c.volume.mean.psnr)
+}
+
 /// `evaluate` on one case, every view not fitted held out, beside `baselines`.
 fn evaluate_one(
     cfg: &EvaluateConfig,
@@ -597,20 +614,13 @@ fn a_profile_correction_matches_the_views_stays_symmetric_and_is_evaluated_as_fi
     // the views more closely also fits their difference (volume 26.7 → 26.0 dB here).
     let model = default_model(40);
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
-    let ecfg = two_angles();
     let run = |profile_weight: f64| {
         let ft = FinetuneConfig {
             iterations: 120,
             profile_weight,
             ..FinetuneConfig::default()
         };
-        let fit = finetune(&ft, &model, &held).unwrap();
-        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit, &[]);
-        let c = &ev.metrics.cases[0];
-        let (a0, a90) = (&c.angular[0], &c.angular[1]);
-        assert!(a0.fitted && !a90.fitted);
-        let fitted = fit.progression.last().unwrap().psnr;
-        (fitted, a0.scores.psnr, a90.scores.psnr, c.volume.mean.psnr)
+        fit_two_angles(&model, &held, &truth, &ft)
     };
     let (f_off, e_off, h_off, v_off) = run(0.0);
     let (f_on, e_on, h_on, v_on) = run(1e-4);
@@ -711,20 +721,14 @@ fn a_fit_that_ends_with_the_profile_solve_matches_its_views_and_stays_symmetric(
     // the fit's last record is the solved state, as `evaluate` renders it.
     let model = default_model(40);
     let (held, truth) = common::sequence("held", 16, 0.4, 0.06, &[0.0, 0.5, 1.0], 8, None);
-    let ecfg = two_angles();
     let run = |profile_solve: f64| {
         let ft = FinetuneConfig {
             iterations: 30,
             profile_solve,
             ..FinetuneConfig::default()
         };
-        let fit = finetune(&ft, &model, &held).unwrap();
-        let ev = evaluate_one(&ecfg, &model, &held, &truth, &fit, &[]);
-        let c = &ev.metrics.cases[0];
-        let (a0, a90) = (&c.angular[0], &c.angular[1]);
-        assert!(a0.fitted && !a90.fitted);
-        let last = fit.progression.last().unwrap().psnr;
-        (last, a0.scores.psnr, a90.scores.psnr)
+        let (last, fitted, unseen, _) = fit_two_angles(&model, &held, &truth, &ft);
+        (last, fitted, unseen)
     };
     let (l_off, f_off, h_off) = run(0.0);
     let (l_on, f_on, h_on) = run(1e-6);

@@ -426,6 +426,7 @@ impl PhysicsLayout {
                     self.nr,
                     self.radius,
                     ABEL_START_LAMBDA,
+                    0.0,
                 )?;
                 let key = self.time.key(&seq.times, t);
                 let (model, _) = render::fields(self, net, &bare, &[(0, key)], device);
@@ -457,7 +458,7 @@ impl PhysicsLayout {
             let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
             let data = crate::problem::truth_views(seq, t, v);
             let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
-            crate::baseline::abel_profile_with_ridge(
+            crate::baseline::abel_profile(
                 beam,
                 &self.grid,
                 &residual,
