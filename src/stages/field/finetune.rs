@@ -53,7 +53,9 @@ impl Stage for Finetune {
     /// (1200 at 128³, where they ran `300·n/64`).
     /// 8: the default model's fits end with a closed-form solve of their profile correction
     /// (`profile_solve = 10`).
-    const VERSION: u32 = 8;
+    /// 9: and then with a closed-form ridge solve of their residual latent (`residual_solve =
+    /// 100`).
+    const VERSION: u32 = 9;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

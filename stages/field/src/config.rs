@@ -593,6 +593,28 @@ pub struct FinetuneConfig {
     #[serde(skip_serializing_if = "is_default_profile_solve")]
     #[schemars(extend("default" = 10.0, "minimum" = 0.0, "maximum" = 1e6))]
     pub profile_solve: f64,
+    /// The default model: the ridge weight of a closed-form solve for the residual latent after
+    /// the last iteration (and after the profile solve), the rest of the fit held (0 = none).
+    /// Each fitted frame's residual views (its data minus the fit's projections) are solved
+    /// for on the residual's own grid by ridge-regularised least squares, the ridge this weight
+    /// times the mean diagonal of the frame's projector's normal matrix (all its views), and
+    /// the solution is added to the residual latent (least squares over its time nodes): what
+    /// the views determine of the 3D perturbation comes from the data, and what they leave free
+    /// stays the fit's. Default 100, chosen on `pipelines/recon64.toml`'s validation sequences
+    /// against 30 and 300 and none (BENCHMARKS.md, "A closed-form residual solve at the end of
+    /// a fit"). A fit without the residual (one view direction, `residual = "freeze"`) or that
+    /// projects it on the full grid (`projection = "fine"`) has none. Range [0, 1e6]. Left out
+    /// of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_default_residual_solve")]
+    #[schemars(extend("default" = 100.0, "minimum" = 0.0, "maximum" = 1e6))]
+    pub residual_solve: f64,
+}
+
+/// The closed-form residual solve's default ridge (`residual_solve`).
+pub const FINETUNE_RESIDUAL_SOLVE: f64 = 100.0;
+
+fn is_default_residual_solve(v: &f64) -> bool {
+    *v == FINETUNE_RESIDUAL_SOLVE
 }
 
 /// The closed-form profile solve's default ridge (`profile_solve`).
@@ -669,6 +691,7 @@ impl Default for FinetuneConfig {
             batch: 0,
             projection: FitProjection::Coarse,
             profile_solve: FINETUNE_PROFILE_SOLVE,
+            residual_solve: FINETUNE_RESIDUAL_SOLVE,
         }
     }
 }
@@ -695,6 +718,7 @@ impl FinetuneConfig {
             ));
         }
         check_nonneg("profile_solve", self.profile_solve, 1e6)?;
+        check_nonneg("residual_solve", self.residual_solve, 1e6)?;
         check_range("batch", self.batch, 0, 4096)?;
         check_range("record_every", self.record_every, 1, 1_000_000)
     }

@@ -124,12 +124,13 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
         fit.progression
     );
     // `lr_decay`: with a rate that has fallen a million-fold by the halfway point the codes
-    // stop moving there, where the constant rate's still move (no closing profile solve,
-    // which would move the last record).
+    // stop moving there, where the constant rate's still move (no closing profile or residual
+    // solve, which would move the last record).
     let frozen_late = finetune(
         &FinetuneConfig {
             lr_decay: 1e-12,
             profile_solve: 0.0,
+            residual_solve: 0.0,
             ..ft.clone()
         },
         &model,
@@ -771,6 +772,84 @@ fn a_fit_that_ends_with_the_profile_solve_matches_its_views_and_stays_symmetric(
 }
 
 #[test]
+fn a_fit_that_ends_with_the_residual_solve_matches_its_views_and_its_volume_improves() {
+    // `residual_solve` adds, after the last iteration, the ridge least-squares solution of the
+    // fitted views' residual on the residual's own grid. A sequence with an off-axis sphere
+    // (what the axisymmetric profile cannot draw), fitted from two directions (0°, 90° and
+    // their mirrors) for a few iterations: a weak ridge takes most of the misfit out of the
+    // fitted views, the volume (noise-free data) gets closer to the truth, a huge ridge changes
+    // nothing, and a one-view fit (no residual) is the same to the bit.
+    let model = default_model(40);
+    let (held, truth) = common::sequence(
+        "held",
+        16,
+        0.4,
+        0.06,
+        &[0.0, 0.5, 1.0],
+        8,
+        Some([0.3, 0.2, 1.2]),
+    );
+    let eval = EvaluateConfig {
+        angles_deg: vec![0.0, 45.0],
+        figures: false,
+        ..EvaluateConfig::default()
+    };
+    let run = |num_views: usize, residual_solve: f64| {
+        let ft = FinetuneConfig {
+            iterations: 20,
+            num_views,
+            residual_solve,
+            ..FinetuneConfig::default()
+        };
+        ft.validate().unwrap();
+        let fit = finetune(&ft, &model, &held).unwrap();
+        let ev = evaluate_one(&eval, &model, &held, &truth, &fit, &[]);
+        let c = &ev.metrics.cases[0];
+        let last = fit.progression.last().unwrap().psnr;
+        (
+            last,
+            c.angular[1].scores.psnr,
+            c.volume.mean.psnr,
+            fit.latents,
+        )
+    };
+    let (l_off, u_off, v_off, _) = run(4, 0.0);
+    let (l_on, u_on, v_on, _) = run(4, 1e-4);
+    let (l_big, _, v_big, _) = run(4, 1e6);
+    eprintln!(
+        "fitted views {l_off:.2} → {l_on:.2} dB (ridge 1e6: {l_big:.2}), 45° {u_off:.2} → \
+         {u_on:.2} dB, volume {v_off:.2} → {v_on:.2} dB (ridge 1e6: {v_big:.2})"
+    );
+    assert!(l_on > l_off + 3.0, "fitted views {l_off:.2} → {l_on:.2} dB");
+    assert!(v_on > v_off, "volume {v_off:.3} → {v_on:.3} dB");
+    assert!(
+        (l_big - l_off).abs() < 0.05,
+        "{l_big:.3} against {l_off:.3}"
+    );
+    assert!(
+        (v_big - v_off).abs() < 0.05,
+        "{v_big:.3} against {v_off:.3}"
+    );
+    let (_, _, _, one_off) = run(1, 0.0);
+    let (_, _, _, one_on) = run(1, 1.0);
+    assert_eq!(
+        one_off, one_on,
+        "a one-view fit has no residual to solve for"
+    );
+    // Negative or non-finite ridges are refused, naming the key.
+    for bad in [-1.0, f64::NAN] {
+        let err = FinetuneConfig {
+            residual_solve: bad,
+            ..FinetuneConfig::default()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("residual_solve"), "{err}");
+    }
+}
+
+#[test]
 fn a_fit_that_draws_every_frame_is_the_same_whatever_its_seed() {
     // Six fitted frames: the training batch (4) draws some of them, so the seed chooses which
     // and the fit depends on it; `batch = 6` draws every frame every iteration.
@@ -902,7 +981,7 @@ fn a_training_sequence_is_refined_from_its_own_codes() {
         ..refine.clone()
     };
     // The start: a fit that barely moves (1 step at 1e-9, the profile correction's own rate
-    // too, and no closing profile solve) from a training sequence's own codes renders the
+    // too, and no closing solves) from a training sequence's own codes renders the
     // trained codes' volumes; from the mean a new sequence starts from, it does not.
     let still = |c: &FinetuneConfig| {
         let f = finetune(
@@ -911,6 +990,7 @@ fn a_training_sequence_is_refined_from_its_own_codes() {
                 lr: 1e-9,
                 profile_rate: 1e-9,
                 profile_solve: 0.0,
+                residual_solve: 0.0,
                 ..c.clone()
             },
             &model,

@@ -341,32 +341,35 @@ impl FieldModel for PhysicsLayout {
     }
 
     /// Under `profile_solve > 0`, with a profile correction and a parallel beam: the
-    /// correction plus [`PhysicsLayout::profile_solve`]'s.
+    /// correction plus [`PhysicsLayout::profile_solve`]'s. Then, under `residual_solve > 0`,
+    /// in a fit that projects its residual from its own grid: the residual latent plus
+    /// [`PhysicsLayout::residual_solve`]'s (of what the profile solve left).
     fn finish_fit(
         &self,
         cfg: &FinetuneConfig,
         ops: &PhysicsOps,
-        weights: Weights<Self>,
+        mut weights: Weights<Self>,
         seq: &Sequence,
         views: &[Vec<usize>],
         device: &Device,
     ) -> Result<Weights<Self>, FieldError> {
         let parallel = matches!(seq.geometry, sdt_xray::Geometry::Parallel(_));
-        let Some(current) = weights.latents.profile.clone() else {
-            return Ok(weights);
-        };
-        if cfg.profile_solve == 0.0 || !parallel {
-            return Ok(weights);
+        if let Some(current) = weights.latents.profile.clone()
+            && cfg.profile_solve > 0.0
+            && parallel
+        {
+            let delta = self.profile_solve(ops, &weights, seq, views, cfg.profile_solve, device)?;
+            weights.latents.profile = Some(profile_param((current.val() + delta).detach()));
         }
-        let delta = self.profile_solve(ops, &weights, seq, views, cfg.profile_solve, device)?;
-        let profile = Some(profile_param((current.val() + delta).detach()));
-        Ok(Weights {
-            latents: PhysicsLatents {
-                profile,
-                ..weights.latents
-            },
-            ..weights
-        })
+        if cfg.residual_solve > 0.0
+            && let Some(delta) =
+                self.residual_solve(ops, &weights, seq, views, cfg.residual_solve, device)?
+        {
+            let current = &weights.latents.residual;
+            let id = current.id.val();
+            weights.latents.residual = param((current.val() + delta).detach(), id);
+        }
+        Ok(weights)
     }
 
     fn inclusions(&self, latents: &PhysicsLatents) -> Vec<Inclusion> {
@@ -484,8 +487,39 @@ impl PhysicsLayout {
         device: &Device,
         mut target: impl FnMut(usize, &[usize], &sdt_xray::ParallelBeam) -> Result<Vec<f32>, FieldError>,
     ) -> Result<Tensor<3>, FieldError> {
-        let nodes = self.time.nodes;
-        let len = self.profile_len();
+        let grid = self.grid;
+        self.over_nodes(
+            seq,
+            views,
+            self.time.nodes,
+            self.profile_len(),
+            device,
+            |t, v| {
+                let geo = crate::baseline::restrict(&seq.geometry, v).resolved(&grid);
+                let sdt_xray::Geometry::Parallel(beam) = &geo else {
+                    return Err(FieldError::Data(format!(
+                        "sequence `{}`: {what} needs a parallel beam (an Abel inversion)",
+                        seq.id
+                    )));
+                };
+                target(t, v, beam)
+            },
+        )
+    }
+
+    /// A latent `[1, nodes, len]` (units of the scale `m`) fitted by least squares, as the time
+    /// nodes interpolate the frames (one node: the same value at every frame), to per-frame
+    /// targets `[len]` in attenuation units: `target(frame, its views)` for every frame with
+    /// views. Nodes that no fitted frame reaches come out zero.
+    fn over_nodes(
+        &self,
+        seq: &Sequence,
+        views: &[Vec<usize>],
+        nodes: usize,
+        len: usize,
+        device: &Device,
+        mut target: impl FnMut(usize, &[usize]) -> Result<Vec<f32>, FieldError>,
+    ) -> Result<Tensor<3>, FieldError> {
         let m = self.mu_scale;
         // Normal equations of the per-frame targets under the nodes' linear interpolation.
         let mut gram = vec![0.0f64; nodes * nodes];
@@ -494,17 +528,14 @@ impl PhysicsLayout {
             if v.is_empty() {
                 continue;
             }
-            let geo = crate::baseline::restrict(&seq.geometry, v).resolved(&self.grid);
-            let sdt_xray::Geometry::Parallel(beam) = &geo else {
-                return Err(FieldError::Data(format!(
-                    "sequence `{}`: {what} needs a parallel beam (an Abel inversion)",
-                    seq.id
-                )));
+            let goal = target(t, v)?;
+            let pairs = if nodes == 1 {
+                [(0, 1.0), (0, 0.0)]
+            } else {
+                let key = self.time.key(&seq.times, t);
+                let (a, b, w) = self.time.weights(key);
+                [(a, 1.0 - w), (b, w)]
             };
-            let goal = target(t, v, beam)?;
-            let key = self.time.key(&seq.times, t);
-            let (a, b, w) = self.time.weights(key);
-            let pairs = [(a, 1.0 - w), (b, w)];
             for &(i, wi) in &pairs {
                 for &(j, wj) in &pairs {
                     gram[i * nodes + j] += wi * wj;
@@ -527,6 +558,134 @@ impl PhysicsLayout {
             device,
         ))
     }
+
+    /// The closed-form residual solve that ends a fit under `residual_solve > 0` (see
+    /// [`crate::FinetuneConfig::residual_solve`]): the change `[1, residual node, cells]`
+    /// (units of the scale `m`) to add to the fitted residual latent. Per fitted frame, the
+    /// ridge-regularised least-squares solution on the residual's own grid of the frame's
+    /// residual views (data minus the fit's projections of them, through the fit's own
+    /// projector of that grid, all its views at once), [`ridge_least_squares`] with `ridge`;
+    /// least squares over the
+    /// residual's time nodes. `None` when the fit projects no additive residual from its own
+    /// grid (one view direction, `residual = "freeze"`, `projection = "fine"`).
+    ///
+    /// # Errors
+    /// Views it cannot render.
+    pub(crate) fn residual_solve(
+        &self,
+        ops: &PhysicsOps,
+        weights: &Weights<Self>,
+        seq: &Sequence,
+        views: &[Vec<usize>],
+        ridge: f64,
+        device: &Device,
+    ) -> Result<Option<Tensor<3>>, FieldError> {
+        if self.residual_cells.is_none() {
+            return Ok(None);
+        }
+        let [_, rnodes, len] = weights.latents.residual.val().dims();
+        let mut operators = Vec::with_capacity(views.len());
+        for (t, v) in views.iter().enumerate() {
+            if v.is_empty() {
+                operators.push(None);
+                continue;
+            }
+            let time = self.time.key(&seq.times, t);
+            match ops.frame(&seq.geometry, 0, time, v)?.residual {
+                Some(op) if op.domain_len() == len => operators.push(Some(op)),
+                _ => return Ok(None),
+            }
+        }
+        let solved = self.over_nodes(seq, views, rnodes, len, device, |t, v| {
+            let op = operators[t]
+                .as_ref()
+                .expect("a frame with views has its operator");
+            let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
+            let data = crate::problem::truth_views(seq, t, v);
+            let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
+            Ok(ridge_least_squares(
+                op.as_ref(),
+                &residual,
+                ridge / v.len() as f64,
+            ))
+        })?;
+        Ok(Some(solved))
+    }
+}
+
+/// `tr(AᵀA) / n`, the mean diagonal of the normal matrix, estimated as `‖A z‖² / n` for a fixed
+/// ±1 probe `z` (the top bit of a hash of the index): unbiased, and within about
+/// `√(2 / rays)` of it for a projector whose rays cross few of each other's cells.
+pub(crate) fn normal_scale(op: &(dyn sdt_xray::LinearOperator + Send + Sync)) -> f64 {
+    let n = op.domain_len();
+    let probe: Vec<f32> = (0..n as u64)
+        .map(|i| {
+            // SplitMix64's finaliser: neighbouring indices get independent-looking signs (a
+            // plain multiplicative hash alternates them, which biases a banded matrix's trace).
+            let mut h = i.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            h = (h ^ (h >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            h = (h ^ (h >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            h ^= h >> 31;
+            if h >> 63 == 0 { 1.0 } else { -1.0 }
+        })
+        .collect();
+    let mut ax = vec![0.0f32; op.range_len()];
+    op.forward(&probe, &mut ax);
+    sdt_xray::dot_f64(&ax, &ax) / n.max(1) as f64
+}
+
+/// `x = argmin ‖A x − b‖² + μ‖x‖²` with `μ = ridge · tr(AᵀA) / n` (`n` = the domain's length,
+/// so that `ridge` does not depend on the grid or the number of views; the trace from a
+/// deterministic ±1 probe, `E‖A z‖² = tr(AᵀA)`), by conjugate gradients on the normal
+/// equations from zero: at most 200 iterations, or until the normal residual is 1e-6 of `‖Aᵀb‖`.
+/// Deterministic whatever the thread count, as the operator is.
+pub(crate) fn ridge_least_squares(
+    op: &(dyn sdt_xray::LinearOperator + Send + Sync),
+    b: &[f32],
+    ridge: f64,
+) -> Vec<f32> {
+    let n = op.domain_len();
+    let mut ax = vec![0.0f32; op.range_len()];
+    let mu = ridge * normal_scale(op);
+    let normal = |x: &[f32], ax: &mut [f32], out: &mut [f32]| {
+        op.forward(x, ax);
+        op.adjoint(ax, out);
+        for (o, &xi) in out.iter_mut().zip(x) {
+            *o = (f64::from(*o) + mu * f64::from(xi)) as f32;
+        }
+    };
+    let mut x = vec![0.0f32; n];
+    let mut r = vec![0.0f32; n];
+    op.adjoint(b, &mut r);
+    let r0 = sdt_xray::dot_f64(&r, &r);
+    if r0 == 0.0 {
+        return x;
+    }
+    let mut p = r.clone();
+    let mut q = vec![0.0f32; n];
+    let mut rr = r0;
+    for _ in 0..200 {
+        normal(&p, &mut ax, &mut q);
+        let pq = sdt_xray::dot_f64(&p, &q);
+        if !(pq > 0.0) {
+            break;
+        }
+        let alpha = rr / pq;
+        for i in 0..n {
+            x[i] = (f64::from(x[i]) + alpha * f64::from(p[i])) as f32;
+            r[i] = (f64::from(r[i]) - alpha * f64::from(q[i])) as f32;
+        }
+        let next = sdt_xray::dot_f64(&r, &r);
+        if next <= 1e-12 * r0 {
+            break;
+        }
+        let beta = next / rr;
+        rr = next;
+        for i in 0..n {
+            p[i] = (f64::from(r[i]) + beta * f64::from(p[i])) as f32;
+        }
+    }
+    x
 }
 
 /// The Abel inversion's λ at which `profile_start = "abel"` starts a fit: the `baseline`
@@ -590,7 +749,78 @@ fn solve_spd(
 
 #[cfg(test)]
 mod tests {
-    use super::solve_spd;
+    use super::{normal_scale, ridge_least_squares, solve_spd};
+    use crate::operator::SparseOperator;
+    use sdt_xray::LinearOperator;
+
+    /// A sparse `rows × n` operator of non-negative weights, as a projector's (each row a few
+    /// neighbouring columns), deterministic.
+    fn banded(rows: usize, n: usize) -> SparseOperator {
+        let mut state = 12345u64;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as f32 / (1u64 << 31) as f32
+        };
+        let rows = (0..rows)
+            .map(|r| {
+                let start = (r * 7) % (n - 4);
+                (0..4).map(|k| ((start + k) as u32, 0.2 + next())).collect()
+            })
+            .collect();
+        SparseOperator::from_rows(n, rows)
+    }
+
+    #[test]
+    fn the_ridge_solve_meets_its_normal_equations_and_its_scale_is_the_mean_diagonal() {
+        let (rows, n) = (4000, 300);
+        let op = banded(rows, n);
+        // The exact mean diagonal of AᵀA: the squared columns, from A applied to unit vectors.
+        let mut exact = 0.0;
+        let (mut e, mut col) = (vec![0.0f32; n], vec![0.0f32; rows]);
+        for j in 0..n {
+            e[j] = 1.0;
+            op.forward(&e, &mut col);
+            exact += sdt_xray::dot_f64(&col, &col);
+            e[j] = 0.0;
+        }
+        exact /= n as f64;
+        let scale = normal_scale(&op);
+        assert!((scale / exact - 1.0).abs() < 0.1, "{scale} against {exact}");
+        let b: Vec<f32> = (0..rows).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
+        let mut atb = vec![0.0f32; n];
+        op.adjoint(&b, &mut atb);
+        for ridge in [1e-3, 0.1, 10.0] {
+            let x = ridge_least_squares(&op, &b, ridge);
+            let mu = ridge * scale;
+            let (mut ax, mut atax) = (vec![0.0f32; rows], vec![0.0f32; n]);
+            op.forward(&x, &mut ax);
+            op.adjoint(&ax, &mut atax);
+            let err: f64 = (0..n)
+                .map(|i| (f64::from(atax[i]) + mu * f64::from(x[i]) - f64::from(atb[i])).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            let norm = sdt_xray::dot_f64(&atb, &atb).sqrt();
+            assert!(err < 1e-4 * norm, "ridge {ridge}: {err} of {norm}");
+        }
+        // A huge ridge leaves almost nothing: x ≈ Aᵀb / μ.
+        let x = ridge_least_squares(&op, &b, 1e6);
+        let mu = 1e6 * scale;
+        let off: f64 = x
+            .iter()
+            .zip(&atb)
+            .map(|(&xi, &g)| (f64::from(xi) - f64::from(g) / mu).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let size = sdt_xray::dot_f64(&atb, &atb).sqrt() / mu;
+        assert!(off < 1e-3 * size, "{off} of {size}");
+        assert!(
+            ridge_least_squares(&op, &vec![0.0; rows], 1.0)
+                .iter()
+                .all(|&v| v == 0.0)
+        );
+    }
 
     #[test]
     fn the_abel_starts_normal_equations_are_solved_for_every_column() {
