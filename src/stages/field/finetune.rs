@@ -55,7 +55,9 @@ impl Stage for Finetune {
     /// (`profile_solve = 10`).
     /// 9: and then with a closed-form ridge solve of their residual latent (`residual_solve =
     /// 100`).
-    const VERSION: u32 = 9;
+    /// 10: that solve weighs the pixels by their Poisson statistics (`residual_solve_poisson`),
+    /// at `residual_solve = 30`.
+    const VERSION: u32 = 10;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

@@ -596,25 +596,41 @@ pub struct FinetuneConfig {
     /// The default model: the ridge weight of a closed-form solve for the residual latent after
     /// the last iteration (and after the profile solve), the rest of the fit held (0 = none).
     /// Each fitted frame's residual views (its data minus the fit's projections) are solved
-    /// for on the residual's own grid by ridge-regularised least squares, the ridge this weight
-    /// times the mean diagonal of the frame's projector's normal matrix (all its views), and
-    /// the solution is added to the residual latent (least squares over its time nodes): what
-    /// the views determine of the 3D perturbation comes from the data, and what they leave free
-    /// stays the fit's. Default 100, chosen on `pipelines/recon64.toml`'s validation sequences
-    /// against 30 and 300 and none (BENCHMARKS.md, "A closed-form residual solve at the end of
-    /// a fit"). A fit without the residual (one view direction, `residual = "freeze"`) or that
-    /// projects it on the full grid (`projection = "fine"`) has none. Range [0, 1e6]. Left out
-    /// of the serialised form at its default.
+    /// for on the residual's own grid by ridge-regularised least squares, the ridge this
+    /// weight divided by the frame's number of views, in units of the mean diagonal of the
+    /// frame's projector's normal matrix (so, as for `profile_solve`, the same prior against
+    /// one view's data whatever their number). The solution is added to the residual latent
+    /// (least squares over its time nodes): what the views determine of the 3D perturbation
+    /// comes from the data, and what they leave free stays the fit's. Default 30 (with
+    /// `residual_solve_poisson`'s weights), chosen on `pipelines/recon64.toml`'s validation
+    /// sequences against 3, 10, 100, 300 and none (BENCHMARKS.md, "A closed-form residual solve
+    /// at the end of a fit"). A fit without the residual (one
+    /// view direction, `residual = "freeze"`) or that projects it on the full grid
+    /// (`projection = "fine"`) has none. Range [0, 1e6]. Left out of the serialised form at
+    /// its default.
     #[serde(skip_serializing_if = "is_default_residual_solve")]
-    #[schemars(extend("default" = 100.0, "minimum" = 0.0, "maximum" = 1e6))]
+    #[schemars(extend("default" = 30.0, "minimum" = 0.0, "maximum" = 1e6))]
     pub residual_solve: f64,
+    /// The residual solve weighs each detector pixel by the inverse of its Poisson variance,
+    /// `e^−p` for the data's line integral `p` (normalised to mean 1): `true` (the default) or
+    /// equally (`false`). Chosen on `pipelines/recon64.toml`'s validation sequences: weighted
+    /// at ρ = 30 against equal weights at ρ = 100 (each the smallest ridge tried that loses on
+    /// no row), +0.09 to +0.20 dB on the symmetric, sphere and deformation families at 4 and 8
+    /// views, −0.08 and −0.32 on density noise. Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_true")]
+    #[schemars(extend("default" = true))]
+    pub residual_solve_poisson: bool,
 }
 
 /// The closed-form residual solve's default ridge (`residual_solve`).
-pub const FINETUNE_RESIDUAL_SOLVE: f64 = 100.0;
+pub const FINETUNE_RESIDUAL_SOLVE: f64 = 30.0;
 
 fn is_default_residual_solve(v: &f64) -> bool {
     *v == FINETUNE_RESIDUAL_SOLVE
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
 }
 
 /// The closed-form profile solve's default ridge (`profile_solve`).
@@ -692,6 +708,7 @@ impl Default for FinetuneConfig {
             projection: FitProjection::Coarse,
             profile_solve: FINETUNE_PROFILE_SOLVE,
             residual_solve: FINETUNE_RESIDUAL_SOLVE,
+            residual_solve_poisson: true,
         }
     }
 }

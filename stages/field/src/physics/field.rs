@@ -362,8 +362,15 @@ impl FieldModel for PhysicsLayout {
             weights.latents.profile = Some(profile_param((current.val() + delta).detach()));
         }
         if cfg.residual_solve > 0.0
-            && let Some(delta) =
-                self.residual_solve(ops, &weights, seq, views, cfg.residual_solve, device)?
+            && let Some(delta) = self.residual_solve(
+                ops,
+                &weights,
+                seq,
+                views,
+                cfg.residual_solve,
+                cfg.residual_solve_poisson,
+                device,
+            )?
         {
             let current = &weights.latents.residual;
             let id = current.id.val();
@@ -564,9 +571,10 @@ impl PhysicsLayout {
     /// (units of the scale `m`) to add to the fitted residual latent. Per fitted frame, the
     /// ridge-regularised least-squares solution on the residual's own grid of the frame's
     /// residual views (data minus the fit's projections of them, through the fit's own
-    /// projector of that grid, all its views at once), [`ridge_least_squares`] with `ridge`;
-    /// least squares over the
-    /// residual's time nodes. `None` when the fit projects no additive residual from its own
+    /// projector of that grid, all its views at once), [`ridge_least_squares`] with `ridge /
+    /// views` (the frame's normal matrix grows with its views, so the prior weighs the same
+    /// against one view's data whatever their number, as `profile_solve`'s does); least
+    /// squares over the residual's time nodes. `None` when the fit projects no additive residual from its own
     /// grid (one view direction, `residual = "freeze"`, `projection = "fine"`).
     ///
     /// # Errors
@@ -578,6 +586,7 @@ impl PhysicsLayout {
         seq: &Sequence,
         views: &[Vec<usize>],
         ridge: f64,
+        poisson: bool,
         device: &Device,
     ) -> Result<Option<Tensor<3>>, FieldError> {
         if self.residual_cells.is_none() {
@@ -603,9 +612,11 @@ impl PhysicsLayout {
             let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
             let data = crate::problem::truth_views(seq, t, v);
             let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
+            let w = poisson.then(|| poisson_weights(data.iter().copied()));
             Ok(ridge_least_squares(
                 op.as_ref(),
                 &residual,
+                w.as_deref(),
                 ridge / v.len() as f64,
             ))
         })?;
@@ -613,10 +624,22 @@ impl PhysicsLayout {
     }
 }
 
+/// Inverse-variance weights of line integrals `p` under Poisson counting statistics
+/// (`var p ≈ e^p / I0`): `e^−p`, normalised to mean 1 (so a ridge in units of the weighted
+/// normal matrix's diagonal keeps its size).
+pub(crate) fn poisson_weights(p: impl Iterator<Item = f32>) -> Vec<f32> {
+    let w: Vec<f64> = p.map(|v| (-f64::from(v.max(0.0))).exp()).collect();
+    let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+    w.iter().map(|&v| (v / mean.max(1e-300)) as f32).collect()
+}
+
 /// `tr(AᵀA) / n`, the mean diagonal of the normal matrix, estimated as `‖A z‖² / n` for a fixed
 /// ±1 probe `z` (the top bit of a hash of the index): unbiased, and within about
 /// `√(2 / rays)` of it for a projector whose rays cross few of each other's cells.
-pub(crate) fn normal_scale(op: &(dyn sdt_xray::LinearOperator + Send + Sync)) -> f64 {
+pub(crate) fn normal_scale(
+    op: &(dyn sdt_xray::LinearOperator + Send + Sync),
+    weights: Option<&[f32]>,
+) -> f64 {
     let n = op.domain_len();
     let probe: Vec<f32> = (0..n as u64)
         .map(|i| {
@@ -631,7 +654,15 @@ pub(crate) fn normal_scale(op: &(dyn sdt_xray::LinearOperator + Send + Sync)) ->
         .collect();
     let mut ax = vec![0.0f32; op.range_len()];
     op.forward(&probe, &mut ax);
-    sdt_xray::dot_f64(&ax, &ax) / n.max(1) as f64
+    let total: f64 = match weights {
+        None => sdt_xray::dot_f64(&ax, &ax),
+        Some(w) => ax
+            .iter()
+            .zip(w)
+            .map(|(&a, &wi)| f64::from(wi) * f64::from(a) * f64::from(a))
+            .sum(),
+    };
+    total / n.max(1) as f64
 }
 
 /// `x = argmin ‖A x − b‖² + μ‖x‖²` with `μ = ridge · tr(AᵀA) / n` (`n` = the domain's length,
@@ -642,13 +673,20 @@ pub(crate) fn normal_scale(op: &(dyn sdt_xray::LinearOperator + Send + Sync)) ->
 pub(crate) fn ridge_least_squares(
     op: &(dyn sdt_xray::LinearOperator + Send + Sync),
     b: &[f32],
+    weights: Option<&[f32]>,
     ridge: f64,
 ) -> Vec<f32> {
     let n = op.domain_len();
     let mut ax = vec![0.0f32; op.range_len()];
-    let mu = ridge * normal_scale(op);
+    let mu = ridge * normal_scale(op, weights);
+    let weigh = |y: &mut [f32]| {
+        if let Some(w) = weights {
+            y.iter_mut().zip(w).for_each(|(v, &wi)| *v *= wi);
+        }
+    };
     let normal = |x: &[f32], ax: &mut [f32], out: &mut [f32]| {
         op.forward(x, ax);
+        weigh(ax);
         op.adjoint(ax, out);
         for (o, &xi) in out.iter_mut().zip(x) {
             *o = (f64::from(*o) + mu * f64::from(xi)) as f32;
@@ -656,7 +694,9 @@ pub(crate) fn ridge_least_squares(
     };
     let mut x = vec![0.0f32; n];
     let mut r = vec![0.0f32; n];
-    op.adjoint(b, &mut r);
+    let mut wb = b.to_vec();
+    weigh(&mut wb);
+    op.adjoint(&wb, &mut r);
     let r0 = sdt_xray::dot_f64(&r, &r);
     if r0 == 0.0 {
         return x;
@@ -786,13 +826,13 @@ mod tests {
             e[j] = 0.0;
         }
         exact /= n as f64;
-        let scale = normal_scale(&op);
+        let scale = normal_scale(&op, None);
         assert!((scale / exact - 1.0).abs() < 0.1, "{scale} against {exact}");
         let b: Vec<f32> = (0..rows).map(|i| ((i * 37) % 11) as f32 - 5.0).collect();
         let mut atb = vec![0.0f32; n];
         op.adjoint(&b, &mut atb);
         for ridge in [1e-3, 0.1, 10.0] {
-            let x = ridge_least_squares(&op, &b, ridge);
+            let x = ridge_least_squares(&op, &b, None, ridge);
             let mu = ridge * scale;
             let (mut ax, mut atax) = (vec![0.0f32; rows], vec![0.0f32; n]);
             op.forward(&x, &mut ax);
@@ -805,7 +845,7 @@ mod tests {
             assert!(err < 1e-4 * norm, "ridge {ridge}: {err} of {norm}");
         }
         // A huge ridge leaves almost nothing: x ≈ Aᵀb / μ.
-        let x = ridge_least_squares(&op, &b, 1e6);
+        let x = ridge_least_squares(&op, &b, None, 1e6);
         let mu = 1e6 * scale;
         let off: f64 = x
             .iter()
@@ -815,8 +855,28 @@ mod tests {
             .sqrt();
         let size = sdt_xray::dot_f64(&atb, &atb).sqrt() / mu;
         assert!(off < 1e-3 * size, "{off} of {size}");
+        // Weighted: the normal equations of ‖W^½(A x − b)‖² + μ‖x‖², μ from the weighted scale.
+        let w = super::poisson_weights(b.iter().map(|&v| 0.1 * v.abs()));
+        let mean: f64 = w.iter().map(|&v| f64::from(v)).sum::<f64>() / rows as f64;
+        assert!((mean - 1.0).abs() < 1e-5, "{mean}");
+        let x = ridge_least_squares(&op, &b, Some(&w), 0.1);
+        let mu = 0.1 * normal_scale(&op, Some(&w));
+        let (mut ax, mut atwax, mut atwb) = (vec![0.0f32; rows], vec![0.0f32; n], vec![0.0f32; n]);
+        op.forward(&x, &mut ax);
+        ax.iter_mut().zip(&w).for_each(|(a, &wi)| *a *= wi);
+        op.adjoint(&ax, &mut atwax);
+        let wb: Vec<f32> = b.iter().zip(&w).map(|(&bi, &wi)| bi * wi).collect();
+        op.adjoint(&wb, &mut atwb);
+        let err: f64 = (0..n)
+            .map(|i| (f64::from(atwax[i]) + mu * f64::from(x[i]) - f64::from(atwb[i])).powi(2))
+            .sum::<f64>()
+            .sqrt();
         assert!(
-            ridge_least_squares(&op, &vec![0.0; rows], 1.0)
+            err < 1e-4 * sdt_xray::dot_f64(&atwb, &atwb).sqrt(),
+            "weighted: {err}"
+        );
+        assert!(
+            ridge_least_squares(&op, &vec![0.0; rows], None, 1.0)
                 .iter()
                 .all(|&v| v == 0.0)
         );
