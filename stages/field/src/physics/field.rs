@@ -362,15 +362,7 @@ impl FieldModel for PhysicsLayout {
             weights.latents.profile = Some(profile_param((current.val() + delta).detach()));
         }
         if cfg.residual_solve > 0.0
-            && let Some(delta) = self.residual_solve(
-                ops,
-                &weights,
-                seq,
-                views,
-                cfg.residual_solve,
-                cfg.residual_solve_poisson,
-                device,
-            )?
+            && let Some(delta) = self.residual_solve(ops, &weights, seq, views, cfg, device)?
         {
             let current = &weights.latents.residual;
             let id = current.id.val();
@@ -571,8 +563,8 @@ impl PhysicsLayout {
     /// (units of the scale `m`) to add to the fitted residual latent. Per fitted frame, the
     /// ridge-regularised least-squares solution on the residual's own grid of the frame's
     /// residual views (data minus the fit's projections of them, through the fit's own
-    /// projector of that grid, all its views at once), [`ridge_least_squares`] with `ridge /
-    /// views` (the frame's normal matrix grows with its views, so the prior weighs the same
+    /// projector of that grid, all its views at once), [`ridge_least_squares`] with
+    /// `residual_solve / views` (pixels weighted under `residual_solve_poisson`) (the frame's normal matrix grows with its views, so the prior weighs the same
     /// against one view's data whatever their number, as `profile_solve`'s does); least
     /// squares over the residual's time nodes. `None` when the fit projects no additive residual from its own
     /// grid (one view direction, `residual = "freeze"`, `projection = "fine"`).
@@ -585,10 +577,10 @@ impl PhysicsLayout {
         weights: &Weights<Self>,
         seq: &Sequence,
         views: &[Vec<usize>],
-        ridge: f64,
-        poisson: bool,
+        cfg: &FinetuneConfig,
         device: &Device,
     ) -> Result<Option<Tensor<3>>, FieldError> {
+        let (ridge, poisson) = (cfg.residual_solve, cfg.residual_solve_poisson);
         if self.residual_cells.is_none() {
             return Ok(None);
         }
