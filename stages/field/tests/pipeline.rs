@@ -32,6 +32,19 @@ fn default_model(iterations: usize) -> TrainedModel {
     train(&cfg, &training_set(16), None, &mut quiet).unwrap()
 }
 
+/// A held-out sequence (16³, three frames, 8 views) with a dense off-axis sphere, and its truth.
+fn held_sphere() -> (Sequence, ndarray::Array4<f32>) {
+    common::sequence(
+        "held",
+        16,
+        0.4,
+        0.06,
+        &[0.0, 0.5, 1.0],
+        8,
+        Some([0.3, 0.2, 1.2]),
+    )
+}
+
 /// An evaluation at 0° and 90°, without figures.
 fn two_angles() -> EvaluateConfig {
     EvaluateConfig {
@@ -98,15 +111,7 @@ fn physics_model_trains_finetunes_and_evaluates_consistently() {
     );
     assert!(reports[2].psnr > reports[0].psnr, "{reports:?}");
     // A held-out sequence with a dense sphere, fitted from one view per frame.
-    let (held, truth) = common::sequence(
-        "held",
-        16,
-        0.4,
-        0.06,
-        &[0.0, 0.5, 1.0],
-        8,
-        Some([0.3, 0.2, 1.2]),
-    );
+    let (held, truth) = held_sphere();
     let ft = FinetuneConfig {
         iterations: 60,
         record_every: 20,
@@ -780,15 +785,7 @@ fn a_fit_that_ends_with_the_residual_solve_matches_its_views_and_its_volume_impr
     // fitted views, the volume (noise-free data) gets closer to the truth, a huge ridge changes
     // nothing, and a one-view fit (no residual) is the same to the bit.
     let model = default_model(40);
-    let (held, truth) = common::sequence(
-        "held",
-        16,
-        0.4,
-        0.06,
-        &[0.0, 0.5, 1.0],
-        8,
-        Some([0.3, 0.2, 1.2]),
-    );
+    let (held, truth) = held_sphere();
     let eval = EvaluateConfig {
         angles_deg: vec![0.0, 45.0],
         figures: false,
