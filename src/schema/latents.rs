@@ -35,6 +35,10 @@ pub struct FittedSequence {
     /// The PSNR peak of its fitted views (max − min of their projections).
     #[serde(default)]
     pub peak: Option<f64>,
+    /// What the fit's closing residual solve did per fitted frame: the ridge taken and the
+    /// noise-weighted misfits before and after (empty without one).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub residual_solve: Vec<sdt_field::FrameSolve>,
 }
 
 /// Which model the codes belong to (attribute `model`): the `train` node and its digest.

@@ -316,6 +316,10 @@ fn read_views(
         projections,
         usable,
         regions: a.regions,
+        noise: sdt_field::Noise {
+            model: a.project_params.noise,
+            output: a.project_params.output,
+        },
     };
     seq.validate()
         .map_err(|e| field_error(&format!("input {}", b.node), e))?;

@@ -79,6 +79,7 @@ fn read_fits(
                 peak: e.peak.unwrap_or(f64::NAN),
                 latents: latents.code(e)?,
                 elapsed_s: 0.0,
+                residual_solve: e.residual_solve.clone(),
             })
         })
         .collect()

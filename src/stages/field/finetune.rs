@@ -57,7 +57,10 @@ impl Stage for Finetune {
     /// 100`).
     /// 10: that solve weighs the pixels by their Poisson statistics (`residual_solve_poisson`),
     /// at `residual_solve = 30`.
-    const VERSION: u32 = 10;
+    /// 11: and chooses its ridge per frame by the discrepancy principle where the detector
+    /// noise is known (`residual_solve_discrepancy = 0.9`, from `residual_solve = 3` up).
+    /// 12: under a prior correlated over 0.05 R (`residual_solve_smoothing`).
+    const VERSION: u32 = 12;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";
@@ -224,6 +227,7 @@ impl Stage for Finetune {
                 latents: latents_file(k),
                 views: r.views.clone(),
                 peak: Some(r.peak),
+                residual_solve: r.residual_solve.clone(),
             });
             let first = r.progression[0];
             let last = *r

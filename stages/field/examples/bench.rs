@@ -88,6 +88,7 @@ fn rt_case(id: &str, atwood: f64, g: f64, ka0: f64, size: usize, sphere: Option<
         projections,
         usable: Array2::from_elem((nt, nvw), true),
         regions,
+        noise: Noise::default(),
     };
     Case { seq, volumes }
 }

@@ -601,15 +601,18 @@ pub struct FinetuneConfig {
     /// frame's projector's normal matrix (so, as for `profile_solve`, the same prior against
     /// one view's data whatever their number). The solution is added to the residual latent
     /// (least squares over its time nodes): what the views determine of the 3D perturbation
-    /// comes from the data, and what they leave free stays the fit's. Default 30 (with
-    /// `residual_solve_poisson`'s weights), chosen on `pipelines/recon64.toml`'s validation
-    /// sequences against 3, 10, 100, 300 and none (BENCHMARKS.md, "A closed-form residual solve
-    /// at the end of a fit"). A fit without the residual (one
-    /// view direction, `residual = "freeze"`) or that projects it on the full grid
-    /// (`projection = "fine"`) has none. Range [0, 1e6]. Left out of the serialised form at
-    /// its default.
+    /// comes from the data, and what they leave free stays the fit's. Under
+    /// `residual_solve_discrepancy` (the default where the detector noise is known) this is
+    /// the weakest ridge the discrepancy principle may take, and noise-free data take it
+    /// itself. Default 3, chosen with `residual_solve_discrepancy = 0.9` on
+    /// `pipelines/recon64.toml`'s validation sequences against floors of 1 and 30 (and, as a
+    /// fixed ridge, against 3 to 300 and none; BENCHMARKS.md, "A closed-form residual solve at
+    /// the end of a fit" and "The residual solve's ridge by the discrepancy principle"). A fit
+    /// without the residual (one view direction, `residual = "freeze"`) or that projects it on
+    /// the full grid (`projection = "fine"`) has none. Range [0, 1e6]. Left out of the
+    /// serialised form at its default.
     #[serde(skip_serializing_if = "is_default_residual_solve")]
-    #[schemars(extend("default" = 30.0, "minimum" = 0.0, "maximum" = 1e6))]
+    #[schemars(extend("default" = 3.0, "minimum" = 0.0, "maximum" = 1e6))]
     pub residual_solve: f64,
     /// The residual solve weighs each detector pixel by the inverse of its Poisson variance,
     /// `e^−p` for the data's line integral `p` (normalised to mean 1): `true` (the default) or
@@ -620,10 +623,52 @@ pub struct FinetuneConfig {
     #[serde(skip_serializing_if = "is_true")]
     #[schemars(extend("default" = true))]
     pub residual_solve_poisson: bool,
+    /// The default model: the residual solve chooses its ridge per frame by the discrepancy
+    /// principle when the sequence's detector noise is known (`τ` > 0; 0 = the fixed ridge
+    /// `residual_solve` everywhere). Of the ridges `residual_solve · 2^k` (k = 0 … 12, solved
+    /// at once by multi-shift conjugate gradients), each frame takes the weakest whose solution
+    /// leaves a noise-weighted misfit `χ² = Σ (data − fit)² / var` (`var` from the `project`
+    /// stage's noise model) of at least `τ` times its number of pixels, what noise alone
+    /// would leave, the strongest when each leaves less; a frame whose misfit before the solve
+    /// is already under that gets no solve. So views that hold nothing but photon noise put
+    /// none into the volume, whatever the grid and the number of views, where a fixed ridge
+    /// fitted the noise of a low-contrast 128³ sequence. Default 0.9, chosen on
+    /// `pipelines/recon64.toml`'s validation sequences against 0.8, 0.95 and 1 (BENCHMARKS.md,
+    /// "The residual solve's ridge by the discrepancy principle"). Noise-free data (`noise =
+    /// none`) take the fixed ridge. Range [0, 100]. Left out of the serialised form at its
+    /// default.
+    #[serde(skip_serializing_if = "is_default_discrepancy")]
+    #[schemars(extend("default" = 0.9, "minimum" = 0.0, "maximum" = 100.0))]
+    pub residual_solve_discrepancy: f64,
+    /// The default model: the residual solve's prior is Gaussian-correlated over this length,
+    /// in units of the cylinder's radius R (0 = uncorrelated cells, a plain ridge). The solve
+    /// is for `y` with the cells `S y`, `S` a Gaussian blur of this standard deviation (zero
+    /// outside the residual's box, truncated at 3σ), so the prior covariance is `S²`: a
+    /// solution smooth over this length, the same length whatever the grid. Default 0.05,
+    /// chosen on `pipelines/recon64.toml`'s validation sequences against 0, 0.03, 0.07 and 0.15
+    /// (BENCHMARKS.md, "The residual solve's ridge by the discrepancy principle"). Range [0, 1].
+    /// Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_default_smoothing")]
+    #[schemars(extend("default" = 0.05, "minimum" = 0.0, "maximum" = 1.0))]
+    pub residual_solve_smoothing: f64,
+}
+
+/// The residual solve's default prior correlation length (`residual_solve_smoothing`).
+pub const FINETUNE_RESIDUAL_SMOOTHING: f64 = 0.05;
+
+fn is_default_smoothing(v: &f64) -> bool {
+    *v == FINETUNE_RESIDUAL_SMOOTHING
+}
+
+/// The residual solve's default discrepancy factor (`residual_solve_discrepancy`).
+pub const FINETUNE_RESIDUAL_DISCREPANCY: f64 = 0.9;
+
+fn is_default_discrepancy(v: &f64) -> bool {
+    *v == FINETUNE_RESIDUAL_DISCREPANCY
 }
 
 /// The closed-form residual solve's default ridge (`residual_solve`).
-pub const FINETUNE_RESIDUAL_SOLVE: f64 = 30.0;
+pub const FINETUNE_RESIDUAL_SOLVE: f64 = 3.0;
 
 fn is_default_residual_solve(v: &f64) -> bool {
     *v == FINETUNE_RESIDUAL_SOLVE
@@ -709,6 +754,8 @@ impl Default for FinetuneConfig {
             profile_solve: FINETUNE_PROFILE_SOLVE,
             residual_solve: FINETUNE_RESIDUAL_SOLVE,
             residual_solve_poisson: true,
+            residual_solve_discrepancy: FINETUNE_RESIDUAL_DISCREPANCY,
+            residual_solve_smoothing: FINETUNE_RESIDUAL_SMOOTHING,
         }
     }
 }
@@ -736,6 +783,16 @@ impl FinetuneConfig {
         }
         check_nonneg("profile_solve", self.profile_solve, 1e6)?;
         check_nonneg("residual_solve", self.residual_solve, 1e6)?;
+        check_nonneg(
+            "residual_solve_discrepancy",
+            self.residual_solve_discrepancy,
+            100.0,
+        )?;
+        check_nonneg(
+            "residual_solve_smoothing",
+            self.residual_solve_smoothing,
+            1.0,
+        )?;
         check_range("batch", self.batch, 0, 4096)?;
         check_range("record_every", self.record_every, 1, 1_000_000)
     }

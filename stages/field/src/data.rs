@@ -26,6 +26,34 @@ pub struct Region {
     pub radius: f64,
 }
 
+/// The detector's noise, as it reaches the line integrals the fits read: what the `project`
+/// stage applied (`model`) and to what it recorded (`output`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Noise {
+    /// The noise model (noise-free by default).
+    pub model: sdt_xray::NoiseModel,
+    /// What the detector recorded (line integrals by default).
+    pub output: sdt_xray::Output,
+}
+
+impl Noise {
+    /// The variance of a recorded line integral `p` to first order, or `None` for noise-free
+    /// data: photon counts `N ~ Poisson(I0·e^−p)` give `var p ≈ e^p / I0`; Gaussian noise of
+    /// deviation σ on line integrals gives σ², on intensities `I = e^−p` gives `σ²·e^2p`.
+    pub fn variance(&self, p: f64) -> Option<f64> {
+        use sdt_xray::{NoiseModel, Output};
+        match (self.model, self.output) {
+            (NoiseModel::None, _) => None,
+            (NoiseModel::Poisson { i0 }, _) => Some(p.max(0.0).exp() / i0),
+            (NoiseModel::Gaussian { sigma }, _) if sigma <= 0.0 => None,
+            (NoiseModel::Gaussian { sigma }, Output::LineIntegral) => Some(sigma * sigma),
+            (NoiseModel::Gaussian { sigma }, Output::Intensity) => {
+                Some(sigma * sigma * (2.0 * p).exp())
+            }
+        }
+    }
+}
+
 /// One dynamic sequence: projections `[t, view, v, u]` of its frames through `geometry`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sequence {
@@ -51,6 +79,8 @@ pub struct Sequence {
     pub usable: Array2<bool>,
     /// Neighbourhoods of embedded perturbations (empty for symmetric sequences).
     pub regions: Vec<Region>,
+    /// The detector's noise (what `residual_solve_discrepancy` measures misfits against).
+    pub noise: Noise,
 }
 
 impl Sequence {

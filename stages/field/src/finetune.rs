@@ -41,6 +41,26 @@ pub struct FinetuneResult {
     pub latents: Vec<u8>,
     /// Total seconds.
     pub elapsed_s: f64,
+    /// What the closing residual solve did, per fitted frame (empty without one).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub residual_solve: Vec<FrameSolve>,
+}
+
+/// What a fit's closing residual solve (`residual_solve`) did in one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrameSolve {
+    /// The frame.
+    pub frame: usize,
+    /// The ridge taken (`residual_solve`'s units, over the frame's views), or `None` where the
+    /// views' misfit was already under the discrepancy principle's goal (no solve).
+    pub ridge: Option<f64>,
+    /// The residual views' noise-weighted misfit per pixel (`χ² / N`) before the solve, where
+    /// the detector noise is known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub misfit_before: Option<f64>,
+    /// The same after it, as the solve's own projector of the residual grid has it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub misfit_after: Option<f64>,
 }
 
 impl FinetuneResult {
@@ -124,6 +144,7 @@ pub fn training_latents(
         peak: f64::NAN,
         latents: with_model(model.kind(), Row(model, index))?,
         elapsed_s: 0.0,
+        residual_solve: vec![],
     })
 }
 
@@ -329,6 +350,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
         Ok((p / n, s / n))
     };
     let mut progression = vec![];
+    let mut solves = vec![];
     let (p0, s0) = score(&weights)?;
     progression.push(FinetuneRecord {
         iteration: 0,
@@ -369,7 +391,9 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
         );
         let done = it + 1;
         if done == iterations {
-            weights = layout.finish_fit(cfg, &ops, weights, sequence, &views, &device)?;
+            let solved;
+            (weights, solved) = layout.finish_fit(cfg, &ops, weights, sequence, &views, &device)?;
+            solves = solved;
         }
         if done.is_multiple_of(cfg.record_every) || done == iterations {
             let (p, s) = score(&weights)?;
@@ -391,5 +415,6 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
         peak,
         latents,
         elapsed_s: clock.elapsed().as_secs_f64(),
+        residual_solve: solves,
     })
 }

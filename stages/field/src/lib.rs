@@ -58,6 +58,7 @@
 //!     projections: projections.clone(),
 //!     usable: Array2::from_shape_fn((2, 4), |(_, v)| v < views),
 //!     regions: vec![],
+//!     noise: Noise::default(),
 //! };
 //! // Train on two views per frame, then fit a "new" sequence from one view per frame.
 //! let cfg = TrainConfig { iterations: 20, ..TrainConfig::default() };
@@ -145,8 +146,8 @@ pub use directions::{fits_residual, spread_views, unique_directions};
 pub use error::{FieldError, ParamError};
 pub use evaluate::*;
 pub use finetune::{
-    FinetuneRecord, FinetuneResult, finetune, finetune_with, fit_iterations, fitted_inclusions,
-    training_latents,
+    FinetuneRecord, FinetuneResult, FrameSolve, finetune, finetune_with, fit_iterations,
+    fitted_inclusions, training_latents,
 };
 pub use model::{FINETUNE_ITERATIONS, Inclusion, device};
 pub use support::Support;

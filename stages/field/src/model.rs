@@ -251,7 +251,8 @@ pub(crate) trait FieldModel:
 
     /// The last step of a fine-tuning under `cfg`, after its iterations, with this layout's
     /// `ops`: a model may solve for part of its latents in closed form, the rest held (nothing
-    /// unless a model says otherwise). `seq` is fitted on `views` (per frame).
+    /// unless a model says otherwise). `seq` is fitted on `views` (per frame). Returns the
+    /// weights and what a residual solve did per frame (nothing without one).
     ///
     /// # Errors
     /// As [`FieldModel::render_views`].
@@ -263,8 +264,8 @@ pub(crate) trait FieldModel:
         _seq: &Sequence,
         _views: &[Vec<usize>],
         _device: &Device,
-    ) -> Result<Weights<Self>, FieldError> {
-        Ok(weights)
+    ) -> Result<(Weights<Self>, Vec<crate::FrameSolve>), FieldError> {
+        Ok((weights, vec![]))
     }
 
     /// The inclusions switched on in one-row latents.

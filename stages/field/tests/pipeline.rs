@@ -847,6 +847,102 @@ fn a_fit_that_ends_with_the_residual_solve_matches_its_views_and_its_volume_impr
 }
 
 #[test]
+fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
+    // The off-axis sphere sequence with Gaussian noise of σ = 0.1 on its line integrals, the
+    // sequence told its noise, fitted from two directions with a weak floor ridge. A fixed
+    // ridge fits part of the fitted views' noise (their misfit under σ²); the discrepancy
+    // principle leaves them at least the noise's misfit, and the volume closer to the truth.
+    // Told nothing of the noise, the fit is the fixed ridge's to the bit.
+    use rand::{RngExt, SeedableRng};
+    let model = default_model(40);
+    let (clean, truth) = held_sphere();
+    let sigma = 0.1f64;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut noisy = clean.clone();
+    noisy.projections.mapv_inplace(|p| {
+        let (u, v) = (1.0 - rng.random::<f64>(), rng.random::<f64>());
+        p + (sigma * (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()) as f32
+    });
+    let unknown = noisy.clone();
+    noisy.noise = Noise {
+        model: sdt_xray::NoiseModel::Gaussian { sigma },
+        output: sdt_xray::Output::LineIntegral,
+    };
+    let eval = EvaluateConfig {
+        angles_deg: vec![0.0],
+        figures: false,
+        ..EvaluateConfig::default()
+    };
+    let run = |seq: &Sequence, discrepancy: f64| {
+        let ft = FinetuneConfig {
+            iterations: 20,
+            num_views: 4,
+            residual_solve: 1e-3,
+            residual_solve_discrepancy: discrepancy,
+            ..FinetuneConfig::default()
+        };
+        ft.validate().unwrap();
+        let fit = finetune(&ft, &model, seq).unwrap();
+        let ev = evaluate_one(&eval, &model, seq, &truth, &fit, &[]);
+        let last = fit.progression.last().unwrap();
+        // The fitted views' mean squared misfit, from their PSNR against the data's peak.
+        let mse = fit.peak * fit.peak * 10f64.powf(-last.psnr / 10.0);
+        (
+            mse,
+            ev.metrics.cases[0].volume.mean.psnr,
+            fit.latents,
+            fit.residual_solve,
+        )
+    };
+    let (mse_fixed, vol_fixed, fixed, _) = run(&noisy, 0.0);
+    let (mse_rule, vol_rule, _, solves) = run(&noisy, 1.0);
+    let (_, _, told_nothing, _) = run(&unknown, 1.0);
+    // The fit records, per fitted frame, the ridge it took and the misfits on either side of
+    // the goal: a frame under it before gets no solve, one over it a solve that leaves it (or
+    // the strongest ridge).
+    assert_eq!(solves.len(), 3, "{solves:?}");
+    for s in &solves {
+        let (before, after) = (s.misfit_before.unwrap(), s.misfit_after.unwrap());
+        match s.ridge {
+            None => assert!(before < 1.0 && after == before, "{s:?}"),
+            // The strongest ridge tried (the floor · 2¹²) may leave less.
+            Some(r) => assert!(
+                before >= 1.0 && (after >= 1.0 || (r - 1e-3 * 4096.0).abs() < 1e-9),
+                "{s:?}"
+            ),
+        }
+    }
+    eprintln!(
+        "fitted views' misfit {:.3} (fixed) and {:.3} (discrepancy) of σ²; volume {vol_fixed:.2} → \
+         {vol_rule:.2} dB",
+        mse_fixed / sigma / sigma,
+        mse_rule / sigma / sigma
+    );
+    assert!(
+        mse_fixed < 0.93 * sigma * sigma,
+        "the weak ridge fits the noise: {mse_fixed}"
+    );
+    assert!(
+        mse_rule > 0.95 * sigma * sigma,
+        "{mse_rule} against σ² {}",
+        sigma * sigma
+    );
+    assert!(
+        vol_rule > vol_fixed,
+        "volume {vol_fixed:.3} → {vol_rule:.3} dB"
+    );
+    assert_eq!(fixed, told_nothing, "no known noise, no discrepancy rule");
+    let err = FinetuneConfig {
+        residual_solve_discrepancy: -1.0,
+        ..FinetuneConfig::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("residual_solve_discrepancy"), "{err}");
+}
+
+#[test]
 fn a_fit_that_draws_every_frame_is_the_same_whatever_its_seed() {
     // Six fitted frames: the training batch (4) draws some of them, so the seed chooses which
     // and the fit depends on it; `batch = 6` draws every frame every iteration.

@@ -352,7 +352,7 @@ impl FieldModel for PhysicsLayout {
         seq: &Sequence,
         views: &[Vec<usize>],
         device: &Device,
-    ) -> Result<Weights<Self>, FieldError> {
+    ) -> Result<(Weights<Self>, Vec<crate::FrameSolve>), FieldError> {
         let parallel = matches!(seq.geometry, sdt_xray::Geometry::Parallel(_));
         if let Some(current) = weights.latents.profile.clone()
             && cfg.profile_solve > 0.0
@@ -361,14 +361,17 @@ impl FieldModel for PhysicsLayout {
             let delta = self.profile_solve(ops, &weights, seq, views, cfg.profile_solve, device)?;
             weights.latents.profile = Some(profile_param((current.val() + delta).detach()));
         }
+        let mut solves = vec![];
         if cfg.residual_solve > 0.0
-            && let Some(delta) = self.residual_solve(ops, &weights, seq, views, cfg, device)?
+            && let Some((delta, log)) =
+                self.residual_solve(ops, &weights, seq, views, cfg, device)?
         {
             let current = &weights.latents.residual;
             let id = current.id.val();
             weights.latents.residual = param((current.val() + delta).detach(), id);
+            solves = log;
         }
-        Ok(weights)
+        Ok((weights, solves))
     }
 
     fn inclusions(&self, latents: &PhysicsLatents) -> Vec<Inclusion> {
@@ -560,14 +563,18 @@ impl PhysicsLayout {
 
     /// The closed-form residual solve that ends a fit under `residual_solve > 0` (see
     /// [`crate::FinetuneConfig::residual_solve`]): the change `[1, residual node, cells]`
-    /// (units of the scale `m`) to add to the fitted residual latent. Per fitted frame, the
-    /// ridge-regularised least-squares solution on the residual's own grid of the frame's
-    /// residual views (data minus the fit's projections of them, through the fit's own
-    /// projector of that grid, all its views at once), [`ridge_least_squares`] with
-    /// `residual_solve / views` (pixels weighted under `residual_solve_poisson`) (the frame's normal matrix grows with its views, so the prior weighs the same
-    /// against one view's data whatever their number, as `profile_solve`'s does); least
-    /// squares over the residual's time nodes. `None` when the fit projects no additive residual from its own
-    /// grid (one view direction, `residual = "freeze"`, `projection = "fine"`).
+    /// (units of the scale `m`) to add to the fitted residual latent, and what it did per
+    /// frame. Per fitted frame, the ridge-regularised least-squares solution on the residual's
+    /// own grid of the frame's residual views (data minus the fit's projections of them,
+    /// through the fit's own projector of that grid, all its views at once; pixels weighted
+    /// under `residual_solve_poisson`; under `residual_solve_smoothing` through a Gaussian blur
+    /// of the cells, [`GaussianBlur`]). The ridge is `residual_solve / views` (the frame's
+    /// normal matrix grows with its views, so the prior weighs the same against one view's
+    /// data whatever their number, as `profile_solve`'s does), or, where the sequence's noise
+    /// is known and `residual_solve_discrepancy > 0`, the one [`discrepancy_solve`] picks from
+    /// it up. Least squares over the residual's time nodes. `None` when the fit projects no
+    /// additive residual from its own grid (one view direction, `residual = "freeze"`,
+    /// `projection = "fine"`).
     ///
     /// # Errors
     /// Views it cannot render.
@@ -579,7 +586,7 @@ impl PhysicsLayout {
         views: &[Vec<usize>],
         cfg: &FinetuneConfig,
         device: &Device,
-    ) -> Result<Option<Tensor<3>>, FieldError> {
+    ) -> Result<Option<(Tensor<3>, Vec<crate::FrameSolve>)>, FieldError> {
         let (ridge, poisson) = (cfg.residual_solve, cfg.residual_solve_poisson);
         if self.residual_cells.is_none() {
             return Ok(None);
@@ -597,23 +604,226 @@ impl PhysicsLayout {
                 _ => return Ok(None),
             }
         }
+        let mut log = vec![];
+        // The prior's correlation length in cells of the residual grid, per axis [z, y, x].
+        let cells = self.residual_cells.expect("checked above");
+        let g = &self.grid;
+        let size = [
+            g.dz * g.nz as f64 / cells[0] as f64,
+            g.dy * g.ny as f64 / cells[1] as f64,
+            g.dx * g.nx as f64 / cells[2] as f64,
+        ];
+        let width = size.map(|h| cfg.residual_solve_smoothing * self.radius / h);
         let solved = self.over_nodes(seq, views, rnodes, len, device, |t, v| {
             let op = operators[t]
                 .as_ref()
                 .expect("a frame with views has its operator");
+            let blur =
+                (cfg.residual_solve_smoothing > 0.0).then(|| GaussianBlur::new(cells, width));
+            let smoothed = blur.as_ref().map(|b| Smoothed {
+                op: op.as_ref(),
+                blur: b,
+            });
+            let op: &(dyn sdt_xray::LinearOperator + Send + Sync) = match &smoothed {
+                Some(s) => s,
+                None => op.as_ref(),
+            };
             let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
             let data = crate::problem::truth_views(seq, t, v);
             let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
             let w = poisson.then(|| poisson_weights(data.iter().copied()));
-            Ok(ridge_least_squares(
-                op.as_ref(),
-                &residual,
-                w.as_deref(),
-                ridge / v.len() as f64,
-            ))
+            let variance: Option<Vec<f64>> = data
+                .iter()
+                .map(|&p| seq.noise.variance(f64::from(p)))
+                .collect();
+            let base = ridge / v.len() as f64;
+            let (y, solve) = match variance.filter(|_| cfg.residual_solve_discrepancy > 0.0) {
+                None => (
+                    ridge_least_squares(op, &residual, w.as_deref(), base),
+                    Discrepancy {
+                        ridge: Some(base),
+                        before: None,
+                        after: None,
+                    },
+                ),
+                Some(var) => discrepancy_solve(
+                    op,
+                    &residual,
+                    w.as_deref(),
+                    &var,
+                    base,
+                    cfg.residual_solve_discrepancy,
+                ),
+            };
+            log.push(crate::FrameSolve {
+                frame: t,
+                // In `residual_solve`'s units (over the views), as the option is given.
+                ridge: solve.ridge.map(|r| r * v.len() as f64),
+                misfit_before: solve.before,
+                misfit_after: solve.after,
+            });
+            // Under the smoothing prior the solve is for y, and the cells are S y.
+            Ok(match &blur {
+                Some(b) => b.apply(&y),
+                None => y,
+            })
         })?;
-        Ok(Some(solved))
+        Ok(Some((solved, log)))
     }
+}
+
+/// A separable Gaussian blur of a `[z, y, x]` box of cells, zero outside it: a symmetric
+/// operator (the kernel is, and it is not renormalised at the faces), so `S Sᵀ = S²` is a
+/// prior covariance.
+pub(crate) struct GaussianBlur {
+    cells: [usize; 3],
+    /// Per axis `[z, y, x]`: the kernel's weights from offset 0 out.
+    kernels: [Vec<f64>; 3],
+}
+
+impl GaussianBlur {
+    /// Standard deviations `width` in cells per axis `[z, y, x]`, truncated at 3σ (an axis
+    /// under 0.05 cells is left alone).
+    pub(crate) fn new(cells: [usize; 3], width: [f64; 3]) -> Self {
+        let kernels = width.map(|w| {
+            if !(w > 0.05) {
+                return vec![1.0];
+            }
+            let reach = (3.0 * w).ceil() as usize;
+            let raw: Vec<f64> = (0..=reach)
+                .map(|d| (-(d as f64).powi(2) / (2.0 * w * w)).exp())
+                .collect();
+            let total = raw[0] + 2.0 * raw[1..].iter().sum::<f64>();
+            raw.iter().map(|v| v / total).collect()
+        });
+        Self { cells, kernels }
+    }
+
+    /// `S x`: axis by axis, row by row (each output a sum in f64 in the same order as the
+    /// direct per-cell sum: the centre, then each offset below and above it), blocks of rows in
+    /// parallel, so deterministic whatever the thread count.
+    pub(crate) fn apply(&self, x: &[f32]) -> Vec<f32> {
+        use rayon::prelude::*;
+        let [nz, ny, nx] = self.cells;
+        let mut cur: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+        let mut next = vec![0.0f64; cur.len()];
+        // Per axis [z, y, x]: the length along it and the cells of one step (a row).
+        for (axis, (n, inner)) in [(nz, ny * nx), (ny, nx), (nx, 1)].into_iter().enumerate() {
+            let k = &self.kernels[axis];
+            if k.len() == 1 {
+                continue;
+            }
+            next.par_chunks_mut(n * inner)
+                .zip(cur.par_chunks(n * inner))
+                .for_each(|(out, src)| {
+                    for p in 0..n {
+                        let row = &mut out[p * inner..(p + 1) * inner];
+                        let centre = &src[p * inner..(p + 1) * inner];
+                        row.iter_mut().zip(centre).for_each(|(o, &c)| *o = k[0] * c);
+                        for (d, &w) in k.iter().enumerate().skip(1) {
+                            if p >= d {
+                                let below = &src[(p - d) * inner..(p - d + 1) * inner];
+                                row.iter_mut().zip(below).for_each(|(o, &b)| *o += w * b);
+                            }
+                            if p + d < n {
+                                let above = &src[(p + d) * inner..(p + d + 1) * inner];
+                                row.iter_mut().zip(above).for_each(|(o, &a)| *o += w * a);
+                            }
+                        }
+                    }
+                });
+            std::mem::swap(&mut cur, &mut next);
+        }
+        cur.iter().map(|&v| v as f32).collect()
+    }
+}
+
+/// `A S`: an operator seen through a [`GaussianBlur`] of its domain.
+struct Smoothed<'a> {
+    op: &'a (dyn sdt_xray::LinearOperator + Send + Sync),
+    blur: &'a GaussianBlur,
+}
+
+impl sdt_xray::LinearOperator for Smoothed<'_> {
+    fn domain_len(&self) -> usize {
+        self.op.domain_len()
+    }
+    fn range_len(&self) -> usize {
+        self.op.range_len()
+    }
+    fn forward(&self, x: &[f32], y: &mut [f32]) {
+        self.op.forward(&self.blur.apply(x), y);
+    }
+    fn adjoint(&self, y: &[f32], x: &mut [f32]) {
+        let mut back = vec![0.0f32; self.op.domain_len()];
+        self.op.adjoint(y, &mut back);
+        x.copy_from_slice(&self.blur.apply(&back));
+    }
+}
+
+/// How many ridges, each twice the one before from the floor, [`discrepancy_solve`] tries.
+pub(crate) const DISCREPANCY_RIDGES: usize = 13;
+
+/// What [`discrepancy_solve`] chose for a frame.
+pub(crate) struct Discrepancy {
+    /// The ridge taken, in [`ridge_least_squares`]'s units (`None`: no solve).
+    pub ridge: Option<f64>,
+    /// `χ² / N` of the data before the solve.
+    pub before: Option<f64>,
+    /// `χ² / N` after it.
+    pub after: Option<f64>,
+}
+
+/// The residual solve under the discrepancy principle: of the ridges `floor · 2^k`
+/// (`k < DISCREPANCY_RIDGES`, in [`ridge_least_squares`]'s units), the solution at the weakest
+/// whose misfit `χ² = Σ (A x − b)² / var` is at least `tau` times the number of pixels, the
+/// misfit that noise of variance `var` alone would leave (the strongest ridge's when each leaves
+/// less); zero when `b`'s own misfit is already under it (the views hold nothing the noise
+/// does not explain). All ridges are solved at once ([`ridge_least_squares_shifted`]).
+pub(crate) fn discrepancy_solve(
+    op: &(dyn sdt_xray::LinearOperator + Send + Sync),
+    b: &[f32],
+    weights: Option<&[f32]>,
+    var: &[f64],
+    floor: f64,
+    tau: f64,
+) -> (Vec<f32>, Discrepancy) {
+    let pixels = b.len().max(1) as f64;
+    let per_pixel = |misfit: &mut dyn Iterator<Item = f64>| -> f64 {
+        misfit.zip(var).map(|(m, &v)| m * m / v).sum::<f64>() / pixels
+    };
+    let before = per_pixel(&mut b.iter().map(|&v| f64::from(v)));
+    if before < tau {
+        let none = Discrepancy {
+            ridge: None,
+            before: Some(before),
+            after: Some(before),
+        };
+        return (vec![0.0; op.domain_len()], none);
+    }
+    let ridges: Vec<f64> = (0..DISCREPANCY_RIDGES)
+        .map(|k| floor * f64::from(1u32 << k))
+        .collect();
+    let mut solutions = ridge_least_squares_shifted(op, b, weights, &ridges);
+    let mut ax = vec![0.0f32; op.range_len()];
+    let mut misfit = |x: &[f32]| {
+        op.forward(x, &mut ax);
+        per_pixel(&mut ax.iter().zip(b).map(|(&a, &y)| f64::from(a) - f64::from(y)))
+    };
+    let mut after = f64::NAN;
+    let pick = solutions
+        .iter()
+        .position(|x| {
+            after = misfit(x);
+            after >= tau
+        })
+        .unwrap_or(solutions.len() - 1);
+    let chosen = Discrepancy {
+        ridge: Some(ridges[pick]),
+        before: Some(before),
+        after: Some(after),
+    };
+    (solutions.swap_remove(pick), chosen)
 }
 
 /// Inverse-variance weights of line integrals `p` under Poisson counting statistics
@@ -668,9 +878,30 @@ pub(crate) fn ridge_least_squares(
     weights: Option<&[f32]>,
     ridge: f64,
 ) -> Vec<f32> {
+    ridge_least_squares_shifted(op, b, weights, &[ridge])
+        .pop()
+        .expect("one ridge, one solution")
+}
+
+/// [`ridge_least_squares`] at every ridge of `ridges` (ascending) at once, by multi-shift
+/// conjugate gradients: the Krylov space of the normal matrix is the same for every ridge, so
+/// one sequence of products serves all of them (the residuals of the shifted systems stay
+/// collinear with the base one's, scaled by `ζ`). The iterations stop when the weakest ridge's
+/// system converges, as [`ridge_least_squares`]'s; a single ridge takes exactly its steps.
+pub(crate) fn ridge_least_squares_shifted(
+    op: &(dyn sdt_xray::LinearOperator + Send + Sync),
+    b: &[f32],
+    weights: Option<&[f32]>,
+    ridges: &[f64],
+) -> Vec<Vec<f32>> {
+    debug_assert!(ridges.windows(2).all(|w| w[0] <= w[1]), "ridges ascend");
     let n = op.domain_len();
+    let k = ridges.len();
     let mut ax = vec![0.0f32; op.range_len()];
-    let mu = ridge * normal_scale(op, weights);
+    let scale = normal_scale(op, weights);
+    let mu = ridges.first().copied().unwrap_or(0.0) * scale;
+    // Shifts of every system from the base (weakest) one.
+    let shift: Vec<f64> = ridges.iter().map(|&r| r * scale - mu).collect();
     let weigh = |y: &mut [f32]| {
         if let Some(w) = weights {
             y.iter_mut().zip(w).for_each(|(v, &wi)| *v *= wi);
@@ -684,27 +915,47 @@ pub(crate) fn ridge_least_squares(
             *o = (f64::from(*o) + mu * f64::from(xi)) as f32;
         }
     };
-    let mut x = vec![0.0f32; n];
+    let mut xs = vec![vec![0.0f32; n]; k];
     let mut r = vec![0.0f32; n];
     let mut wb = b.to_vec();
     weigh(&mut wb);
     op.adjoint(&wb, &mut r);
     let r0 = sdt_xray::dot_f64(&r, &r);
-    if r0 == 0.0 {
-        return x;
+    if r0 == 0.0 || k == 0 {
+        return xs;
     }
-    let mut p = r.clone();
+    let mut ps = vec![r.clone(); k];
     let mut q = vec![0.0f32; n];
     let mut rr = r0;
+    // ζ of every system now and one step before; the base system's α and β one step before.
+    let (mut zeta, mut zeta_prev) = (vec![1.0f64; k], vec![1.0f64; k]);
+    let (mut alpha_prev, mut beta_prev) = (1.0f64, 0.0f64);
+    let mut live = vec![true; k];
     for _ in 0..200 {
-        normal(&p, &mut ax, &mut q);
-        let pq = sdt_xray::dot_f64(&p, &q);
+        normal(&ps[0], &mut ax, &mut q);
+        let pq = sdt_xray::dot_f64(&ps[0], &q);
         if !(pq > 0.0) {
             break;
         }
         let alpha = rr / pq;
+        let mut zeta_next = vec![0.0f64; k];
+        for s in 0..k {
+            if !live[s] {
+                continue;
+            }
+            let den = alpha * beta_prev * (zeta_prev[s] - zeta[s])
+                + zeta_prev[s] * alpha_prev * (1.0 + shift[s] * alpha);
+            zeta_next[s] = zeta[s] * zeta_prev[s] * alpha_prev / den;
+            let a = alpha * zeta_next[s] / zeta[s];
+            if !a.is_finite() {
+                live[s] = false;
+                continue;
+            }
+            for (xi, &pi) in xs[s].iter_mut().zip(&ps[s]) {
+                *xi = (f64::from(*xi) + a * f64::from(pi)) as f32;
+            }
+        }
         for i in 0..n {
-            x[i] = (f64::from(x[i]) + alpha * f64::from(p[i])) as f32;
             r[i] = (f64::from(r[i]) - alpha * f64::from(q[i])) as f32;
         }
         let next = sdt_xray::dot_f64(&r, &r);
@@ -713,11 +964,27 @@ pub(crate) fn ridge_least_squares(
         }
         let beta = next / rr;
         rr = next;
-        for i in 0..n {
-            p[i] = (f64::from(r[i]) + beta * f64::from(p[i])) as f32;
+        for s in 0..k {
+            if !live[s] {
+                continue;
+            }
+            let ratio = zeta_next[s] / zeta[s];
+            let (z, bs) = (zeta_next[s], beta * ratio * ratio);
+            // A shifted system whose residual has vanished (ζ → 0) has converged.
+            if !(z.abs() > 1e-150) || !bs.is_finite() {
+                live[s] = false;
+                continue;
+            }
+            for (pi, &ri) in ps[s].iter_mut().zip(&r) {
+                *pi = (z * f64::from(ri) + bs * f64::from(*pi)) as f32;
+            }
+            zeta_prev[s] = zeta[s];
+            zeta[s] = z;
         }
+        alpha_prev = alpha;
+        beta_prev = beta;
     }
-    x
+    xs
 }
 
 /// The Abel inversion's λ at which `profile_start = "abel"` starts a fit: the `baseline`
@@ -781,7 +1048,10 @@ fn solve_spd(
 
 #[cfg(test)]
 mod tests {
-    use super::{normal_scale, ridge_least_squares, solve_spd};
+    use super::{
+        DISCREPANCY_RIDGES, GaussianBlur, discrepancy_solve, normal_scale, ridge_least_squares,
+        ridge_least_squares_shifted, solve_spd,
+    };
     use crate::operator::SparseOperator;
     use sdt_xray::LinearOperator;
 
@@ -872,6 +1142,147 @@ mod tests {
                 .iter()
                 .all(|&v| v == 0.0)
         );
+    }
+
+    #[test]
+    fn every_shift_of_the_multi_shift_solve_is_its_own_ridge_solve_and_the_discrepancy_picks_the_noise_level()
+     {
+        use rand::{RngExt, SeedableRng};
+        // Under-determined, as a few views of a 3D residual are: 600 rays, 900 cells.
+        let (rows, n) = (600, 900);
+        let op = banded(rows, n);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let truth: Vec<f32> = (0..n).map(|i| ((i as f32) * 0.05).sin()).collect();
+        let mut clean = vec![0.0f32; rows];
+        op.forward(&truth, &mut clean);
+        let sigma = 0.05f64;
+        // Box–Muller.
+        let mut gauss = move || {
+            let (u, v) = (1.0 - rng.random::<f64>(), rng.random::<f64>());
+            sigma * (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        };
+        let b: Vec<f32> = clean.iter().map(|&c| c + gauss() as f32).collect();
+        let w = super::poisson_weights(b.iter().map(|&v| 0.1 * v.abs()));
+        // Each shifted solution meets its own weighted normal equations (as a solve at that
+        // ridge alone does), and the weakest is the single-ridge solve to the bit.
+        let ridges = [0.01, 0.04, 0.5, 3.0, 40.0];
+        let xs = ridge_least_squares_shifted(&op, &b, Some(&w), &ridges);
+        assert_eq!(xs[0], ridge_least_squares(&op, &b, Some(&w), ridges[0]));
+        let scale = normal_scale(&op, Some(&w));
+        let wb: Vec<f32> = b.iter().zip(&w).map(|(&bi, &wi)| bi * wi).collect();
+        let mut atwb = vec![0.0f32; n];
+        op.adjoint(&wb, &mut atwb);
+        let norm = sdt_xray::dot_f64(&atwb, &atwb).sqrt();
+        for (x, &ridge) in xs.iter().zip(&ridges) {
+            let (mut ax, mut atwax) = (vec![0.0f32; rows], vec![0.0f32; n]);
+            op.forward(x, &mut ax);
+            ax.iter_mut().zip(&w).for_each(|(a, &wi)| *a *= wi);
+            op.adjoint(&ax, &mut atwax);
+            let err: f64 = (0..n)
+                .map(|i| {
+                    (f64::from(atwax[i]) + ridge * scale * f64::from(x[i]) - f64::from(atwb[i]))
+                        .powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            assert!(err < 1e-3 * norm, "ridge {ridge}: {err} of {norm}");
+        }
+        // The discrepancy principle: the solution it picks leaves a misfit of at least the
+        // noise's (χ² ≥ rows), the one at half its ridge less.
+        let var = vec![sigma * sigma; rows];
+        let chi2 = |x: &[f32]| -> f64 {
+            let mut ax = vec![0.0f32; rows];
+            op.forward(x, &mut ax);
+            ax.iter()
+                .zip(&b)
+                .map(|(&a, &y)| (f64::from(a) - f64::from(y)).powi(2) / (sigma * sigma))
+                .sum()
+        };
+        let floor = 1e-3;
+        let (x, chosen) = discrepancy_solve(&op, &b, None, &var, floor, 1.0);
+        let all: Vec<f64> = (0..DISCREPANCY_RIDGES)
+            .map(|k| floor * f64::from(1u32 << k))
+            .collect();
+        let every = ridge_least_squares_shifted(&op, &b, None, &all);
+        let k = every
+            .iter()
+            .position(|e| *e == x)
+            .expect("one of the ridges");
+        assert!(chi2(&x) >= rows as f64, "χ² {} of {rows}", chi2(&x));
+        assert_eq!(chosen.ridge, Some(all[k]));
+        let after = chosen.after.unwrap();
+        assert!((after - chi2(&x) / rows as f64).abs() < 1e-9 * after);
+        assert!(k > 0, "the floor already leaves the noise's misfit");
+        assert!(chi2(&every[k - 1]) < rows as f64);
+        // It is closer to the truth than the weakest ridge's, which fits the noise.
+        let dist = |x: &[f32]| -> f64 {
+            x.iter()
+                .zip(&truth)
+                .map(|(&a, &t)| f64::from(a - t).powi(2))
+                .sum()
+        };
+        assert!(
+            dist(&x) < dist(&every[0]),
+            "{} against {}",
+            dist(&x),
+            dist(&every[0])
+        );
+        // Data the noise alone explains get no solve.
+        let noise: Vec<f32> = (0..rows).map(|_| (0.9 * gauss()) as f32).collect();
+        assert!(
+            discrepancy_solve(&op, &noise, None, &var, floor, 1.0)
+                .0
+                .iter()
+                .all(|&v| v == 0.0)
+        );
+    }
+
+    #[test]
+    fn the_smoothing_prior_is_a_symmetric_blur_that_keeps_the_interior_mean() {
+        let cells = [8, 11, 11];
+        let n: usize = cells.iter().product();
+        let blur = GaussianBlur::new(cells, [0.8, 1.5, 0.01]);
+        let x: Vec<f32> = (0..n).map(|i| ((i * 31) % 17) as f32 - 8.0).collect();
+        let y: Vec<f32> = (0..n).map(|i| ((i * 7) % 13) as f32 - 6.0).collect();
+        let (sx, sy) = (blur.apply(&x), blur.apply(&y));
+        // The row-wise blur is the direct per-cell sum, to the bit, on every axis.
+        let all = GaussianBlur::new([5, 6, 7], [0.7, 1.2, 0.9]);
+        let z: Vec<f32> = (0..210).map(|i| ((i * 13) % 23) as f32 - 11.0).collect();
+        let mut cur: Vec<f64> = z.iter().map(|&v| f64::from(v)).collect();
+        for (axis, (stride, len)) in [(42, 5), (7, 6), (1, 7)].into_iter().enumerate() {
+            let k = &all.kernels[axis];
+            cur = (0..cur.len())
+                .map(|i| {
+                    let pos = (i / stride) % len;
+                    let mut acc = k[0] * cur[i];
+                    for (d, &w) in k.iter().enumerate().skip(1) {
+                        if pos >= d {
+                            acc += w * cur[i - d * stride];
+                        }
+                        if pos + d < len {
+                            acc += w * cur[i + d * stride];
+                        }
+                    }
+                    acc
+                })
+                .collect();
+        }
+        let direct: Vec<f32> = cur.iter().map(|&v| v as f32).collect();
+        assert_eq!(all.apply(&z), direct);
+        let (a, b) = (sdt_xray::dot_f64(&sx, &y), sdt_xray::dot_f64(&x, &sy));
+        assert!((a - b).abs() < 1e-5 * a.abs().max(1.0), "{a} against {b}");
+        // A constant is kept where the kernel stays inside the box (it sums to 1), and an axis under 0.05
+        // cells is untouched: a delta stays a delta along x.
+        let ones = blur.apply(&vec![1.0; n]);
+        let centre = (4 * 11 + 5) * 11 + 5;
+        assert!((ones[centre] - 1.0).abs() < 1e-6, "{}", ones[centre]);
+        let mut delta = vec![0.0f32; n];
+        delta[centre] = 1.0;
+        let spread = blur.apply(&delta);
+        assert_eq!(spread[centre - 1], 0.0);
+        assert!(spread[centre - 11] > 0.0 && spread[centre - 121] > 0.0);
+        let total: f64 = spread.iter().map(|&v| f64::from(v)).sum();
+        assert!((total - 1.0).abs() < 1e-6, "{total}");
     }
 
     #[test]

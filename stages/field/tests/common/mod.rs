@@ -2,7 +2,7 @@
 #![allow(dead_code)]
 
 use ndarray::{Array2, Array3, Array4, s};
-use sdt_field::{PhysicalParams, Region, Sequence};
+use sdt_field::{Noise, PhysicalParams, Region, Sequence};
 use sdt_volume::LiftedSequence;
 use sdt_xray::{
     Detector, Geometry, LinearOperator, ParallelBeam, VolumeGrid, VolumeProjector, even_angles,
@@ -85,6 +85,7 @@ pub fn sequence(
                 }]
             })
             .unwrap_or_default(),
+        noise: Noise::default(),
     };
     (seq, vols)
 }
