@@ -605,7 +605,7 @@ pub struct FinetuneConfig {
     /// `residual_solve_discrepancy` (the default where the detector noise is known) this is
     /// the weakest ridge the discrepancy principle may take, and noise-free data take it
     /// itself. Default 3, chosen with `residual_solve_discrepancy = 0.9` on
-    /// `pipelines/recon64.toml`'s validation sequences against floors of 1 and 30 (and, as a
+    /// `pipelines/recon64.toml`'s validation sequences against floors of 1, 10 and 30 (and, as a
     /// fixed ridge, against 3 to 300 and none; BENCHMARKS.md, "A closed-form residual solve at
     /// the end of a fit" and "The residual solve's ridge by the discrepancy principle"). A fit
     /// without the residual (one view direction, `residual = "freeze"`) or that projects it on
