@@ -614,12 +614,11 @@ impl PhysicsLayout {
             g.dx * g.nx as f64 / cells[2] as f64,
         ];
         let width = size.map(|h| cfg.residual_solve_smoothing * self.radius / h);
+        let blur = (cfg.residual_solve_smoothing > 0.0).then(|| GaussianBlur::new(cells, width));
         let solved = self.over_nodes(seq, views, rnodes, len, device, |t, v| {
             let op = operators[t]
                 .as_ref()
                 .expect("a frame with views has its operator");
-            let blur =
-                (cfg.residual_solve_smoothing > 0.0).then(|| GaussianBlur::new(cells, width));
             let smoothed = blur.as_ref().map(|b| Smoothed {
                 op: op.as_ref(),
                 blur: b,
@@ -632,12 +631,16 @@ impl PhysicsLayout {
             let data = crate::problem::truth_views(seq, t, v);
             let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
             let w = poisson.then(|| poisson_weights(data.iter().copied()));
-            let variance: Option<Vec<f64>> = data
-                .iter()
-                .map(|&p| seq.noise.variance(f64::from(p)))
-                .collect();
+            // The pixels' variances, where the rule is on and the noise known.
+            let variance: Option<Vec<f64>> = (cfg.residual_solve_discrepancy > 0.0)
+                .then(|| {
+                    data.iter()
+                        .map(|&p| seq.noise.variance(f64::from(p)))
+                        .collect()
+                })
+                .flatten();
             let base = ridge / v.len() as f64;
-            let (y, solve) = match variance.filter(|_| cfg.residual_solve_discrepancy > 0.0) {
+            let (y, solve) = match variance {
                 None => (
                     ridge_least_squares(op, &residual, w.as_deref(), base),
                     Discrepancy {
@@ -931,6 +934,7 @@ pub(crate) fn ridge_least_squares_shifted(
     let (mut zeta, mut zeta_prev) = (vec![1.0f64; k], vec![1.0f64; k]);
     let (mut alpha_prev, mut beta_prev) = (1.0f64, 0.0f64);
     let mut live = vec![true; k];
+    let mut zeta_next = vec![0.0f64; k];
     for _ in 0..200 {
         normal(&ps[0], &mut ax, &mut q);
         let pq = sdt_xray::dot_f64(&ps[0], &q);
@@ -938,7 +942,6 @@ pub(crate) fn ridge_least_squares_shifted(
             break;
         }
         let alpha = rr / pq;
-        let mut zeta_next = vec![0.0f64; k];
         for s in 0..k {
             if !live[s] {
                 continue;
