@@ -60,7 +60,10 @@ impl Stage for Finetune {
     /// 11: and chooses its ridge per frame by the discrepancy principle where the detector
     /// noise is known (`residual_solve_discrepancy = 0.9`, from `residual_solve = 3` up).
     /// 12: under a prior correlated over 0.05 R (`residual_solve_smoothing`).
-    const VERSION: u32 = 12;
+    /// 13: that solve stops once the discrepancy principle has its ridge (the misfits taken
+    /// from the strongest ridge down as each system converges), and each converged system
+    /// stops there (it ran on until the floor's had).
+    const VERSION: u32 = 13;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

@@ -630,13 +630,16 @@ pub struct FinetuneConfig {
     /// leaves a noise-weighted misfit `χ² = Σ (data − fit)² / var` (`var` from the `project`
     /// stage's noise model) of at least `τ` times its number of pixels, what noise alone
     /// would leave, the strongest when each leaves less; a frame whose misfit before the solve
-    /// is already under that gets no solve. So views that hold nothing but photon noise put
-    /// none into the volume, whatever the grid and the number of views, where a fixed ridge
-    /// fitted the noise of a low-contrast 128³ sequence. Default 0.9, chosen on
-    /// `pipelines/recon64.toml`'s validation sequences against 0.8, 0.95 and 1 (BENCHMARKS.md,
-    /// "The residual solve's ridge by the discrepancy principle"). Noise-free data (`noise =
-    /// none`) take the fixed ridge. Range [0, 100]. Left out of the serialised form at its
-    /// default.
+    /// is already under that gets no solve. The misfits are taken from the strongest ridge
+    /// down as each system converges, and the first under the goal ends the solve, so a frame
+    /// costs what its chosen ridge needs (at 128³ most frames choose a strong one, which
+    /// converges in tens of products where the floor's takes 200). So views that hold nothing
+    /// but photon noise put none into the volume, whatever the grid and the number of views,
+    /// where a fixed ridge fitted the noise of a low-contrast 128³ sequence. Default 0.9,
+    /// chosen on `pipelines/recon64.toml`'s validation sequences against 0.8, 0.95 and 1
+    /// (BENCHMARKS.md, "The residual solve's ridge by the discrepancy principle"). Noise-free
+    /// data (`noise = none`) take the fixed ridge. Range [0, 100]. Left out of the serialised
+    /// form at its default.
     #[serde(skip_serializing_if = "is_default_discrepancy")]
     #[schemars(extend("default" = 0.9, "minimum" = 0.0, "maximum" = 100.0))]
     pub residual_solve_discrepancy: f64,

@@ -61,6 +61,10 @@ pub struct FrameSolve {
     /// The same after it, as the solve's own projector of the residual grid has it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub misfit_after: Option<f64>,
+    /// The products of the solve's normal matrix it took (its cost: each is a projection of
+    /// the residual grid into the frame's views and back), where recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub products: Option<usize>,
 }
 
 impl FinetuneResult {

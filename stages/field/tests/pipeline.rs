@@ -903,6 +903,10 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
     assert_eq!(solves.len(), 3, "{solves:?}");
     for s in &solves {
         let (before, after) = (s.misfit_before.unwrap(), s.misfit_after.unwrap());
+        // Its cost: no products without a solve, at most the solver's 200 with one.
+        let products = s.products.unwrap();
+        assert_eq!(s.ridge.is_none(), products == 0, "{s:?}");
+        assert!(products <= 200, "{s:?}");
         match s.ridge {
             None => assert!(before < 1.0 && after == before, "{s:?}"),
             // The strongest ridge tried (the floor · 2¹²) may leave less.

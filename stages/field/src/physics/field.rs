@@ -641,14 +641,16 @@ impl PhysicsLayout {
                 .flatten();
             let base = ridge / v.len() as f64;
             let (y, solve) = match variance {
-                None => (
-                    ridge_least_squares(op, &residual, w.as_deref(), base),
-                    Discrepancy {
+                None => {
+                    let (x, products) = ridge_least_squares(op, &residual, w.as_deref(), base);
+                    let fixed = Discrepancy {
                         ridge: Some(base),
                         before: None,
                         after: None,
-                    },
-                ),
+                        products,
+                    };
+                    (x, fixed)
+                }
                 Some(var) => discrepancy_solve(
                     op,
                     &residual,
@@ -664,6 +666,7 @@ impl PhysicsLayout {
                 ridge: solve.ridge.map(|r| r * v.len() as f64),
                 misfit_before: solve.before,
                 misfit_after: solve.after,
+                products: Some(solve.products),
             });
             // Under the smoothing prior the solve is for y, and the cells are S y.
             Ok(match &blur {
@@ -775,6 +778,8 @@ pub(crate) struct Discrepancy {
     pub before: Option<f64>,
     /// `χ² / N` after it.
     pub after: Option<f64>,
+    /// The normal matrix's products the solve took.
+    pub products: usize,
 }
 
 /// The residual solve under the discrepancy principle: of the ridges `floor · 2^k`
@@ -782,7 +787,12 @@ pub(crate) struct Discrepancy {
 /// whose misfit `χ² = Σ (A x − b)² / var` is at least `tau` times the number of pixels, the
 /// misfit that noise of variance `var` alone would leave (the strongest ridge's when each leaves
 /// less); zero when `b`'s own misfit is already under it (the views hold nothing the noise
-/// does not explain). All ridges are solved at once ([`ridge_least_squares_shifted`]).
+/// does not explain). All ridges are solved at once ([`shifted_solve`]), and the misfits are
+/// taken from the strongest ridge down, each as soon as its system has converged: the first
+/// under the goal ends the iterations (the misfit grows with the ridge, so no weaker ridge
+/// could be the one), the systems of the weaker ridges left where they are. A frame whose
+/// goal falls at a strong ridge therefore costs the few products that ridge's well-conditioned
+/// system needs, not the floor's.
 pub(crate) fn discrepancy_solve(
     op: &(dyn sdt_xray::LinearOperator + Send + Sync),
     b: &[f32],
@@ -801,30 +811,30 @@ pub(crate) fn discrepancy_solve(
             ridge: None,
             before: Some(before),
             after: Some(before),
+            products: 0,
         };
         return (vec![0.0; op.domain_len()], none);
     }
     let ridges: Vec<f64> = (0..DISCREPANCY_RIDGES)
         .map(|k| floor * f64::from(1u32 << k))
         .collect();
-    let mut solutions = ridge_least_squares_shifted(op, b, weights, &ridges);
+    let top = ridges.len() - 1;
     let mut ax = vec![0.0f32; op.range_len()];
-    let mut misfit = |x: &[f32]| {
+    // The ridge taken and its misfit: the last one met at or over the goal, from the top down.
+    let (mut pick, mut after) = (top, f64::NAN);
+    let (mut solutions, products) = shifted_solve(op, b, weights, &ridges, &mut |s, x| {
         op.forward(x, &mut ax);
-        per_pixel(&mut ax.iter().zip(b).map(|(&a, &y)| f64::from(a) - f64::from(y)))
-    };
-    let mut after = f64::NAN;
-    let pick = solutions
-        .iter()
-        .position(|x| {
-            after = misfit(x);
-            after >= tau
-        })
-        .unwrap_or(solutions.len() - 1);
+        let m = per_pixel(&mut ax.iter().zip(b).map(|(&a, &y)| f64::from(a) - f64::from(y)));
+        if m >= tau || s == top {
+            (pick, after) = (s, m);
+        }
+        m < tau
+    });
     let chosen = Discrepancy {
         ridge: Some(ridges[pick]),
         before: Some(before),
         after: Some(after),
+        products,
     };
     (solutions.swap_remove(pick), chosen)
 }
@@ -874,29 +884,35 @@ pub(crate) fn normal_scale(
 /// so that `ridge` does not depend on the grid or the number of views; the trace from a
 /// deterministic ±1 probe, `E‖A z‖² = tr(AᵀA)`), by conjugate gradients on the normal
 /// equations from zero: at most 200 iterations, or until the normal residual is 1e-6 of `‖Aᵀb‖`.
-/// Deterministic whatever the thread count, as the operator is.
+/// Deterministic whatever the thread count, as the operator is. Also returns how many products
+/// of the normal matrix it took.
 pub(crate) fn ridge_least_squares(
     op: &(dyn sdt_xray::LinearOperator + Send + Sync),
     b: &[f32],
     weights: Option<&[f32]>,
     ridge: f64,
-) -> Vec<f32> {
-    ridge_least_squares_shifted(op, b, weights, &[ridge])
-        .pop()
-        .expect("one ridge, one solution")
+) -> (Vec<f32>, usize) {
+    let (mut x, products) = shifted_solve(op, b, weights, &[ridge], &mut |_, _| false);
+    (x.pop().expect("one ridge, one solution"), products)
 }
 
 /// [`ridge_least_squares`] at every ridge of `ridges` (ascending) at once, by multi-shift
 /// conjugate gradients: the Krylov space of the normal matrix is the same for every ridge, so
 /// one sequence of products serves all of them (the residuals of the shifted systems stay
-/// collinear with the base one's, scaled by `ζ`). The iterations stop when the weakest ridge's
-/// system converges, as [`ridge_least_squares`]'s; a single ridge takes exactly its steps.
-pub(crate) fn ridge_least_squares_shifted(
+/// collinear with the base one's, scaled by `ζ`). Each system stops where its own residual is
+/// 1e-6 of where it began, as [`ridge_least_squares`]'s does; a single ridge takes exactly its
+/// steps. Each system's solution goes to `settle` (its index and the solution) from the
+/// strongest ridge down, each as soon as it and every stronger one have
+/// converged (or the iterations have ended); `settle` returning `true` ends the iterations, the
+/// weaker ridges' solutions left where they are. Also returns how many products of the normal
+/// matrix it took. A stronger ridge's system is better conditioned and converges first.
+pub(crate) fn shifted_solve(
     op: &(dyn sdt_xray::LinearOperator + Send + Sync),
     b: &[f32],
     weights: Option<&[f32]>,
     ridges: &[f64],
-) -> Vec<Vec<f32>> {
+    settle: &mut dyn FnMut(usize, &[f32]) -> bool,
+) -> (Vec<Vec<f32>>, usize) {
     debug_assert!(ridges.windows(2).all(|w| w[0] <= w[1]), "ridges ascend");
     let n = op.domain_len();
     let k = ridges.len();
@@ -924,19 +940,37 @@ pub(crate) fn ridge_least_squares_shifted(
     weigh(&mut wb);
     op.adjoint(&wb, &mut r);
     let r0 = sdt_xray::dot_f64(&r, &r);
+    // Systems `settled..k` have been handed to `settle`.
+    let mut settled = k;
+    // Hands on every system from `settled - 1` down that is done (all, once `all` is set);
+    // `true` once `settle` has ended it.
+    let mut settle_down = |settled: &mut usize, done: &[bool], xs: &[Vec<f32>], all: bool| {
+        while *settled > 0 && (all || done[*settled - 1]) {
+            *settled -= 1;
+            if settle(*settled, &xs[*settled]) {
+                return true;
+            }
+        }
+        false
+    };
+    let mut products = 0;
     if r0 == 0.0 || k == 0 {
-        return xs;
+        settle_down(&mut settled, &[], &xs, true);
+        return (xs, products);
     }
+    let mut ended = false;
     let mut ps = vec![r.clone(); k];
     let mut q = vec![0.0f32; n];
     let mut rr = r0;
     // ζ of every system now and one step before; the base system's α and β one step before.
     let (mut zeta, mut zeta_prev) = (vec![1.0f64; k], vec![1.0f64; k]);
     let (mut alpha_prev, mut beta_prev) = (1.0f64, 0.0f64);
+    // A system is live while its iterations go on (not converged, no breakdown).
     let mut live = vec![true; k];
     let mut zeta_next = vec![0.0f64; k];
     for _ in 0..200 {
         normal(&ps[0], &mut ax, &mut q);
+        products += 1;
         let pq = sdt_xray::dot_f64(&ps[0], &q);
         if !(pq > 0.0) {
             break;
@@ -962,7 +996,15 @@ pub(crate) fn ridge_least_squares_shifted(
             r[i] = (f64::from(r[i]) - alpha * f64::from(q[i])) as f32;
         }
         let next = sdt_xray::dot_f64(&r, &r);
-        if next <= 1e-12 * r0 {
+        // System s's residual is ζ_s r: it has converged where that is 1e-6 of the start's.
+        for s in 0..k {
+            if live[s] && zeta_next[s] * zeta_next[s] * next <= 1e-12 * r0 {
+                live[s] = false;
+            }
+        }
+        let done: Vec<bool> = live.iter().map(|l| !l).collect();
+        ended = settle_down(&mut settled, &done, &xs, false);
+        if ended || next <= 1e-12 * r0 {
             break;
         }
         let beta = next / rr;
@@ -987,7 +1029,11 @@ pub(crate) fn ridge_least_squares_shifted(
         alpha_prev = alpha;
         beta_prev = beta;
     }
-    xs
+    // Whatever has not been handed on yet, where the iterations ended before it converged.
+    if !ended {
+        settle_down(&mut settled, &[], &xs, true);
+    }
+    (xs, products)
 }
 
 /// The Abel inversion's λ at which `profile_start = "abel"` starts a fit: the `baseline`
@@ -1053,7 +1099,7 @@ fn solve_spd(
 mod tests {
     use super::{
         DISCREPANCY_RIDGES, GaussianBlur, discrepancy_solve, normal_scale, ridge_least_squares,
-        ridge_least_squares_shifted, solve_spd,
+        shifted_solve, solve_spd,
     };
     use crate::operator::SparseOperator;
     use sdt_xray::LinearOperator;
@@ -1097,7 +1143,7 @@ mod tests {
         let mut atb = vec![0.0f32; n];
         op.adjoint(&b, &mut atb);
         for ridge in [1e-3, 0.1, 10.0] {
-            let x = ridge_least_squares(&op, &b, None, ridge);
+            let x = ridge_least_squares(&op, &b, None, ridge).0;
             let mu = ridge * scale;
             let (mut ax, mut atax) = (vec![0.0f32; rows], vec![0.0f32; n]);
             op.forward(&x, &mut ax);
@@ -1110,7 +1156,7 @@ mod tests {
             assert!(err < 1e-4 * norm, "ridge {ridge}: {err} of {norm}");
         }
         // A huge ridge leaves almost nothing: x ≈ Aᵀb / μ.
-        let x = ridge_least_squares(&op, &b, None, 1e6);
+        let x = ridge_least_squares(&op, &b, None, 1e6).0;
         let mu = 1e6 * scale;
         let off: f64 = x
             .iter()
@@ -1124,7 +1170,7 @@ mod tests {
         let w = super::poisson_weights(b.iter().map(|&v| 0.1 * v.abs()));
         let mean: f64 = w.iter().map(|&v| f64::from(v)).sum::<f64>() / rows as f64;
         assert!((mean - 1.0).abs() < 1e-5, "{mean}");
-        let x = ridge_least_squares(&op, &b, Some(&w), 0.1);
+        let x = ridge_least_squares(&op, &b, Some(&w), 0.1).0;
         let mu = 0.1 * normal_scale(&op, Some(&w));
         let (mut ax, mut atwax, mut atwb) = (vec![0.0f32; rows], vec![0.0f32; n], vec![0.0f32; n]);
         op.forward(&x, &mut ax);
@@ -1142,6 +1188,7 @@ mod tests {
         );
         assert!(
             ridge_least_squares(&op, &vec![0.0; rows], None, 1.0)
+                .0
                 .iter()
                 .all(|&v| v == 0.0)
         );
@@ -1169,8 +1216,8 @@ mod tests {
         // Each shifted solution meets its own weighted normal equations (as a solve at that
         // ridge alone does), and the weakest is the single-ridge solve to the bit.
         let ridges = [0.01, 0.04, 0.5, 3.0, 40.0];
-        let xs = ridge_least_squares_shifted(&op, &b, Some(&w), &ridges);
-        assert_eq!(xs[0], ridge_least_squares(&op, &b, Some(&w), ridges[0]));
+        let xs = shifted_solve(&op, &b, Some(&w), &ridges, &mut |_, _| false).0;
+        assert_eq!(xs[0], ridge_least_squares(&op, &b, Some(&w), ridges[0]).0);
         let scale = normal_scale(&op, Some(&w));
         let wb: Vec<f32> = b.iter().zip(&w).map(|(&bi, &wi)| bi * wi).collect();
         let mut atwb = vec![0.0f32; n];
@@ -1206,13 +1253,31 @@ mod tests {
         let all: Vec<f64> = (0..DISCREPANCY_RIDGES)
             .map(|k| floor * f64::from(1u32 << k))
             .collect();
-        let every = ridge_least_squares_shifted(&op, &b, None, &all);
-        let k = every
+        let (every, full) = shifted_solve(&op, &b, None, &all, &mut |_, _| false);
+        let k = all
             .iter()
-            .position(|e| *e == x)
+            .position(|&r| Some(r) == chosen.ridge)
             .expect("one of the ridges");
+        // It stopped once the ridge under the chosen one had converged, short of the floor's
+        // products, with the chosen system converged: the full solve's at that ridge.
+        assert!(
+            chosen.products < full,
+            "{} products against {full}",
+            chosen.products
+        );
+        let gap: f64 = x
+            .iter()
+            .zip(&every[k])
+            .map(|(&a, &e)| f64::from(a - e).powi(2))
+            .sum();
+        let size: f64 = every[k].iter().map(|&e| f64::from(e).powi(2)).sum();
+        assert!(
+            gap.sqrt() < 1e-4 * size.sqrt(),
+            "{} of {}",
+            gap.sqrt(),
+            size.sqrt()
+        );
         assert!(chi2(&x) >= rows as f64, "χ² {} of {rows}", chi2(&x));
-        assert_eq!(chosen.ridge, Some(all[k]));
         let after = chosen.after.unwrap();
         assert!((after - chi2(&x) / rows as f64).abs() < 1e-9 * after);
         assert!(k > 0, "the floor already leaves the noise's misfit");
