@@ -942,10 +942,10 @@ pub(crate) fn shifted_solve(
     let r0 = sdt_xray::dot_f64(&r, &r);
     // Systems `settled..k` have been handed to `settle`.
     let mut settled = k;
-    // Hands on every system from `settled - 1` down that is done (all, once `all` is set);
-    // `true` once `settle` has ended it.
-    let mut settle_down = |settled: &mut usize, done: &[bool], xs: &[Vec<f32>], all: bool| {
-        while *settled > 0 && (all || done[*settled - 1]) {
+    // Hands on every system from `settled - 1` down that is no longer live (all, once `all` is
+    // set); `true` once `settle` has ended it.
+    let mut settle_down = |settled: &mut usize, live: &[bool], xs: &[Vec<f32>], all: bool| {
+        while *settled > 0 && (all || !live[*settled - 1]) {
             *settled -= 1;
             if settle(*settled, &xs[*settled]) {
                 return true;
@@ -1002,8 +1002,7 @@ pub(crate) fn shifted_solve(
                 live[s] = false;
             }
         }
-        let done: Vec<bool> = live.iter().map(|l| !l).collect();
-        ended = settle_down(&mut settled, &done, &xs, false);
+        ended = settle_down(&mut settled, &live, &xs, false);
         if ended || next <= 1e-12 * r0 {
             break;
         }
