@@ -63,7 +63,9 @@ impl Stage for Finetune {
     /// 13: that solve stops once the discrepancy principle has its ridge (the misfits taken
     /// from the strongest ridge down as each system converges), and each converged system
     /// stops there (it ran on until the floor's had).
-    const VERSION: u32 = 13;
+    /// 14: under a prior shaped by the fitted volume (`residual_solve_prior`: a relative term,
+    /// a density fluctuation in proportion to the material, beside the uniform one).
+    const VERSION: u32 = 14;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

@@ -654,6 +654,106 @@ pub struct FinetuneConfig {
     #[serde(skip_serializing_if = "is_default_smoothing")]
     #[schemars(extend("default" = 0.05, "minimum" = 0.0, "maximum" = 1.0))]
     pub residual_solve_smoothing: f64,
+    /// The default model: the residual solve's prior as a sum of independent terms, each a
+    /// smooth field times a map of the fit's own volume, with these weights (see
+    /// [`ResidualPrior`]). Default `{ uniform = 1, relative = 1 }`: a smooth perturbation
+    /// anywhere, plus a density fluctuation in proportion to the material. Chosen on
+    /// `pipelines/recon64.toml`'s validation sequences at 4 views against the uniform term alone
+    /// (version 13) and 18 other weightings: of those that cost no more fit time than the
+    /// uniform term alone, the largest sum of the four families' changes (density noise +0.23
+    /// dB, no family down more than 0.04; at 8 views density noise +4.53 and every family up).
+    /// The displacement term added up to +0.23 dB on the deformation family but about doubled
+    /// the fit's time (BENCHMARKS.md, "A residual prior shaped by the fitted volume"). Left out
+    /// of the serialised form at its default.
+    #[serde(skip_serializing_if = "ResidualPrior::is_default")]
+    pub residual_solve_prior: ResidualPrior,
+}
+
+/// The residual solve's prior (`residual_solve_prior`): the solution is `Σ_k w_k D_k S_k y_k`,
+/// a term per non-zero weight, each `y_k` white, `S_k` a Gaussian blur and `D_k` a map of the
+/// fit's own attenuation `μ` (its volume before the solve, averaged onto the residual's cells,
+/// negative values taken as zero) divided by the mean of `μ` over the cells where it is
+/// positive. So the prior covariance is `Σ_k w_k² D_k S_k² D_k`: the weights set the terms'
+/// sizes against each other, and the ridge (in units of the operator's mean normal diagonal,
+/// which the maps scale) the whole prior's against the data.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ResidualPrior {
+    /// Weight of the uniform term (`D = 1`, `S` over `residual_solve_smoothing`: a smooth
+    /// perturbation anywhere in the residual's box). Default 1, range [0, 1e3].
+    #[schemars(extend("default" = 1.0, "minimum" = 0.0, "maximum" = 1e3))]
+    pub uniform: f64,
+    /// Weight of the relative term (`D = μ / μ̄`, `S` over `residual_solve_smoothing`: a
+    /// density fluctuation `δρ = ρ·n`, in proportion to the material there). Default 1, range
+    /// [0, 1e3].
+    #[schemars(extend("default" = 1.0, "minimum" = 0.0, "maximum" = 1e3))]
+    pub relative: f64,
+    /// Weight of the gradient term (`D = |∇μ| / μ̄`, the gradient in units of the residual's
+    /// cell, `S` over `residual_solve_smoothing`: a perturbation at the interfaces, of either
+    /// sign). Default 0, range [0, 1e3].
+    #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 1e3))]
+    pub gradient: f64,
+    /// Weight of the displacement term: `−u·∇μ / μ̄` for a displacement `u` (in cells) whose
+    /// three components are white fields blurred over `displacement_smoothing`, a smooth
+    /// displacement of the fitted state's interfaces, its sign set by theirs. Default 0, range
+    /// [0, 1e3].
+    #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 1e3))]
+    pub displacement: f64,
+    /// The displacement's correlation length in units of R (default 0.15, range [0, 1]).
+    #[schemars(extend("default" = 0.15, "minimum" = 0.0, "maximum" = 1.0))]
+    pub displacement_smoothing: f64,
+}
+
+impl Default for ResidualPrior {
+    fn default() -> Self {
+        Self {
+            uniform: 1.0,
+            relative: 1.0,
+            gradient: 0.0,
+            displacement: 0.0,
+            displacement_smoothing: 0.15,
+        }
+    }
+}
+
+impl ResidualPrior {
+    fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// The uniform term alone at weight 1: the plain smooth prior (version 13's), which needs
+    /// no map of the fitted volume.
+    #[must_use]
+    pub fn is_plain(&self) -> bool {
+        self.uniform == 1.0
+            && self.relative == 0.0
+            && self.gradient == 0.0
+            && self.displacement == 0.0
+    }
+
+    /// Checks every weight, and that one is positive.
+    ///
+    /// # Errors
+    /// A [`ParamError`] naming the key under `residual_solve_prior`.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        check_nonneg("residual_solve_prior.uniform", self.uniform, 1e3)?;
+        check_nonneg("residual_solve_prior.relative", self.relative, 1e3)?;
+        check_nonneg("residual_solve_prior.gradient", self.gradient, 1e3)?;
+        check_nonneg("residual_solve_prior.displacement", self.displacement, 1e3)?;
+        check_nonneg(
+            "residual_solve_prior.displacement_smoothing",
+            self.displacement_smoothing,
+            1.0,
+        )?;
+        if self.uniform + self.relative + self.gradient + self.displacement == 0.0 {
+            return Err(ParamError::new(
+                "residual_solve_prior",
+                "all weights 0",
+                "at least one of uniform, relative, gradient and displacement > 0 (set residual_solve = 0 for no solve)",
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The residual solve's default prior correlation length (`residual_solve_smoothing`).
@@ -759,6 +859,7 @@ impl Default for FinetuneConfig {
             residual_solve_poisson: true,
             residual_solve_discrepancy: FINETUNE_RESIDUAL_DISCREPANCY,
             residual_solve_smoothing: FINETUNE_RESIDUAL_SMOOTHING,
+            residual_solve_prior: ResidualPrior::default(),
         }
     }
 }
@@ -796,6 +897,7 @@ impl FinetuneConfig {
             self.residual_solve_smoothing,
             1.0,
         )?;
+        self.residual_solve_prior.validate()?;
         check_range("batch", self.batch, 0, 4096)?;
         check_range("record_every", self.record_every, 1, 1_000_000)
     }

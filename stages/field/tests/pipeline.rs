@@ -873,12 +873,22 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
         figures: false,
         ..EvaluateConfig::default()
     };
-    let run = |seq: &Sequence, discrepancy: f64| {
+    // The rule's own misfits are checked under the default prior; the fitted views' misfit
+    // (after the least squares over the residual's time nodes) and the volume under the plain
+    // smooth prior (version 13's), on which the thresholds were set, and the volume again under
+    // the default.
+    let plain = sdt_field::ResidualPrior {
+        relative: 0.0,
+        displacement: 0.0,
+        ..sdt_field::ResidualPrior::default()
+    };
+    let run_with = |seq: &Sequence, discrepancy: f64, prior: sdt_field::ResidualPrior| {
         let ft = FinetuneConfig {
             iterations: 20,
             num_views: 4,
             residual_solve: 1e-3,
             residual_solve_discrepancy: discrepancy,
+            residual_solve_prior: prior,
             ..FinetuneConfig::default()
         };
         ft.validate().unwrap();
@@ -894,9 +904,17 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
             fit.residual_solve,
         )
     };
+    let run = |seq: &Sequence, discrepancy: f64| run_with(seq, discrepancy, plain);
     let (mse_fixed, vol_fixed, fixed, _) = run(&noisy, 0.0);
-    let (mse_rule, vol_rule, _, solves) = run(&noisy, 1.0);
+    let (mse_rule, vol_rule, _, _) = run(&noisy, 1.0);
     let (_, _, told_nothing, _) = run(&unknown, 1.0);
+    let prior = sdt_field::ResidualPrior::default();
+    let (_, vol_fixed_default, _, _) = run_with(&noisy, 0.0, prior);
+    let (_, vol_rule_default, _, solves) = run_with(&noisy, 1.0, prior);
+    assert!(
+        vol_rule_default > vol_fixed_default,
+        "default prior: volume {vol_fixed_default:.3} → {vol_rule_default:.3} dB"
+    );
     // The fit records, per fitted frame, the ridge it took and the misfits on either side of
     // the goal: a frame under it before gets no solve, one over it a solve that leaves it (or
     // the strongest ridge).
@@ -944,6 +962,35 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
     .unwrap_err()
     .to_string();
     assert!(err.contains("residual_solve_discrepancy"), "{err}");
+    // A prior of no terms, or a negative weight, is refused by name.
+    let prior = |p: sdt_field::ResidualPrior| {
+        FinetuneConfig {
+            residual_solve_prior: p,
+            ..FinetuneConfig::default()
+        }
+        .validate()
+        .unwrap_err()
+        .to_string()
+    };
+    let none = prior(sdt_field::ResidualPrior {
+        uniform: 0.0,
+        relative: 0.0,
+        gradient: 0.0,
+        displacement: 0.0,
+        displacement_smoothing: 0.15,
+    });
+    assert!(
+        none.contains("residual_solve_prior") && none.contains("at least one"),
+        "{none}"
+    );
+    let negative = prior(sdt_field::ResidualPrior {
+        displacement: -1.0,
+        ..sdt_field::ResidualPrior::default()
+    });
+    assert!(
+        negative.contains("residual_solve_prior.displacement"),
+        "{negative}"
+    );
 }
 
 #[test]

@@ -615,18 +615,37 @@ impl PhysicsLayout {
         ];
         let width = size.map(|h| cfg.residual_solve_smoothing * self.radius / h);
         let blur = (cfg.residual_solve_smoothing > 0.0).then(|| GaussianBlur::new(cells, width));
+        let prior = cfg.residual_solve_prior;
+        let wide_width = size.map(|h| prior.displacement_smoothing * self.radius / h);
+        let wide = (prior.displacement > 0.0 && prior.displacement_smoothing > 0.0)
+            .then(|| GaussianBlur::new(cells, wide_width));
         let solved = self.over_nodes(seq, views, rnodes, len, device, |t, v| {
             let op = operators[t]
                 .as_ref()
                 .expect("a frame with views has its operator");
-            let smoothed = blur.as_ref().map(|b| Smoothed {
-                op: op.as_ref(),
-                blur: b,
-            });
-            let op: &(dyn sdt_xray::LinearOperator + Send + Sync) = match &smoothed {
-                Some(s) => s,
-                None => op.as_ref(),
+            // The prior's terms, from the fit's own volume of this frame (the plain smooth
+            // prior needs no volume).
+            let terms = if prior.is_plain() {
+                vec![Term {
+                    blur: blur.as_ref(),
+                    map: None,
+                }]
+            } else {
+                let vol = self.volume(ops, weights, 0, &seq.times, t, device)?;
+                let mu = CellField {
+                    cells,
+                    values: cell_means(&vol, cells),
+                };
+                prior_terms(&prior, &mu, blur.as_ref(), wide.as_ref())
             };
+            let structured = Structured {
+                op: op.as_ref(),
+                terms: &terms,
+                cells: len,
+            };
+            let plain = terms.len() == 1 && terms[0].blur.is_none() && terms[0].map.is_none();
+            let op: &(dyn sdt_xray::LinearOperator + Send + Sync) =
+                if plain { op.as_ref() } else { &structured };
             let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
             let data = crate::problem::truth_views(seq, t, v);
             let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
@@ -668,11 +687,8 @@ impl PhysicsLayout {
                 misfit_after: solve.after,
                 products: Some(solve.products),
             });
-            // Under the smoothing prior the solve is for y, and the cells are S y.
-            Ok(match &blur {
-                Some(b) => b.apply(&y),
-                None => y,
-            })
+            // Under a prior the solve is for the y_k, and the cells are Σ_k D_k S y_k.
+            Ok(if plain { y } else { structured.cells_of(&y) })
         })?;
         Ok(Some((solved, log)))
     }
@@ -744,26 +760,167 @@ impl GaussianBlur {
     }
 }
 
-/// `A S`: an operator seen through a [`GaussianBlur`] of its domain.
-struct Smoothed<'a> {
-    op: &'a (dyn sdt_xray::LinearOperator + Send + Sync),
-    blur: &'a GaussianBlur,
+/// The mean of a `[z, y, x]` volume over each of the residual's `cells` (each voxel in the
+/// cell [`Upsampling`](super::render) centres nearest it: index `i·cells / n`), negative values
+/// taken as zero.
+pub(crate) fn cell_means(vol: &Array3<f32>, cells: [usize; 3]) -> Vec<f64> {
+    let (nz, ny, nx) = vol.dim();
+    let [cz, cy, cx] = cells;
+    let mut sum = vec![0.0f64; cz * cy * cx];
+    let mut count = vec![0u32; sum.len()];
+    for ((z, y, x), &v) in vol.indexed_iter() {
+        let c = (z * cz / nz) * cy * cx + (y * cy / ny) * cx + x * cx / nx;
+        sum[c] += f64::from(v.max(0.0));
+        count[c] += 1;
+    }
+    sum.iter()
+        .zip(&count)
+        .map(|(&s, &n)| if n > 0 { s / f64::from(n) } else { 0.0 })
+        .collect()
 }
 
-impl sdt_xray::LinearOperator for Smoothed<'_> {
+/// The terms `(blur, w_k D_k)` of a [`crate::ResidualPrior`] on cells of attenuation `mu`
+/// (`[z, y, x]` of the residual's cells), one per non-zero weight (three for the
+/// displacement, one per axis), in the order uniform, relative, gradient, displacement; a map
+/// of `None` is the identity. `smooth` is the blur of the first three, `wide` the
+/// displacement's.
+fn prior_terms<'a>(
+    prior: &crate::ResidualPrior,
+    mu: &CellField,
+    smooth: Option<&'a GaussianBlur>,
+    wide: Option<&'a GaussianBlur>,
+) -> Vec<Term<'a>> {
+    let positive: Vec<f64> = mu.values.iter().copied().filter(|&v| v > 0.0).collect();
+    let mean = if positive.is_empty() {
+        1.0
+    } else {
+        positive.iter().sum::<f64>() / positive.len() as f64
+    };
+    let scaled = |w: f64, v: &[f64]| Some(v.iter().map(|&x| (w / mean * x) as f32).collect());
+    let mut terms = vec![];
+    if prior.uniform > 0.0 {
+        let map = (prior.uniform != 1.0).then(|| vec![prior.uniform as f32; mu.values.len()]);
+        terms.push(Term { blur: smooth, map });
+    }
+    if prior.relative > 0.0 {
+        terms.push(Term {
+            blur: smooth,
+            map: scaled(prior.relative, &mu.values),
+        });
+    }
+    if prior.gradient > 0.0 {
+        let g = mu.gradient();
+        let norm: Vec<f64> = (0..mu.values.len())
+            .map(|i| (g[0][i].powi(2) + g[1][i].powi(2) + g[2][i].powi(2)).sqrt())
+            .collect();
+        terms.push(Term {
+            blur: smooth,
+            map: scaled(prior.gradient, &norm),
+        });
+    }
+    if prior.displacement > 0.0 {
+        for axis in mu.gradient() {
+            terms.push(Term {
+                blur: wide,
+                map: scaled(prior.displacement, &axis),
+            });
+        }
+    }
+    terms
+}
+
+/// Values on a `[z, y, x]` box of cells.
+pub(crate) struct CellField {
+    pub(crate) cells: [usize; 3],
+    pub(crate) values: Vec<f64>,
+}
+
+impl CellField {
+    /// `∂v/∂z, ∂v/∂y, ∂v/∂x` per cell in units of the cell (central differences inside,
+    /// one-sided at the faces; zero along an axis of one cell).
+    pub(crate) fn gradient(&self) -> [Vec<f64>; 3] {
+        let [nz, ny, nx] = self.cells;
+        let strides = [ny * nx, nx, 1];
+        let lens = [nz, ny, nx];
+        let n = self.values.len();
+        let mut out = [vec![0.0f64; n], vec![0.0f64; n], vec![0.0f64; n]];
+        for (i, pos) in (0..n).map(|i| (i, [i / (ny * nx), (i / nx) % ny, i % nx])) {
+            for a in 0..3 {
+                let (len, p, s) = (lens[a], pos[a], strides[a]);
+                if len < 2 {
+                    continue;
+                }
+                let lo = if p > 0 { i - s } else { i };
+                let hi = if p + 1 < len { i + s } else { i };
+                out[a][i] = (self.values[hi] - self.values[lo]) * s as f64 / (hi - lo) as f64;
+            }
+        }
+        out
+    }
+}
+
+/// One term of a residual prior: a blur `S_k` (`None`: the identity) of its own white field
+/// `y_k`, times a diagonal map `D_k` (`None`: the identity).
+struct Term<'a> {
+    blur: Option<&'a GaussianBlur>,
+    map: Option<Vec<f32>>,
+}
+
+/// `A Σ_k D_k S_k y_k`: an operator seen through a prior of [`Term`]s. Its domain is the
+/// blocks `y_k` one after another, each as long as the operator's domain.
+struct Structured<'a> {
+    op: &'a (dyn sdt_xray::LinearOperator + Send + Sync),
+    terms: &'a [Term<'a>],
+    /// The operator's domain length (one block).
+    cells: usize,
+}
+
+impl Structured<'_> {
+    /// The cells `Σ_k D_k S_k y_k` of a solution `y`.
+    fn cells_of(&self, y: &[f32]) -> Vec<f32> {
+        let mut out = vec![0.0f32; self.cells];
+        for (k, term) in self.terms.iter().enumerate() {
+            let block = &y[k * self.cells..(k + 1) * self.cells];
+            let s = match term.blur {
+                Some(b) => b.apply(block),
+                None => block.to_vec(),
+            };
+            match &term.map {
+                Some(d) => out
+                    .iter_mut()
+                    .zip(s.iter().zip(d))
+                    .for_each(|(o, (&v, &w))| *o += w * v),
+                None => out.iter_mut().zip(&s).for_each(|(o, &v)| *o += v),
+            }
+        }
+        out
+    }
+}
+
+impl sdt_xray::LinearOperator for Structured<'_> {
     fn domain_len(&self) -> usize {
-        self.op.domain_len()
+        self.cells * self.terms.len()
     }
     fn range_len(&self) -> usize {
         self.op.range_len()
     }
     fn forward(&self, x: &[f32], y: &mut [f32]) {
-        self.op.forward(&self.blur.apply(x), y);
+        self.op.forward(&self.cells_of(x), y);
     }
     fn adjoint(&self, y: &[f32], x: &mut [f32]) {
-        let mut back = vec![0.0f32; self.op.domain_len()];
+        let mut back = vec![0.0f32; self.cells];
         self.op.adjoint(y, &mut back);
-        x.copy_from_slice(&self.blur.apply(&back));
+        for (k, term) in self.terms.iter().enumerate() {
+            let weighted: Vec<f32> = match &term.map {
+                Some(d) => back.iter().zip(d).map(|(&b, &w)| b * w).collect(),
+                None => back.clone(),
+            };
+            let out = &mut x[k * self.cells..(k + 1) * self.cells];
+            match term.blur {
+                Some(b) => out.copy_from_slice(&b.apply(&weighted)),
+                None => out.copy_from_slice(&weighted),
+            }
+        }
     }
 }
 
@@ -1097,8 +1254,8 @@ fn solve_spd(
 #[cfg(test)]
 mod tests {
     use super::{
-        DISCREPANCY_RIDGES, GaussianBlur, discrepancy_solve, normal_scale, ridge_least_squares,
-        shifted_solve, solve_spd,
+        CellField, DISCREPANCY_RIDGES, GaussianBlur, Structured, cell_means, discrepancy_solve,
+        normal_scale, prior_terms, ridge_least_squares, shifted_solve, solve_spd,
     };
     use crate::operator::SparseOperator;
     use sdt_xray::LinearOperator;
@@ -1350,6 +1507,101 @@ mod tests {
         assert!(spread[centre - 11] > 0.0 && spread[centre - 121] > 0.0);
         let total: f64 = spread.iter().map(|&v| f64::from(v)).sum();
         assert!((total - 1.0).abs() < 1e-6, "{total}");
+    }
+
+    #[test]
+    fn the_shaped_prior_is_an_adjoint_pair_zero_off_the_material_and_displaces_an_interface() {
+        let cells = [6, 7, 8];
+        let n: usize = cells.iter().product();
+        // Attenuation 2 for x ≥ 4 (a planar interface across x), 0 below: a volume of twice the
+        // cells on each axis averages back to it, negative voxels taken as zero.
+        let vol = ndarray::Array3::from_shape_fn(
+            (12, 14, 16),
+            |(_, _, x)| {
+                if x >= 8 { 2.0f32 } else { -0.5 }
+            },
+        );
+        let mu = CellField {
+            cells,
+            values: cell_means(&vol, cells),
+        };
+        let at = |z: usize, y: usize, x: usize| (z * 7 + y) * 8 + x;
+        assert_eq!((mu.values[at(2, 3, 3)], mu.values[at(2, 3, 4)]), (0.0, 2.0));
+        // The gradient in units of the cell: a jump of 2 over the central difference's two
+        // cells, one-sided (its full jump) nowhere else than at the faces, none across y and z.
+        let g = mu.gradient();
+        assert_eq!(
+            (g[2][at(2, 3, 3)], g[2][at(2, 3, 4)], g[2][at(2, 3, 6)]),
+            (1.0, 1.0, 0.0)
+        );
+        assert!(g[0].iter().chain(&g[1]).all(|&v| v == 0.0));
+        let smooth = GaussianBlur::new(cells, [0.7, 0.7, 0.7]);
+        let wide = GaussianBlur::new(cells, [1.5, 1.5, 1.5]);
+        let prior = crate::ResidualPrior {
+            uniform: 0.0,
+            relative: 1.0,
+            gradient: 0.5,
+            displacement: 3.0,
+            ..crate::ResidualPrior::default()
+        };
+        let terms = prior_terms(&prior, &mu, Some(&smooth), Some(&wide));
+        // Relative, gradient, and a displacement per axis; the maps are w / μ̄ (μ̄ = 2) times
+        // theirs.
+        assert_eq!(terms.len(), 5);
+        let map = |k: usize| terms[k].map.as_ref().expect("a map");
+        assert_eq!(
+            (
+                map(0)[at(0, 0, 5)],
+                map(1)[at(0, 0, 4)],
+                map(4)[at(0, 0, 4)]
+            ),
+            (1.0, 0.25, 1.5)
+        );
+        let op = banded(400, n);
+        let b = Structured {
+            op: &op,
+            terms: &terms,
+            cells: n,
+        };
+        assert_eq!(sdt_xray::LinearOperator::domain_len(&b), 5 * n);
+        let y: Vec<f32> = (0..5 * n).map(|i| ((i * 37) % 19) as f32 - 9.0).collect();
+        let r: Vec<f32> = (0..400).map(|i| ((i * 11) % 7) as f32 - 3.0).collect();
+        let (mut fy, mut br) = (vec![0.0f32; 400], vec![0.0f32; 5 * n]);
+        b.forward(&y, &mut fy);
+        b.adjoint(&r, &mut br);
+        let (lhs, rhs) = (sdt_xray::dot_f64(&fy, &r), sdt_xray::dot_f64(&y, &br));
+        assert!(
+            (lhs - rhs).abs() < 1e-5 * lhs.abs().max(1.0),
+            "{lhs} against {rhs}"
+        );
+        // The forward map is the projection of the cells it hands back.
+        let mut direct = vec![0.0f32; 400];
+        op.forward(&b.cells_of(&y), &mut direct);
+        assert_eq!(direct, fy);
+        // Without a uniform term nothing lands where there is neither material nor interface.
+        let cells_y = b.cells_of(&y);
+        for x in 0..2 {
+            assert!(cells_y[at(3, 3, x)] == 0.0, "{}", cells_y[at(3, 3, x)]);
+        }
+        // The x displacement's term alone, at a uniform field: only the interface's cells
+        // change, in proportion to ∂μ/∂x (the prior is symmetric, so u's sign is its own).
+        let only = Structured {
+            op: &op,
+            terms: &terms[4..5],
+            cells: n,
+        };
+        let push = only.cells_of(&vec![1.0; n]);
+        assert!(push[at(3, 3, 3)] > 0.0 && push[at(3, 3, 4)] > 0.0);
+        assert_eq!(push[at(3, 3, 0)], 0.0);
+        // The plain prior is the uniform term alone.
+        assert!(!crate::ResidualPrior::default().is_plain());
+        let plain = crate::ResidualPrior {
+            relative: 0.0,
+            displacement: 0.0,
+            ..crate::ResidualPrior::default()
+        };
+        assert!(plain.is_plain());
+        assert_eq!(prior_terms(&plain, &mu, Some(&smooth), None).len(), 1);
     }
 
     #[test]
