@@ -21,7 +21,6 @@ use crate::schedule::{Completion, Executor, Job};
 pub struct LocalExecutor {
     slots: Slots,
     queue: VecDeque<Job>,
-    running: usize,
     tx: Sender<(usize, Completion)>,
     rx: Receiver<(usize, Completion)>,
     progress: Arc<dyn ProgressSink>,
@@ -57,6 +56,11 @@ impl Slots {
         self.free.pop()
     }
 
+    /// How many slots are held: the nodes running.
+    pub(crate) fn busy(&self) -> usize {
+        self.pools.len() - self.free.len()
+    }
+
     /// Gives `slot` back.
     pub(crate) fn release(&mut self, slot: usize) {
         debug_assert!(!self.free.contains(&slot), "slot {slot} released twice");
@@ -77,7 +81,6 @@ impl LocalExecutor {
         Ok(Self {
             slots: Slots::new(jobs, jobs)?,
             queue: VecDeque::new(),
-            running: 0,
             tx,
             rx,
             progress,
@@ -90,7 +93,6 @@ impl LocalExecutor {
                 break;
             };
             let job = self.queue.pop_front().expect("checked non-empty");
-            self.running += 1;
             let tx = self.tx.clone();
             let engine = engine.clone();
             let progress = self.progress.clone();
@@ -110,7 +112,6 @@ impl LocalExecutor {
 
     fn finished(&mut self, (slot, c): (usize, Completion), out: &mut Vec<Completion>) {
         self.slots.release(slot);
-        self.running -= 1;
         out.push(c);
     }
 }
@@ -128,7 +129,7 @@ impl Executor for LocalExecutor {
 
     fn wait(&mut self, engine: &Arc<Engine>) -> Vec<Completion> {
         let mut out = Vec::new();
-        if self.running > 0
+        if self.slots.busy() > 0
             && let Ok(c) = self.rx.recv_timeout(Duration::from_millis(500))
         {
             self.finished(c, &mut out);
@@ -150,7 +151,7 @@ impl Executor for LocalExecutor {
     }
 
     fn in_flight(&self) -> usize {
-        self.running + self.queue.len()
+        self.slots.busy() + self.queue.len()
     }
 }
 

@@ -808,8 +808,9 @@ fn prior_terms<'a>(
             map: scaled(prior.relative, &mu.values),
         });
     }
-    if prior.gradient > 0.0 {
-        let g = mu.gradient();
+    // Computed once for the gradient and displacement terms.
+    let g = (prior.gradient > 0.0 || prior.displacement > 0.0).then(|| mu.gradient());
+    if let (true, Some(g)) = (prior.gradient > 0.0, &g) {
         let norm: Vec<f64> = (0..mu.values.len())
             .map(|i| (g[0][i].powi(2) + g[1][i].powi(2) + g[2][i].powi(2)).sqrt())
             .collect();
@@ -818,11 +819,11 @@ fn prior_terms<'a>(
             map: scaled(prior.gradient, &norm),
         });
     }
-    if prior.displacement > 0.0 {
-        for axis in mu.gradient() {
+    if let (true, Some(g)) = (prior.displacement > 0.0, &g) {
+        for axis in g {
             terms.push(Term {
                 blur: wide,
-                map: scaled(prior.displacement, &axis),
+                map: scaled(prior.displacement, axis),
             });
         }
     }
