@@ -65,7 +65,10 @@ impl Stage for Finetune {
     /// stops there (it ran on until the floor's had).
     /// 14: under a prior shaped by the fitted volume (`residual_solve_prior`: a relative term,
     /// a density fluctuation in proportion to the material, beside the uniform one).
-    const VERSION: u32 = 14;
+    /// 15: with terms shared by a sequence's fitted frames, solved over all of them at once (a
+    /// density fluctuation and a displacement fixed in space, `shared_relative = 2`,
+    /// `shared_displacement = 10`; no per-frame relative term).
+    const VERSION: u32 = 15;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

@@ -656,15 +656,18 @@ pub struct FinetuneConfig {
     pub residual_solve_smoothing: f64,
     /// The default model: the residual solve's prior as a sum of independent terms, each a
     /// smooth field times a map of the fit's own volume, with these weights (see
-    /// [`ResidualPrior`]). Default `{ uniform = 1, relative = 1 }`: a smooth perturbation
-    /// anywhere, plus a density fluctuation in proportion to the material. Chosen on
-    /// `pipelines/recon64.toml`'s validation sequences at 4 views against the uniform term alone
-    /// (version 13) and 18 other weightings: of those that cost no more fit time than the
-    /// uniform term alone, the largest sum of the four families' changes (density noise +0.23
-    /// dB, no family down more than 0.04; at 8 views density noise +4.53 and every family up).
-    /// The displacement term added up to +0.23 dB on the deformation family but about doubled
-    /// the fit's time (BENCHMARKS.md, "A residual prior shaped by the fitted volume"). Left out
-    /// of the serialised form at its default.
+    /// [`ResidualPrior`]). Default `{ uniform = 1, relative = 0, shared_relative = 2,
+    /// shared_displacement = 10 }` (version 15): a smooth perturbation of each frame's own,
+    /// plus a density fluctuation and a displacement of the interfaces that are fixed in space,
+    /// one for all the sequence's fitted frames, solved for jointly. Chosen on
+    /// `pipelines/recon64.toml`'s validation sequences at 4 views against version 14's `{
+    /// uniform = 1, relative = 1 }` and 20 other weightings with shared terms: the largest sum of
+    /// the four families' changes (+0.40 dB: symmetric +0.07, sphere +0.10, deformation +0.15,
+    /// density noise +0.08; at 8 and 2 views none down either), for about 1.25 times the fit's
+    /// time at 64³ (BENCHMARKS.md, "Shared terms: a residual fixed in space, solved over all the
+    /// frames").
+    /// Version 14's default was chosen among weightings costing no more than version 13's;
+    /// this one is not. Left out of the serialised form at its default.
     #[serde(skip_serializing_if = "ResidualPrior::is_default")]
     pub residual_solve_prior: ResidualPrior,
 }
@@ -684,9 +687,9 @@ pub struct ResidualPrior {
     #[schemars(extend("default" = 1.0, "minimum" = 0.0, "maximum" = 1e3))]
     pub uniform: f64,
     /// Weight of the relative term (`D = μ / μ̄`, `S` over `residual_solve_smoothing`: a
-    /// density fluctuation `δρ = ρ·n`, in proportion to the material there). Default 1, range
-    /// [0, 1e3].
-    #[schemars(extend("default" = 1.0, "minimum" = 0.0, "maximum" = 1e3))]
+    /// density fluctuation `δρ = ρ·n`, in proportion to the material there, a field of its own
+    /// in each frame). Default 0 (1 in version 14), range [0, 1e3].
+    #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 1e3))]
     pub relative: f64,
     /// Weight of the gradient term (`D = |∇μ| / μ̄`, the gradient in units of the residual's
     /// cell, `S` over `residual_solve_smoothing`: a perturbation at the interfaces, of either
@@ -702,16 +705,35 @@ pub struct ResidualPrior {
     /// The displacement's correlation length in units of R (default 0.15, range [0, 1]).
     #[schemars(extend("default" = 0.15, "minimum" = 0.0, "maximum" = 1.0))]
     pub displacement_smoothing: f64,
+    /// Weight of a shared uniform term: the uniform term's form, but one field for all the
+    /// sequence's fitted frames (a perturbation fixed in space), solved jointly with every
+    /// frame's own terms. Default 0, range [0, 1e3].
+    #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 1e3))]
+    pub shared_uniform: f64,
+    /// Weight of a shared relative term: `D_t = μ_t / μ̄_t` of each fitted frame `t` times one
+    /// smooth field `n` for all of them, a density fluctuation fixed in space (`ρ_t·n`, the
+    /// `perturb` stage's density noise), which every frame's views then see at once. Default
+    /// 2, range [0, 1e3].
+    #[schemars(extend("default" = 2.0, "minimum" = 0.0, "maximum" = 1e3))]
+    pub shared_relative: f64,
+    /// Weight of a shared displacement term: `−u·∇μ_t / μ̄_t` with one displacement `u` (blurred
+    /// over `displacement_smoothing`) for all the fitted frames, a deformation fixed in space
+    /// (the `perturb` stage's). Default 10, range [0, 1e3].
+    #[schemars(extend("default" = 10.0, "minimum" = 0.0, "maximum" = 1e3))]
+    pub shared_displacement: f64,
 }
 
 impl Default for ResidualPrior {
     fn default() -> Self {
         Self {
             uniform: 1.0,
-            relative: 1.0,
+            relative: 0.0,
             gradient: 0.0,
             displacement: 0.0,
             displacement_smoothing: 0.15,
+            shared_uniform: 0.0,
+            shared_relative: 2.0,
+            shared_displacement: 10.0,
         }
     }
 }
@@ -725,10 +747,36 @@ impl ResidualPrior {
     /// no map of the fitted volume.
     #[must_use]
     pub fn is_plain(&self) -> bool {
-        self.uniform == 1.0
-            && self.relative == 0.0
-            && self.gradient == 0.0
-            && self.displacement == 0.0
+        self.own() == [1.0, 0.0, 0.0, 0.0] && !self.has_shared()
+    }
+
+    /// The weights of each frame's own terms: uniform, relative, gradient, displacement.
+    #[must_use]
+    pub fn own(&self) -> [f64; 4] {
+        [
+            self.uniform,
+            self.relative,
+            self.gradient,
+            self.displacement,
+        ]
+    }
+
+    /// The weights of the terms shared by a sequence's fitted frames, in [`Self::own`]'s order
+    /// (no shared gradient term).
+    #[must_use]
+    pub fn shared(&self) -> [f64; 4] {
+        [
+            self.shared_uniform,
+            self.shared_relative,
+            0.0,
+            self.shared_displacement,
+        ]
+    }
+
+    /// Whether a term is shared by the fitted frames (the solve is then one for all of them).
+    #[must_use]
+    pub fn has_shared(&self) -> bool {
+        self.shared().iter().any(|&w| w > 0.0)
     }
 
     /// Checks every weight, and that one is positive.
@@ -745,11 +793,27 @@ impl ResidualPrior {
             self.displacement_smoothing,
             1.0,
         )?;
-        if self.uniform + self.relative + self.gradient + self.displacement == 0.0 {
+        check_nonneg(
+            "residual_solve_prior.shared_uniform",
+            self.shared_uniform,
+            1e3,
+        )?;
+        check_nonneg(
+            "residual_solve_prior.shared_relative",
+            self.shared_relative,
+            1e3,
+        )?;
+        check_nonneg(
+            "residual_solve_prior.shared_displacement",
+            self.shared_displacement,
+            1e3,
+        )?;
+        let total: f64 = self.own().iter().chain(&self.shared()).sum();
+        if total == 0.0 {
             return Err(ParamError::new(
                 "residual_solve_prior",
                 "all weights 0",
-                "at least one of uniform, relative, gradient and displacement > 0 (set residual_solve = 0 for no solve)",
+                "at least one of uniform, relative, gradient, displacement, shared_uniform, shared_relative and shared_displacement > 0 (set residual_solve = 0 for no solve)",
             ));
         }
         Ok(())

@@ -62,7 +62,10 @@ pub struct FrameSolve {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub misfit_after: Option<f64>,
     /// The products of the solve's normal matrix it took (its cost: each is a projection of
-    /// the residual grid into the frame's views and back), where recorded.
+    /// the residual grid into the frame's views and back), where recorded. Under a prior with
+    /// shared terms the solve is one for all the fitted frames, and every frame records its
+    /// products (each a projection into every frame's views and back), its ridge, and its own
+    /// misfits.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub products: Option<usize>,
 }

@@ -878,9 +878,20 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
     // smooth prior (version 13's), on which the thresholds were set, and the volume again under
     // the default.
     let plain = sdt_field::ResidualPrior {
+        uniform: 1.0,
         relative: 0.0,
+        gradient: 0.0,
         displacement: 0.0,
+        shared_uniform: 0.0,
+        shared_relative: 0.0,
+        shared_displacement: 0.0,
         ..sdt_field::ResidualPrior::default()
+    };
+    assert!(plain.is_plain());
+    // Version 14's prior: each frame's own terms, a ridge per frame.
+    let own = sdt_field::ResidualPrior {
+        relative: 1.0,
+        ..plain
     };
     let run_with = |seq: &Sequence, discrepancy: f64, prior: sdt_field::ResidualPrior| {
         let ft = FinetuneConfig {
@@ -908,13 +919,42 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
     let (mse_fixed, vol_fixed, fixed, _) = run(&noisy, 0.0);
     let (mse_rule, vol_rule, _, _) = run(&noisy, 1.0);
     let (_, _, told_nothing, _) = run(&unknown, 1.0);
+    let (_, vol_fixed_own, _, _) = run_with(&noisy, 0.0, own);
+    let (_, vol_rule_own, _, solves) = run_with(&noisy, 1.0, own);
+    assert!(
+        vol_rule_own > vol_fixed_own,
+        "version 14's prior: volume {vol_fixed_own:.3} → {vol_rule_own:.3} dB"
+    );
+    // The default prior's shared terms: one solve for all the frames, so one ridge and one
+    // count of products for all of them, chosen on their pixels together: the frames' mean
+    // misfit after it at the goal or over it (or at the strongest ridge), and the volume
+    // better than at the fixed ridge.
     let prior = sdt_field::ResidualPrior::default();
+    assert!(prior.has_shared());
     let (_, vol_fixed_default, _, _) = run_with(&noisy, 0.0, prior);
-    let (_, vol_rule_default, _, solves) = run_with(&noisy, 1.0, prior);
+    let (_, vol_rule_default, _, joint) = run_with(&noisy, 1.0, prior);
     assert!(
         vol_rule_default > vol_fixed_default,
         "default prior: volume {vol_fixed_default:.3} → {vol_rule_default:.3} dB"
     );
+    assert_eq!(joint.len(), 3, "{joint:?}");
+    assert!(
+        joint
+            .iter()
+            .all(|s| s.ridge == joint[0].ridge && s.products == joint[0].products),
+        "{joint:?}"
+    );
+    let mean = |f: fn(&sdt_field::FrameSolve) -> Option<f64>| {
+        joint.iter().map(|s| f(s).unwrap()).sum::<f64>() / joint.len() as f64
+    };
+    let (before, after) = (mean(|s| s.misfit_before), mean(|s| s.misfit_after));
+    match joint[0].ridge {
+        None => assert!(before < 1.0 && after == before, "{joint:?}"),
+        Some(r) => assert!(
+            before >= 1.0 && (after >= 1.0 || (r - 1e-3 * 4096.0).abs() < 1e-9),
+            "{joint:?}"
+        ),
+    }
     // The fit records, per fitted frame, the ridge it took and the misfits on either side of
     // the goal: a frame under it before gets no solve, one over it a solve that leaves it (or
     // the strongest ridge).
@@ -978,6 +1018,9 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
         gradient: 0.0,
         displacement: 0.0,
         displacement_smoothing: 0.15,
+        shared_uniform: 0.0,
+        shared_relative: 0.0,
+        shared_displacement: 0.0,
     });
     assert!(
         none.contains("residual_solve_prior") && none.contains("at least one"),
@@ -990,6 +1033,14 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
     assert!(
         negative.contains("residual_solve_prior.displacement"),
         "{negative}"
+    );
+    let shared = prior(sdt_field::ResidualPrior {
+        shared_relative: -1.0,
+        ..sdt_field::ResidualPrior::default()
+    });
+    assert!(
+        shared.contains("residual_solve_prior.shared_relative"),
+        "{shared}"
     );
 }
 

@@ -17,6 +17,7 @@ use crate::loss::{SsimFilter, image_loss};
 use crate::model::{
     FINETUNE_ITERATIONS, FieldModel, Inclusion, Loss, Objective, Schedule, Weights, param, to_vec,
 };
+use crate::operator::SharedOperator;
 use crate::problem::{Problem, pick};
 use crate::time_axis::TimeAxis;
 use crate::{FieldError, FinetuneConfig, ModelKind, ProfileStart, TrainConfig, TrainingSet};
@@ -572,7 +573,9 @@ impl PhysicsLayout {
     /// normal matrix grows with its views, so the prior weighs the same against one view's
     /// data whatever their number, as `profile_solve`'s does), or, where the sequence's noise
     /// is known and `residual_solve_discrepancy > 0`, the one [`discrepancy_solve`] picks from
-    /// it up. Least squares over the residual's time nodes. `None` when the fit projects no
+    /// it up. Under a prior with terms shared by the frames
+    /// ([`crate::ResidualPrior::has_shared`]) the solve is one for every fitted frame at once
+    /// ([`shared_solve`]). Least squares over the residual's time nodes. `None` when the fit projects no
     /// additive residual from its own grid (one view direction, `residual = "freeze"`,
     /// `projection = "fine"`).
     ///
@@ -604,7 +607,6 @@ impl PhysicsLayout {
                 _ => return Ok(None),
             }
         }
-        let mut log = vec![];
         // The prior's correlation length in cells of the residual grid, per axis [z, y, x].
         let cells = self.residual_cells.expect("checked above");
         let g = &self.grid;
@@ -617,27 +619,82 @@ impl PhysicsLayout {
         let blur = (cfg.residual_solve_smoothing > 0.0).then(|| GaussianBlur::new(cells, width));
         let prior = cfg.residual_solve_prior;
         let wide_width = size.map(|h| prior.displacement_smoothing * self.radius / h);
-        let wide = (prior.displacement > 0.0 && prior.displacement_smoothing > 0.0)
+        let wide = (prior.displacement.max(prior.shared_displacement) > 0.0
+            && prior.displacement_smoothing > 0.0)
             .then(|| GaussianBlur::new(cells, wide_width));
-        let solved = self.over_nodes(seq, views, rnodes, len, device, |t, v| {
-            let op = operators[t]
-                .as_ref()
-                .expect("a frame with views has its operator");
-            // The prior's terms, from the fit's own volume of this frame (the plain smooth
-            // prior needs no volume).
-            let terms = if prior.is_plain() {
-                vec![Term {
+        // What a frame's solve starts from: the prior's own terms, from the fit's own volume
+        // of this frame (the plain smooth prior needs no volume) and, for a shared solve, the
+        // shared terms' maps in it; the residual views; their Poisson weights; the pixels'
+        // variances, where the rule is on and the noise known.
+        let prepare = |t: usize, v: &[usize]| {
+            let (terms, shared) = if prior.is_plain() {
+                let plain = Term {
                     blur: blur.as_ref(),
                     map: None,
-                }]
+                };
+                (vec![plain], vec![])
             } else {
                 let vol = self.volume(ops, weights, 0, &seq.times, t, device)?;
                 let mu = CellField {
                     cells,
                     values: cell_means(&vol, cells),
                 };
-                prior_terms(&prior, &mu, blur.as_ref(), wide.as_ref())
+                (
+                    prior_terms(prior.own(), &mu, blur.as_ref(), wide.as_ref()),
+                    prior_terms(prior.shared(), &mu, blur.as_ref(), wide.as_ref()),
+                )
             };
+            let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
+            let data = crate::problem::truth_views(seq, t, v);
+            let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
+            let w = poisson.then(|| poisson_weights(data.iter().copied()));
+            let variance: Option<Vec<f64>> = (cfg.residual_solve_discrepancy > 0.0)
+                .then(|| {
+                    data.iter()
+                        .map(|&p| seq.noise.variance(f64::from(p)))
+                        .collect()
+                })
+                .flatten();
+            Ok::<_, FieldError>(FrameData {
+                terms,
+                shared,
+                residual,
+                w,
+                variance,
+            })
+        };
+        if prior.has_shared() {
+            let mut frames = vec![];
+            for (t, v) in views.iter().enumerate() {
+                if !v.is_empty() {
+                    let op = operators[t]
+                        .clone()
+                        .expect("a frame with views has its operator");
+                    frames.push((t, v.len(), op, prepare(t, v)?));
+                }
+            }
+            let (cells_of, log) = shared_solve(frames, len, ridge, cfg.residual_solve_discrepancy);
+            let solved = self.over_nodes(seq, views, rnodes, len, device, |t, _| {
+                Ok(cells_of
+                    .iter()
+                    .find(|(f, _)| *f == t)
+                    .map(|(_, c)| c.clone())
+                    .expect("every fitted frame solved"))
+            })?;
+            return Ok(Some((solved, log)));
+        }
+        let mut log = vec![];
+        let solved = self.over_nodes(seq, views, rnodes, len, device, |t, v| {
+            let op = operators[t]
+                .as_ref()
+                .expect("a frame with views has its operator");
+            let FrameData {
+                terms,
+                residual,
+                w,
+                variance,
+                ..
+            } = prepare(t, v)?;
             let structured = Structured {
                 op: op.as_ref(),
                 terms: &terms,
@@ -646,18 +703,6 @@ impl PhysicsLayout {
             let plain = terms.len() == 1 && terms[0].blur.is_none() && terms[0].map.is_none();
             let op: &(dyn sdt_xray::LinearOperator + Send + Sync) =
                 if plain { op.as_ref() } else { &structured };
-            let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
-            let data = crate::problem::truth_views(seq, t, v);
-            let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
-            let w = poisson.then(|| poisson_weights(data.iter().copied()));
-            // The pixels' variances, where the rule is on and the noise known.
-            let variance: Option<Vec<f64>> = (cfg.residual_solve_discrepancy > 0.0)
-                .then(|| {
-                    data.iter()
-                        .map(|&p| seq.noise.variance(f64::from(p)))
-                        .collect()
-                })
-                .flatten();
             let base = ridge / v.len() as f64;
             let (y, solve) = match variance {
                 None => {
@@ -691,6 +736,246 @@ impl PhysicsLayout {
             Ok(if plain { y } else { structured.cells_of(&y) })
         })?;
         Ok(Some((solved, log)))
+    }
+}
+
+/// What a fitted frame's residual solve starts from (see [`PhysicsLayout::residual_solve`]).
+struct FrameData<'a> {
+    /// The prior's own terms in this frame.
+    terms: Vec<Term<'a>>,
+    /// The shared terms' blurs and maps in this frame (empty without a shared term).
+    shared: Vec<Term<'a>>,
+    /// Data minus the fit's projections, the frame's views one after another.
+    residual: Vec<f32>,
+    /// The pixels' Poisson weights (mean 1 over the frame), under `residual_solve_poisson`.
+    w: Option<Vec<f32>>,
+    /// The pixels' noise variances, where the discrepancy rule is on and the noise known.
+    variance: Option<Vec<f64>>,
+}
+
+/// The residual solve of a prior with shared terms ([`crate::ResidualPrior::has_shared`]): one
+/// ridge-regularised least-squares problem over every fitted frame `(frame, views, operator,
+/// data)` at once, for each frame's own white fields and the shared ones (the frame `t`'s
+/// cells `Σ_k D_{t,k} S_k y_{t,k} + Σ_j D_{t,j} S_j y_j`), its ridge `ridge / views` (the mean
+/// over the frames) or the one [`discrepancy_solve`] picks from it up over all the frames'
+/// pixels together, where every frame's noise is known and `tau > 0`. So a perturbation fixed
+/// in space is seen by every frame's views, and their photon noise averages out over the
+/// frames. Returns each frame's cells and what the solve did there: the ridge, the frame's
+/// own misfits, and the joint products (each one projection of every frame).
+fn shared_solve(
+    frames: Vec<(usize, usize, SharedOperator, FrameData<'_>)>,
+    cells: usize,
+    ridge: f64,
+    tau: f64,
+) -> (Vec<(usize, Vec<f32>)>, Vec<crate::FrameSolve>) {
+    let mut parts = Vec::with_capacity(frames.len());
+    let mut terms = Vec::with_capacity(frames.len());
+    let (mut b, mut w, mut var) = (vec![], Some(vec![]), Some(vec![]));
+    let mut views = 0usize;
+    let (mut blurs, mut maps) = (vec![], Vec::with_capacity(frames.len()));
+    for (t, v, op, data) in frames {
+        let range = op.range_len();
+        blurs = data.shared.iter().map(|term| term.blur).collect();
+        maps.push(data.shared.into_iter().map(|term| term.map).collect());
+        terms.push(data.terms);
+        parts.push((t, v, op, range));
+        views += v;
+        b.extend_from_slice(&data.residual);
+        match (&mut w, data.w) {
+            (Some(acc), Some(fw)) => acc.extend(fw),
+            _ => w = None,
+        }
+        match (&mut var, data.variance) {
+            (Some(acc), Some(fv)) => acc.extend(fv),
+            _ => var = None,
+        }
+    }
+    let joint = Joint {
+        frames: parts
+            .iter()
+            .zip(&terms)
+            .zip(maps)
+            .map(|(((_, _, op, range), terms), maps)| JointFrame {
+                op: Structured {
+                    op: op.as_ref(),
+                    terms,
+                    cells,
+                },
+                maps,
+                range: *range,
+            })
+            .collect(),
+        blurs,
+        cells,
+    };
+    let base = ridge / (views as f64 / parts.len().max(1) as f64).max(1.0);
+    let (x, solve) = match &var {
+        Some(var) if tau > 0.0 => discrepancy_solve(&joint, &b, w.as_deref(), var, base, tau),
+        _ => {
+            let (x, products) = ridge_least_squares(&joint, &b, w.as_deref(), base);
+            let fixed = Discrepancy {
+                ridge: Some(base),
+                before: None,
+                after: None,
+                products,
+            };
+            (x, fixed)
+        }
+    };
+    // Each frame's misfits, before and after, where its noise is known.
+    let blurred = joint.blurred(&x);
+    let mut ax = vec![0.0f32; b.len()];
+    sdt_xray::LinearOperator::forward(&joint, &x, &mut ax);
+    let mut out = Vec::with_capacity(parts.len());
+    let mut log = Vec::with_capacity(parts.len());
+    let mut at = 0;
+    for (f, (t, v, _, range)) in parts.iter().enumerate() {
+        let pixels = at..at + range;
+        let misfit = |r: &mut dyn Iterator<Item = f64>| {
+            var.as_ref().map(|var| {
+                r.zip(&var[pixels.clone()])
+                    .map(|(m, &s)| m * m / s)
+                    .sum::<f64>()
+                    / (*range).max(1) as f64
+            })
+        };
+        let before = misfit(&mut b[pixels.clone()].iter().map(|&v| f64::from(v)));
+        let after = misfit(
+            &mut ax[pixels.clone()]
+                .iter()
+                .zip(&b[pixels.clone()])
+                .map(|(&a, &y)| f64::from(a) - f64::from(y)),
+        );
+        log.push(crate::FrameSolve {
+            frame: *t,
+            ridge: solve.ridge.map(|r| r * *v as f64),
+            misfit_before: before,
+            misfit_after: if solve.ridge.is_some() { after } else { before },
+            products: Some(solve.products),
+        });
+        out.push((*t, joint.frame_cells(f, &x, &blurred)));
+        at += range;
+    }
+    (out, log)
+}
+
+/// One frame of a [`Joint`] operator.
+struct JointFrame<'a> {
+    /// Its projector seen through its own terms.
+    op: Structured<'a>,
+    /// The shared terms' maps in this frame (`None`: the identity), in [`Joint::blurs`]' order.
+    maps: Vec<Option<Vec<f32>>>,
+    /// Its pixels.
+    range: usize,
+}
+
+/// Every fitted frame's operator at once, each frame's cells its own terms' plus the shared
+/// terms' `Σ_j D_{t,j} S_j y_j`: the domain is each frame's own blocks, frame after frame, then
+/// the shared blocks; the range is the frames' pixels, frame after frame. A shared block is
+/// blurred once a product, not once a frame. Frames are applied one after another (each
+/// operator is parallel inside), and the shared blocks' adjoint is summed over the frames in
+/// their order, so deterministic whatever the thread count.
+struct Joint<'a> {
+    frames: Vec<JointFrame<'a>>,
+    /// The shared terms' blurs (`None`: the identity).
+    blurs: Vec<Option<&'a GaussianBlur>>,
+    /// One block's length.
+    cells: usize,
+}
+
+impl Joint<'_> {
+    /// Where frame `f`'s own blocks begin in the domain (at `f` = the frames' count: where
+    /// the shared ones do).
+    fn own_start(&self, f: usize) -> usize {
+        self.frames[..f]
+            .iter()
+            .map(|fr| fr.op.terms.len())
+            .sum::<usize>()
+            * self.cells
+    }
+
+    /// Frame `f`'s cells of a joint `x`, its own terms' and the shared ones' (blurred already:
+    /// `blurred[j] = S_j y_j`).
+    fn frame_cells(&self, f: usize, x: &[f32], blurred: &[Vec<f32>]) -> Vec<f32> {
+        let frame = &self.frames[f];
+        let start = self.own_start(f);
+        let own = &x[start..start + frame.op.terms.len() * self.cells];
+        let mut cells = frame.op.cells_of(own);
+        for (s, map) in blurred.iter().zip(&frame.maps) {
+            match map {
+                Some(d) => cells
+                    .iter_mut()
+                    .zip(s.iter().zip(d))
+                    .for_each(|(c, (&v, &w))| *c += w * v),
+                None => cells.iter_mut().zip(s).for_each(|(c, &v)| *c += v),
+            }
+        }
+        cells
+    }
+
+    /// `S_j y_j` of every shared block of a joint `x`.
+    fn blurred(&self, x: &[f32]) -> Vec<Vec<f32>> {
+        let at = self.own_start(self.frames.len());
+        self.blurs
+            .iter()
+            .enumerate()
+            .map(|(j, blur)| {
+                let block = &x[at + j * self.cells..at + (j + 1) * self.cells];
+                blur.map_or_else(|| block.to_vec(), |b| b.apply(block))
+            })
+            .collect()
+    }
+}
+
+impl sdt_xray::LinearOperator for Joint<'_> {
+    fn domain_len(&self) -> usize {
+        self.own_start(self.frames.len()) + self.blurs.len() * self.cells
+    }
+    fn range_len(&self) -> usize {
+        self.frames.iter().map(|f| f.range).sum()
+    }
+    fn forward(&self, x: &[f32], y: &mut [f32]) {
+        let blurred = self.blurred(x);
+        let mut at = 0;
+        for (f, frame) in self.frames.iter().enumerate() {
+            let cells = self.frame_cells(f, x, &blurred);
+            frame.op.op.forward(&cells, &mut y[at..at + frame.range]);
+            at += frame.range;
+        }
+    }
+    fn adjoint(&self, y: &[f32], x: &mut [f32]) {
+        let n = self.cells;
+        let mut shared = vec![vec![0.0f64; n]; self.blurs.len()];
+        let mut back = vec![0.0f32; n];
+        let mut at = 0;
+        for (f, frame) in self.frames.iter().enumerate() {
+            frame.op.op.adjoint(&y[at..at + frame.range], &mut back);
+            let start = self.own_start(f);
+            let own = frame.op.terms.len() * n;
+            frame.op.cells_adjoint(&back, &mut x[start..start + own]);
+            for (acc, map) in shared.iter_mut().zip(&frame.maps) {
+                match map {
+                    Some(d) => acc
+                        .iter_mut()
+                        .zip(back.iter().zip(d))
+                        .for_each(|(a, (&v, &w))| *a += f64::from(w * v)),
+                    None => acc
+                        .iter_mut()
+                        .zip(&back)
+                        .for_each(|(a, &v)| *a += f64::from(v)),
+                }
+            }
+            at += frame.range;
+        }
+        let start = self.own_start(self.frames.len());
+        for (j, (acc, blur)) in shared.iter().zip(&self.blurs).enumerate() {
+            let acc: Vec<f32> = acc.iter().map(|&v| v as f32).collect();
+            let out = &mut x[start + j * n..start + (j + 1) * n];
+            match blur {
+                Some(b) => out.copy_from_slice(&b.apply(&acc)),
+                None => out.copy_from_slice(&acc),
+            }
+        }
     }
 }
 
@@ -779,13 +1064,14 @@ pub(crate) fn cell_means(vol: &Array3<f32>, cells: [usize; 3]) -> Vec<f64> {
         .collect()
 }
 
-/// The terms `(blur, w_k D_k)` of a [`crate::ResidualPrior`] on cells of attenuation `mu`
+/// The terms `(blur, w_k D_k)` of a [`crate::ResidualPrior`]'s weights (uniform, relative,
+/// gradient, displacement: [`crate::ResidualPrior::own`] or `shared`) on cells of attenuation `mu`
 /// (`[z, y, x]` of the residual's cells), one per non-zero weight (three for the
 /// displacement, one per axis), in the order uniform, relative, gradient, displacement; a map
 /// of `None` is the identity. `smooth` is the blur of the first three, `wide` the
 /// displacement's.
 fn prior_terms<'a>(
-    prior: &crate::ResidualPrior,
+    [uniform, relative, gradient, displacement]: [f64; 4],
     mu: &CellField,
     smooth: Option<&'a GaussianBlur>,
     wide: Option<&'a GaussianBlur>,
@@ -798,32 +1084,32 @@ fn prior_terms<'a>(
     };
     let scaled = |w: f64, v: &[f64]| Some(v.iter().map(|&x| (w / mean * x) as f32).collect());
     let mut terms = vec![];
-    if prior.uniform > 0.0 {
-        let map = (prior.uniform != 1.0).then(|| vec![prior.uniform as f32; mu.values.len()]);
+    if uniform > 0.0 {
+        let map = (uniform != 1.0).then(|| vec![uniform as f32; mu.values.len()]);
         terms.push(Term { blur: smooth, map });
     }
-    if prior.relative > 0.0 {
+    if relative > 0.0 {
         terms.push(Term {
             blur: smooth,
-            map: scaled(prior.relative, &mu.values),
+            map: scaled(relative, &mu.values),
         });
     }
     // Computed once for the gradient and displacement terms.
-    let g = (prior.gradient > 0.0 || prior.displacement > 0.0).then(|| mu.gradient());
-    if let (true, Some(g)) = (prior.gradient > 0.0, &g) {
+    let g = (gradient > 0.0 || displacement > 0.0).then(|| mu.gradient());
+    if let (true, Some(g)) = (gradient > 0.0, &g) {
         let norm: Vec<f64> = (0..mu.values.len())
             .map(|i| (g[0][i].powi(2) + g[1][i].powi(2) + g[2][i].powi(2)).sqrt())
             .collect();
         terms.push(Term {
             blur: smooth,
-            map: scaled(prior.gradient, &norm),
+            map: scaled(gradient, &norm),
         });
     }
-    if let (true, Some(g)) = (prior.displacement > 0.0, &g) {
+    if let (true, Some(g)) = (displacement > 0.0, &g) {
         for axis in g {
             terms.push(Term {
                 blur: wide,
-                map: scaled(prior.displacement, axis),
+                map: scaled(displacement, axis),
             });
         }
     }
@@ -911,10 +1197,17 @@ impl sdt_xray::LinearOperator for Structured<'_> {
     fn adjoint(&self, y: &[f32], x: &mut [f32]) {
         let mut back = vec![0.0f32; self.cells];
         self.op.adjoint(y, &mut back);
+        self.cells_adjoint(&back, x);
+    }
+}
+
+impl Structured<'_> {
+    /// The adjoint of [`Structured::cells_of`]: `x_k = S_k D_k c` for cells `c`.
+    fn cells_adjoint(&self, back: &[f32], x: &mut [f32]) {
         for (k, term) in self.terms.iter().enumerate() {
             let weighted: Vec<f32> = match &term.map {
                 Some(d) => back.iter().zip(d).map(|(&b, &w)| b * w).collect(),
-                None => back.clone(),
+                None => back.to_vec(),
             };
             let out = &mut x[k * self.cells..(k + 1) * self.cells];
             match term.blur {
@@ -1255,11 +1548,13 @@ fn solve_spd(
 #[cfg(test)]
 mod tests {
     use super::{
-        CellField, DISCREPANCY_RIDGES, GaussianBlur, Structured, cell_means, discrepancy_solve,
-        normal_scale, prior_terms, ridge_least_squares, shifted_solve, solve_spd,
+        CellField, DISCREPANCY_RIDGES, FrameData, GaussianBlur, Joint, JointFrame, Structured,
+        Term, cell_means, discrepancy_solve, normal_scale, prior_terms, ridge_least_squares,
+        shared_solve, shifted_solve, solve_spd,
     };
-    use crate::operator::SparseOperator;
+    use crate::operator::{SharedOperator, SparseOperator};
     use sdt_xray::LinearOperator;
+    use std::sync::Arc;
 
     /// A sparse `rows × n` operator of non-negative weights, as a projector's (each row a few
     /// neighbouring columns), deterministic.
@@ -1545,7 +1840,7 @@ mod tests {
             displacement: 3.0,
             ..crate::ResidualPrior::default()
         };
-        let terms = prior_terms(&prior, &mu, Some(&smooth), Some(&wide));
+        let terms = prior_terms(prior.own(), &mu, Some(&smooth), Some(&wide));
         // Relative, gradient, and a displacement per axis; the maps are w / μ̄ (μ̄ = 2) times
         // theirs.
         assert_eq!(terms.len(), 5);
@@ -1599,10 +1894,147 @@ mod tests {
         let plain = crate::ResidualPrior {
             relative: 0.0,
             displacement: 0.0,
+            shared_relative: 0.0,
+            shared_displacement: 0.0,
             ..crate::ResidualPrior::default()
         };
         assert!(plain.is_plain());
-        assert_eq!(prior_terms(&plain, &mu, Some(&smooth), None).len(), 1);
+        assert!(
+            !crate::ResidualPrior {
+                relative: 1.0,
+                ..plain
+            }
+            .is_plain()
+        );
+        assert!(
+            !crate::ResidualPrior {
+                shared_uniform: 1.0,
+                ..plain
+            }
+            .is_plain()
+        );
+        assert_eq!(prior_terms(plain.own(), &mu, Some(&smooth), None).len(), 1);
+    }
+
+    /// A projector whose rows see only the cells `lo..hi` (four neighbours a row).
+    fn seeing(rows: usize, n: usize, lo: usize, hi: usize, seed: u64) -> SparseOperator {
+        let mut state = seed;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as f32 / (1u64 << 31) as f32
+        };
+        let rows = (0..rows)
+            .map(|r| {
+                let start = lo + (r * 7) % (hi - lo - 3);
+                (0..4).map(|k| ((start + k) as u32, 0.2 + next())).collect()
+            })
+            .collect();
+        SparseOperator::from_rows(n, rows)
+    }
+
+    #[test]
+    fn a_shared_term_is_an_adjoint_pair_and_recovers_what_no_single_frame_sees() {
+        let n = 120;
+        let half = n / 2;
+        // Frame 0 sees the first half of the cells, frame 1 the second: a field fixed in space
+        // is seen whole only by both together. The material doubles from frame 0 to frame 1.
+        let ops: [SharedOperator; 2] = [
+            Arc::new(seeing(300, n, 0, half, 7)),
+            Arc::new(seeing(300, n, half, n, 11)),
+        ];
+        let maps = [vec![1.0f32; n], vec![2.0f32; n]];
+        let field: Vec<f32> = (0..n).map(|i| ((i as f32) * 0.37).sin()).collect();
+        let frame = |f: usize, own: bool| {
+            let cells: Vec<f32> = field.iter().map(|&v| v * maps[f][0]).collect();
+            let mut data = vec![0.0f32; 300];
+            ops[f].forward(&cells, &mut data);
+            FrameData {
+                terms: if own {
+                    vec![Term {
+                        blur: None,
+                        map: None,
+                    }]
+                } else {
+                    vec![]
+                },
+                shared: vec![Term {
+                    blur: None,
+                    map: Some(maps[f].clone()),
+                }],
+                residual: data,
+                w: None,
+                variance: None,
+            }
+        };
+        // The joint operator with own terms beside the shared one: an adjoint pair, whose
+        // forward map is each frame's projection of its own cells.
+        let own: Vec<Vec<Term>> = (0..2).map(|f| frame(f, true).terms).collect();
+        let joint = Joint {
+            frames: (0..2)
+                .map(|f| JointFrame {
+                    op: Structured {
+                        op: ops[f].as_ref(),
+                        terms: &own[f],
+                        cells: n,
+                    },
+                    maps: vec![Some(maps[f].clone())],
+                    range: 300,
+                })
+                .collect(),
+            blurs: vec![None],
+            cells: n,
+        };
+        assert_eq!((joint.domain_len(), joint.range_len()), (3 * n, 600));
+        let x: Vec<f32> = (0..3 * n).map(|i| ((i * 37) % 19) as f32 - 9.0).collect();
+        let y: Vec<f32> = (0..600).map(|i| ((i * 11) % 7) as f32 - 3.0).collect();
+        let (mut fx, mut ay) = (vec![0.0f32; 600], vec![0.0f32; 3 * n]);
+        joint.forward(&x, &mut fx);
+        joint.adjoint(&y, &mut ay);
+        let (lhs, rhs) = (sdt_xray::dot_f64(&fx, &y), sdt_xray::dot_f64(&x, &ay));
+        assert!((lhs - rhs).abs() < 1e-5 * lhs.abs(), "{lhs} against {rhs}");
+        let blurred = joint.blurred(&x);
+        for f in 0..2 {
+            let cells = joint.frame_cells(f, &x, &blurred);
+            let expect: Vec<f32> = (0..n)
+                .map(|i| x[f * n + i] + maps[f][i] * x[2 * n + i])
+                .collect();
+            assert_eq!(cells, expect);
+            let mut direct = vec![0.0f32; 300];
+            ops[f].forward(&cells, &mut direct);
+            assert_eq!(direct, fx[f * 300..(f + 1) * 300]);
+        }
+        // Under a blur too (the shared block blurred once for both frames).
+        let blur = GaussianBlur::new([4, 5, 6], [0.8, 0.8, 0.8]);
+        let blurred_joint = Joint {
+            blurs: vec![Some(&blur)],
+            ..joint
+        };
+        blurred_joint.forward(&x, &mut fx);
+        blurred_joint.adjoint(&y, &mut ay);
+        let (lhs, rhs) = (sdt_xray::dot_f64(&fx, &y), sdt_xray::dot_f64(&x, &ay));
+        assert!((lhs - rhs).abs() < 1e-5 * lhs.abs(), "{lhs} against {rhs}");
+        // The shared field alone, from both frames' noise-free data: each frame's cells are the
+        // field times its map everywhere, the half its own views never see included.
+        let frames = (0..2)
+            .map(|f| (f, 1, ops[f].clone(), frame(f, false)))
+            .collect();
+        let (cells, log) = shared_solve(frames, n, 1e-6, 0.0);
+        assert_eq!(log.len(), 2);
+        assert_eq!(log[0].products, log[1].products);
+        for (f, c) in &cells {
+            let err = c
+                .iter()
+                .zip(&field)
+                .map(|(&g, &v)| (g - v * maps[*f][0]).abs())
+                .fold(0.0f32, f32::max);
+            assert!(err < 0.02, "frame {f}: {err}");
+        }
+        // One frame alone cannot: its solve leaves the unseen half at zero.
+        let alone = vec![(0, 1, ops[0].clone(), frame(0, false))];
+        let (cells, _) = shared_solve(alone, n, 1e-6, 0.0);
+        assert!(cells[0].1[half..].iter().all(|&v| v == 0.0));
     }
 
     #[test]
