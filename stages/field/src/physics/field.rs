@@ -1559,20 +1559,7 @@ mod tests {
     /// A sparse `rows × n` operator of non-negative weights, as a projector's (each row a few
     /// neighbouring columns), deterministic.
     fn banded(rows: usize, n: usize) -> SparseOperator {
-        let mut state = 12345u64;
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 33) as f32 / (1u64 << 31) as f32
-        };
-        let rows = (0..rows)
-            .map(|r| {
-                let start = (r * 7) % (n - 4);
-                (0..4).map(|k| ((start + k) as u32, 0.2 + next())).collect()
-            })
-            .collect();
-        SparseOperator::from_rows(n, rows)
+        seeing(rows, n, 0, n - 1, 12345)
     }
 
     #[test]
