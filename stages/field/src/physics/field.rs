@@ -704,26 +704,14 @@ impl PhysicsLayout {
             let op: &(dyn sdt_xray::LinearOperator + Send + Sync) =
                 if plain { op.as_ref() } else { &structured };
             let base = ridge / v.len() as f64;
-            let (y, solve) = match variance {
-                None => {
-                    let (x, products) = ridge_least_squares(op, &residual, w.as_deref(), base);
-                    let fixed = Discrepancy {
-                        ridge: Some(base),
-                        before: None,
-                        after: None,
-                        products,
-                    };
-                    (x, fixed)
-                }
-                Some(var) => discrepancy_solve(
-                    op,
-                    &residual,
-                    w.as_deref(),
-                    &var,
-                    base,
-                    cfg.residual_solve_discrepancy,
-                ),
-            };
+            let (y, solve) = ridge_solve(
+                op,
+                &residual,
+                w.as_deref(),
+                variance.as_deref(),
+                base,
+                cfg.residual_solve_discrepancy,
+            );
             log.push(crate::FrameSolve {
                 frame: t,
                 // In `residual_solve`'s units (over the views), as the option is given.
@@ -809,19 +797,7 @@ fn shared_solve(
         cells,
     };
     let base = ridge / (views as f64 / parts.len().max(1) as f64).max(1.0);
-    let (x, solve) = match &var {
-        Some(var) if tau > 0.0 => discrepancy_solve(&joint, &b, w.as_deref(), var, base, tau),
-        _ => {
-            let (x, products) = ridge_least_squares(&joint, &b, w.as_deref(), base);
-            let fixed = Discrepancy {
-                ridge: Some(base),
-                before: None,
-                after: None,
-                products,
-            };
-            (x, fixed)
-        }
-    };
+    let (x, solve) = ridge_solve(&joint, &b, w.as_deref(), var.as_deref(), base, tau);
     // Each frame's misfits, before and after, where its noise is known.
     let blurred = joint.blurred(&x);
     let mut ax = vec![0.0f32; b.len()];
@@ -1288,6 +1264,31 @@ pub(crate) fn discrepancy_solve(
         products,
     };
     (solutions.swap_remove(pick), chosen)
+}
+
+/// The residual solve at `floor`: under the discrepancy principle ([`discrepancy_solve`]) where
+/// the pixels' variances are known and `tau > 0`, at that fixed ridge otherwise.
+fn ridge_solve(
+    op: &(dyn sdt_xray::LinearOperator + Send + Sync),
+    b: &[f32],
+    weights: Option<&[f32]>,
+    var: Option<&[f64]>,
+    floor: f64,
+    tau: f64,
+) -> (Vec<f32>, Discrepancy) {
+    match var {
+        Some(var) if tau > 0.0 => discrepancy_solve(op, b, weights, var, floor, tau),
+        _ => {
+            let (x, products) = ridge_least_squares(op, b, weights, floor);
+            let fixed = Discrepancy {
+                ridge: Some(floor),
+                before: None,
+                after: None,
+                products,
+            };
+            (x, fixed)
+        }
+    }
 }
 
 /// Inverse-variance weights of line integrals `p` under Poisson counting statistics
