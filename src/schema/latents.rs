@@ -39,6 +39,10 @@ pub struct FittedSequence {
     /// noise-weighted misfits before and after (empty without one).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub residual_solve: Vec<sdt_field::FrameSolve>,
+    /// What the fit's closing profile solve chose per fitted frame under
+    /// `profile_solve_discrepancy` (empty at the fixed ridge).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub profile_solve: Vec<sdt_field::ProfileSolve>,
 }
 
 /// Which model the codes belong to (attribute `model`): the `train` node and its digest.

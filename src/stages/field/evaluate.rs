@@ -80,6 +80,7 @@ fn read_fits(
                 latents: latents.code(e)?,
                 elapsed_s: 0.0,
                 residual_solve: e.residual_solve.clone(),
+                profile_solve: e.profile_solve.clone(),
             })
         })
         .collect()

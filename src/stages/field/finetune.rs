@@ -236,6 +236,7 @@ impl Stage for Finetune {
                 views: r.views.clone(),
                 peak: Some(r.peak),
                 residual_solve: r.residual_solve.clone(),
+                profile_solve: r.profile_solve.clone(),
             });
             let first = r.progression[0];
             let last = *r

@@ -276,3 +276,217 @@ pub(crate) fn abel_profile(
     }
     Ok(rows_to_grid(&mean, det, g, nr))
 }
+
+/// How many ridges [`abel_profile_discrepancy`] tries: `ridge · 2^−k`, `k < PROFILE_RIDGES`.
+pub(crate) const PROFILE_RIDGES: i32 = 16;
+
+/// [`abel_profile`] of residual views with its ridge chosen by the discrepancy principle on
+/// their mean: of the ridges `ridge · 2^−k` (`k < PROFILE_RIDGES`), from `ridge` down, the
+/// weakest whose inversion `f` leaves the mean view `b̄` a misfit `Σ (b̄ − A f)² / var̄` of at
+/// least `tau` times its pixels, where `var̄` (the mean of `var` over the views, divided by
+/// their count) is what photon noise leaves in a mean of the views; `ridge` itself where even
+/// its misfit is under that, the weakest where every one is over it. Only the mean view is
+/// what an axisymmetric correction changes: the views' spread about it is the same whatever
+/// the profile. So a fit that already explains its views keeps the prior `ridge` gives it, and
+/// a fit whose axisymmetric part is off by more than the noise hands that part to the data, as
+/// the Abel baseline does. Also returns the ridge taken and the mean view's misfit
+/// (`χ² / pixels`) before and after.
+///
+/// # Errors
+/// As [`abel_profile`], or variances of the wrong length.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn abel_profile_discrepancy(
+    beam: &sdt_xray::ParallelBeam,
+    g: &sdt_xray::VolumeGrid,
+    b: &[f32],
+    var: &[f64],
+    count: usize,
+    nr: usize,
+    radius: f64,
+    lambda: f64,
+    ridge: f64,
+    tau: f64,
+) -> Result<(Vec<f32>, f64, f64, f64), FieldError> {
+    let det = &beam.detector;
+    let n = det.len();
+    if count == 0 || b.len() != count * n || var.len() != b.len() || nr < 2 {
+        return Err(FieldError::Data(format!(
+            "a discrepancy Abel inversion needs at least one view of {n} values, a variance per \
+             value and 2 radial nodes (got {} values and {} variances for {count} views, {nr} \
+             nodes)",
+            b.len(),
+            var.len()
+        )));
+    }
+    let c = count as f64;
+    let mut mean = vec![0.0f64; n];
+    let mut mean_var = vec![0.0f64; n];
+    for (view, vv) in b.chunks_exact(n).zip(var.chunks_exact(n)) {
+        for ((m, s), (&p, &v)) in mean.iter_mut().zip(&mut mean_var).zip(view.iter().zip(vv)) {
+            *m += f64::from(p) / c;
+            *s += v / (c * c);
+        }
+    }
+    let bar: Vec<f32> = mean.iter().map(|&v| v as f32).collect();
+    let pixels = n.max(1) as f64;
+    let chi2 = |fit: &[f32]| -> f64 {
+        fit.iter()
+            .zip(&mean)
+            .zip(&mean_var)
+            .map(|((&a, &m), &s)| (m - f64::from(a)).powi(2) / s)
+            .sum::<f64>()
+            / pixels
+    };
+    let before = chi2(&vec![0.0f32; n]);
+    let dr = radius / (nr - 1) as f64;
+    let mut taken: Option<(Vec<f32>, f64, f64)> = None;
+    for k in 0..PROFILE_RIDGES {
+        let r = ridge * 2f64.powi(-k);
+        let inv = AbelInversion::with_ridge(det, nr, dr, lambda, r).map_err(xerr)?;
+        let prof = inv.invert(&bar).map_err(xerr)?;
+        let after = chi2(&inv.project(&prof).map_err(xerr)?);
+        // The misfit falls as the ridge does: the first under the goal ends the search, the
+        // one before it (or `ridge` itself) is the weakest at or over it.
+        if after < tau && k > 0 {
+            break;
+        }
+        taken = Some((prof, r, after));
+        if after < tau {
+            break;
+        }
+    }
+    let (prof, r, after) = taken.expect("the first ridge is always taken");
+    Ok((rows_to_grid(&prof, det, g, nr), r, before, after))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use sdt_xray::{Detector, ParallelBeam, VolumeGrid};
+
+    /// A 4-row frame seen in `views` parallel views, the profile's exact projection of a
+    /// step of height `jump` at radius 0.4 (every view the same: an axisymmetric object).
+    fn setup(views: usize) -> (ParallelBeam, VolumeGrid, AbelInversion, Vec<f32>, Vec<f32>) {
+        let g = VolumeGrid {
+            nx: 48,
+            ny: 48,
+            nz: 4,
+            dx: 1.0 / 24.0,
+            dy: 1.0 / 24.0,
+            dz: 0.1,
+            z0: 0.0,
+        };
+        let det = Detector::matching(&g);
+        let beam = ParallelBeam {
+            angles: (0..views).map(|k| k as f64 * 0.7).collect(),
+            detector: det.clone(),
+        };
+        let nr = 25;
+        let inv = AbelInversion::new(&det, nr, 1.0 / (nr - 1) as f64, 0.0).unwrap();
+        let prof: Vec<f32> = (0..g.nz * nr)
+            .map(|i| {
+                if (i % nr) as f64 / (nr - 1) as f64 <= 0.4 {
+                    1.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let view = inv.project(&prof).unwrap();
+        (beam, g, inv, prof, view)
+    }
+
+    /// The profile solve's discrepancy rule: where the residual views hold an axisymmetric
+    /// error far over their noise, it takes a weaker ridge than the prior's, one whose misfit
+    /// is at the goal or over it while the next weaker one's is under it, and recovers the
+    /// error better than the fixed ridge; where they hold noise only, under the goal, it keeps
+    /// the prior's ridge and its inversion (that of [`abel_profile`]).
+    #[test]
+    fn the_profile_discrepancy_hands_an_axisymmetric_error_to_the_views_and_keeps_noise_out() {
+        let views = 4;
+        let (beam, g, _, prof, view) = setup(views);
+        let nr = 25;
+        let n = beam.detector.len();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let sigma = 1e-3f32;
+        let noisy = |scale: f32, rng: &mut ChaCha8Rng| -> Vec<f32> {
+            (0..views * n)
+                .map(|i| {
+                    scale * view[i % n] + sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt()
+                })
+                .collect()
+        };
+        let var = vec![f64::from(sigma * sigma); views * n];
+        let (ridge, tau, lambda) = (10.0 / views as f64, 0.9, 1e-3);
+        let to_rows = |p: &[f32]| rows_to_grid(p, &beam.detector, &g, nr);
+        let err = |f: &[f32]| -> f64 {
+            let t = to_rows(&prof);
+            f.iter()
+                .zip(&t)
+                .map(|(&a, &b)| f64::from(a - b).powi(2))
+                .sum::<f64>()
+        };
+        // A strong axisymmetric error.
+        let b = noisy(1.0, &mut rng);
+        let (f, taken, before, after) =
+            abel_profile_discrepancy(&beam, &g, &b, &var, views, nr, 1.0, lambda, ridge, tau)
+                .unwrap();
+        assert!(
+            before > 100.0 * tau,
+            "the error is far over the noise: {before}"
+        );
+        assert!(taken < ridge / 100.0, "a much weaker ridge: {taken}");
+        assert!(after >= tau, "the goal is not undershot: {after}");
+        let fixed = abel_profile(&beam, &g, &b, views, nr, 1.0, lambda, ridge).unwrap();
+        assert!(
+            err(&f) < 0.1 * err(&fixed),
+            "{} against {}",
+            err(&f),
+            err(&fixed)
+        );
+        // The next weaker ridge would go under the goal (unless this is the weakest tried).
+        if taken > ridge * 2f64.powi(-(PROFILE_RIDGES - 1)) * 1.5 {
+            let (_, next, _, a2) = abel_profile_discrepancy(
+                &beam,
+                &g,
+                &b,
+                &var,
+                views,
+                nr,
+                1.0,
+                lambda,
+                taken / 2.0,
+                tau,
+            )
+            .unwrap();
+            assert_eq!(next, taken / 2.0);
+            assert!(
+                a2 < tau,
+                "the next weaker ridge's misfit {a2} is under the goal"
+            );
+        }
+        // Noise only, half what the noise model says: the mean view's misfit is about 0.5,
+        // under the goal.
+        let quiet: Vec<f32> = noisy(0.0, &mut rng);
+        let loud: Vec<f64> = var.iter().map(|v| 2.0 * v).collect();
+        let (f, taken, before, _) =
+            abel_profile_discrepancy(&beam, &g, &quiet, &loud, views, nr, 1.0, lambda, ridge, tau)
+                .unwrap();
+        assert!(before < tau, "{before}");
+        assert_eq!(taken, ridge);
+        let fixed = abel_profile(&beam, &g, &quiet, views, nr, 1.0, lambda, ridge).unwrap();
+        let worst = f
+            .iter()
+            .zip(&fixed)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-6, "the fixed ridge's inversion: off by {worst}");
+        // Bad variances are refused.
+        assert!(
+            abel_profile_discrepancy(&beam, &g, &b, &var[1..], views, nr, 1.0, lambda, ridge, tau)
+                .is_err()
+        );
+    }
+}

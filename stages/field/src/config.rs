@@ -593,6 +593,22 @@ pub struct FinetuneConfig {
     #[serde(skip_serializing_if = "is_default_profile_solve")]
     #[schemars(extend("default" = 10.0, "minimum" = 0.0, "maximum" = 1e6))]
     pub profile_solve: f64,
+    /// The default model, parallel beam: the profile solve chooses its ridge per frame by the
+    /// discrepancy principle on the mean of the frame's residual views when the sequence's
+    /// detector noise is known (`τ` > 0; 0 = the fixed ridge `profile_solve` everywhere). Of
+    /// the ridges `profile_solve · 2^−k` (k = 0 … 15), each frame takes the weakest whose
+    /// inversion leaves the mean residual view a noise-weighted misfit of at least `τ` times
+    /// its pixels (the noise of a mean of the views: `var` from the `project` stage's noise
+    /// model over the views' count); `profile_solve` itself where its misfit is already under
+    /// that. The views' spread about their mean is the same whatever the axisymmetric
+    /// correction, so only the mean is judged. A fit whose axisymmetric part is off by more
+    /// than the noise (the paper experiment's A ≥ 0.5 fits at 128³) hands that part to the
+    /// views, as the Abel baseline does; one that already matches keeps the prior's ridge.
+    /// Noise-free data take the fixed ridge. Range [0, 100]. Left out of the serialised form
+    /// at its default (0).
+    #[serde(skip_serializing_if = "is_zero_f64")]
+    #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 100.0))]
+    pub profile_solve_discrepancy: f64,
     /// The default model: the ridge weight of a closed-form solve for the residual latent after
     /// the last iteration (and after the profile solve), the rest of the fit held (0 = none).
     /// Each fitted frame's residual views (its data minus the fit's projections) are solved
@@ -866,6 +882,10 @@ fn is_default_profile_rate(v: &f64) -> bool {
     *v == FINETUNE_PROFILE_RATE
 }
 
+fn is_zero_f64(v: &f64) -> bool {
+    *v == 0.0
+}
+
 fn is_zero_usize(v: &usize) -> bool {
     *v == 0
 }
@@ -919,6 +939,7 @@ impl Default for FinetuneConfig {
             batch: 0,
             projection: FitProjection::Coarse,
             profile_solve: FINETUNE_PROFILE_SOLVE,
+            profile_solve_discrepancy: 0.0,
             residual_solve: FINETUNE_RESIDUAL_SOLVE,
             residual_solve_poisson: true,
             residual_solve_discrepancy: FINETUNE_RESIDUAL_DISCREPANCY,
@@ -950,6 +971,11 @@ impl FinetuneConfig {
             ));
         }
         check_nonneg("profile_solve", self.profile_solve, 1e6)?;
+        check_nonneg(
+            "profile_solve_discrepancy",
+            self.profile_solve_discrepancy,
+            100.0,
+        )?;
         check_nonneg("residual_solve", self.residual_solve, 1e6)?;
         check_nonneg(
             "residual_solve_discrepancy",

@@ -44,6 +44,33 @@ pub struct FinetuneResult {
     /// What the closing residual solve did, per fitted frame (empty without one).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub residual_solve: Vec<FrameSolve>,
+    /// What the closing profile solve's discrepancy rule chose, per fitted frame (empty
+    /// without it: `profile_solve_discrepancy = 0`, the fixed ridge).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub profile_solve: Vec<ProfileSolve>,
+}
+
+/// What a fit's closing profile solve chose in one frame under `profile_solve_discrepancy`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ProfileSolve {
+    /// The frame.
+    pub frame: usize,
+    /// The ridge taken, in `profile_solve`'s units (over the frame's views).
+    pub ridge: f64,
+    /// The mean residual view's noise-weighted misfit per pixel (`χ² / N`, against the noise
+    /// a mean of the views keeps) before the solve.
+    pub misfit_before: f64,
+    /// The same after it, as the Abel inversion's own projection has it.
+    pub misfit_after: f64,
+}
+
+/// What a fit's closing solves did (see [`crate::FieldModel::finish_fit`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct FitSolves {
+    /// The residual solve's, per fitted frame.
+    pub residual: Vec<FrameSolve>,
+    /// The profile solve's discrepancy rule's, per fitted frame.
+    pub profile: Vec<ProfileSolve>,
 }
 
 /// What a fit's closing residual solve (`residual_solve`) did in one frame.
@@ -152,6 +179,7 @@ pub fn training_latents(
         latents: with_model(model.kind(), Row(model, index))?,
         elapsed_s: 0.0,
         residual_solve: vec![],
+        profile_solve: vec![],
     })
 }
 
@@ -357,7 +385,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
         Ok((p / n, s / n))
     };
     let mut progression = vec![];
-    let mut solves = vec![];
+    let mut solves = FitSolves::default();
     let (p0, s0) = score(&weights)?;
     progression.push(FinetuneRecord {
         iteration: 0,
@@ -422,6 +450,7 @@ fn run<M: FieldModel>(r: Run) -> Result<FinetuneResult, FieldError> {
         peak,
         latents,
         elapsed_s: clock.elapsed().as_secs_f64(),
-        residual_solve: solves,
+        residual_solve: solves.residual,
+        profile_solve: solves.profile,
     })
 }

@@ -146,8 +146,8 @@ pub use directions::{fits_residual, spread_views, unique_directions};
 pub use error::{FieldError, ParamError};
 pub use evaluate::*;
 pub use finetune::{
-    FinetuneRecord, FinetuneResult, FrameSolve, finetune, finetune_with, fit_iterations,
-    fitted_inclusions, training_latents,
+    FinetuneRecord, FinetuneResult, FitSolves, FrameSolve, ProfileSolve, finetune, finetune_with,
+    fit_iterations, fitted_inclusions, training_latents,
 };
 pub use model::{FINETUNE_ITERATIONS, Inclusion, device};
 pub use support::Support;

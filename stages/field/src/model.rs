@@ -252,7 +252,7 @@ pub(crate) trait FieldModel:
     /// The last step of a fine-tuning under `cfg`, after its iterations, with this layout's
     /// `ops`: a model may solve for part of its latents in closed form, the rest held (nothing
     /// unless a model says otherwise). `seq` is fitted on `views` (per frame). Returns the
-    /// weights and what a residual solve did per frame (nothing without one).
+    /// weights and what its closing solves did per frame (nothing without them).
     ///
     /// # Errors
     /// As [`FieldModel::render_views`].
@@ -264,8 +264,8 @@ pub(crate) trait FieldModel:
         _seq: &Sequence,
         _views: &[Vec<usize>],
         _device: &Device,
-    ) -> Result<(Weights<Self>, Vec<crate::FrameSolve>), FieldError> {
-        Ok((weights, vec![]))
+    ) -> Result<(Weights<Self>, crate::FitSolves), FieldError> {
+        Ok((weights, crate::FitSolves::default()))
     }
 
     /// The inclusions switched on in one-row latents.

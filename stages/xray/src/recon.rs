@@ -553,6 +553,36 @@ impl AbelInversion {
             });
         Ok(out)
     }
+
+    /// The model [`AbelInversion::invert`] inverts: profiles `[v, r]` (one per detector row)
+    /// to their exact parallel projection `[v, u]`, `A f` row by row.
+    ///
+    /// # Errors
+    /// Profiles of the wrong length.
+    pub fn project(&self, profiles: &[f32]) -> Result<Vec<f32>, XrayError> {
+        let nr = self.nr;
+        if !profiles.len().is_multiple_of(nr) {
+            return Err(XrayError::Shape {
+                what: "profiles".into(),
+                expected: format!("a multiple of nr = {nr}"),
+                got: profiles.len().to_string(),
+            });
+        }
+        let mut out = vec![0.0f32; profiles.len() / nr * self.nu];
+        out.par_chunks_mut(self.nu)
+            .zip(profiles.par_chunks(nr))
+            .for_each(|(p, f)| {
+                for (iu, pv) in p.iter_mut().enumerate() {
+                    let row = &self.a[iu * nr..(iu + 1) * nr];
+                    *pv = row
+                        .iter()
+                        .zip(f)
+                        .map(|(&a, &fv)| a * f64::from(fv))
+                        .sum::<f64>() as f32;
+                }
+            });
+        Ok(out)
+    }
 }
 
 fn cholesky(m: &[f64], n: usize) -> Option<Vec<f64>> {

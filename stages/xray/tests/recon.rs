@@ -217,6 +217,14 @@ fn abel_inversion_recovers_a_profile_from_one_noisy_view() {
     assert!(e < eu, "regularisation helps with noise: {e} vs {eu}");
     let clean = inv.invert(&view).unwrap();
     assert!(rel_l2(&clean, &prof) < e + 1e-3);
+    // `project` is the model `invert` inverts: the Abel operator's own projection of the
+    // profile, and its unregularised inversion's projection matches the data it inverted up
+    // to the noise (least squares), closer than the regularised one's.
+    let projected = inv.project(&prof).unwrap();
+    assert!(rel_l2(&projected, &view) < 1e-5, "project is A f");
+    let misfit = |f: &[f32]| rel_l2(&inv.project(f).unwrap(), &noisy);
+    assert!(misfit(&unreg) <= misfit(&rec) + 1e-6);
+    assert!(inv.project(&prof[1..]).is_err());
 }
 
 /// The ridge enters the normal equations as `s·ridge·I` (`s = tr(AᵀA)/nr`): the inversion of a

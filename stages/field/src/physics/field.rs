@@ -353,16 +353,17 @@ impl FieldModel for PhysicsLayout {
         seq: &Sequence,
         views: &[Vec<usize>],
         device: &Device,
-    ) -> Result<(Weights<Self>, Vec<crate::FrameSolve>), FieldError> {
+    ) -> Result<(Weights<Self>, crate::FitSolves), FieldError> {
         let parallel = matches!(seq.geometry, sdt_xray::Geometry::Parallel(_));
+        let mut solves = crate::FitSolves::default();
         if let Some(current) = weights.latents.profile.clone()
             && cfg.profile_solve > 0.0
             && parallel
         {
-            let delta = self.profile_solve(ops, &weights, seq, views, cfg.profile_solve, device)?;
+            let (delta, log) = self.profile_solve(ops, &weights, seq, views, cfg, device)?;
             weights.latents.profile = Some(profile_param((current.val() + delta).detach()));
+            solves.profile = log;
         }
-        let mut solves = vec![];
         if cfg.residual_solve > 0.0
             && let Some((delta, log)) =
                 self.residual_solve(ops, &weights, seq, views, cfg, device)?
@@ -370,7 +371,7 @@ impl FieldModel for PhysicsLayout {
             let current = &weights.latents.residual;
             let id = current.id.val();
             weights.latents.residual = param((current.val() + delta).detach(), id);
-            solves = log;
+            solves.residual = log;
         }
         Ok((weights, solves))
     }
@@ -447,7 +448,11 @@ impl PhysicsLayout {
     /// of the scale `m`) to add to the fitted one. Per fitted frame, the Abel inversion of the
     /// mean of its residual views (data minus the fit's projections, through the fit's own
     /// operators `ops`) with the `baseline` stage's smoothing and a ridge of `ridge / views`;
-    /// least squares over the time nodes as [`PhysicsLayout::abel_start`]'s.
+    /// least squares over the time nodes as [`PhysicsLayout::abel_start`]'s; `ridge` is
+    /// `cfg.profile_solve`. Under `cfg.profile_solve_discrepancy > 0`, where the sequence's
+    /// noise is known, each frame's ridge is the one
+    /// [`crate::baseline::abel_profile_discrepancy`] picks from `ridge / views` down, and the
+    /// frames' choices are returned (empty otherwise).
     ///
     /// # Errors
     /// A cone beam, or views it cannot render or invert.
@@ -457,24 +462,57 @@ impl PhysicsLayout {
         weights: &Weights<Self>,
         seq: &Sequence,
         views: &[Vec<usize>],
-        ridge: f64,
+        cfg: &FinetuneConfig,
         device: &Device,
-    ) -> Result<Tensor<3>, FieldError> {
-        self.profile_over_nodes(seq, views, "profile_solve", device, |t, v, beam| {
-            let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
-            let data = crate::problem::truth_views(seq, t, v);
-            let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
-            crate::baseline::abel_profile(
-                beam,
-                &self.grid,
-                &residual,
-                v.len(),
-                self.nr,
-                self.radius,
-                ABEL_START_LAMBDA,
-                ridge / v.len() as f64,
-            )
-        })
+    ) -> Result<(Tensor<3>, Vec<crate::ProfileSolve>), FieldError> {
+        let (ridge, tau) = (cfg.profile_solve, cfg.profile_solve_discrepancy);
+        let mut log = vec![];
+        let delta =
+            self.profile_over_nodes(seq, views, "profile_solve", device, |t, v, beam| {
+                let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
+                let data = crate::problem::truth_views(seq, t, v);
+                let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
+                let variance: Option<Vec<f64>> = (tau > 0.0)
+                    .then(|| {
+                        data.iter()
+                            .map(|&p| seq.noise.variance(f64::from(p)))
+                            .collect()
+                    })
+                    .flatten();
+                let per_view = v.len() as f64;
+                if let Some(var) = variance {
+                    let (prof, taken, before, after) = crate::baseline::abel_profile_discrepancy(
+                        beam,
+                        &self.grid,
+                        &residual,
+                        &var,
+                        v.len(),
+                        self.nr,
+                        self.radius,
+                        ABEL_START_LAMBDA,
+                        ridge / per_view,
+                        tau,
+                    )?;
+                    log.push(crate::ProfileSolve {
+                        frame: t,
+                        ridge: taken * per_view,
+                        misfit_before: before,
+                        misfit_after: after,
+                    });
+                    return Ok(prof);
+                }
+                crate::baseline::abel_profile(
+                    beam,
+                    &self.grid,
+                    &residual,
+                    v.len(),
+                    self.nr,
+                    self.radius,
+                    ABEL_START_LAMBDA,
+                    ridge / per_view,
+                )
+            })?;
+        Ok((delta, log))
     }
 
     /// A profile correction `[1, time node, z·r]` (units of the scale `m`) fitted by least
