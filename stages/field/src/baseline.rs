@@ -283,14 +283,20 @@ pub(crate) const PROFILE_RIDGES: i32 = 16;
 /// [`abel_profile`] of residual views with its ridge chosen by the discrepancy principle on
 /// their mean: of the ridges `ridge · 2^−k` (`k < PROFILE_RIDGES`), from `ridge` down, the
 /// weakest whose inversion `f` leaves the mean view `b̄` a misfit `Σ (b̄ − A f)² / var̄` of at
-/// least `tau` times its pixels, where `var̄` (the mean of `var` over the views, divided by
-/// their count) is what photon noise leaves in a mean of the views; `ridge` itself where even
-/// its misfit is under that, the weakest where every one is over it. Only the mean view is
-/// what an axisymmetric correction changes: the views' spread about it is the same whatever
-/// the profile. So a fit that already explains its views keeps the prior `ridge` gives it, and
-/// a fit whose axisymmetric part is off by more than the noise hands that part to the data, as
-/// the Abel baseline does. Also returns the ridge taken and the mean view's misfit
-/// (`χ² / pixels`) before and after.
+/// least `goal` times its pixels (`var̄`, the mean of `var` over the views divided by their
+/// count, is what photon noise leaves in a mean of the views); `ridge` itself where even its
+/// misfit is under that, the weakest where every one is over it. Only the mean view is what an
+/// axisymmetric correction changes. But a mean view's excess over its noise is not only
+/// axisymmetric error: a 3D perturbation projects into it too, and any one view is some
+/// profile's Abel projection. What tells the two apart is the views' spread about their mean,
+/// which no profile changes: `S = Σ_v Σ (b_v − b̄)² / var / (pixels · (views − 1))` is 1 for
+/// noise alone, and `S − 1` is about what a 3D perturbation seen from independent directions
+/// adds to the mean view's misfit in these units. So `goal = tau + max(0, S − 1)`: a frame
+/// whose views agree (an axisymmetric error) hands that error to the data, as the Abel
+/// baseline does; one whose views disagree keeps that much misfit for the residual solve; and
+/// a fit that already explains its views keeps the prior `ridge` gives it. One view has no
+/// spread to judge by and keeps `ridge`. Also returns the ridge taken and the mean view's
+/// misfit (`χ² / pixels`) before and after.
 ///
 /// # Errors
 /// As [`abel_profile`], or variances of the wrong length.
@@ -338,20 +344,35 @@ pub(crate) fn abel_profile_discrepancy(
             / pixels
     };
     let before = chi2(&vec![0.0f32; n]);
+    // The views' spread about their mean, in units of their noise (1 for noise alone).
+    let spread = (count > 1).then(|| {
+        b.chunks_exact(n)
+            .zip(var.chunks_exact(n))
+            .flat_map(|(view, vv)| {
+                view.iter()
+                    .zip(vv)
+                    .zip(&mean)
+                    .map(|((&p, &v), &m)| (f64::from(p) - m).powi(2) / v)
+            })
+            .sum::<f64>()
+            / (pixels * (c - 1.0))
+    });
+    let goal = tau + spread.map_or(0.0, |s| (s - 1.0).max(0.0));
+    let tries = if spread.is_some() { PROFILE_RIDGES } else { 1 };
     let dr = radius / (nr - 1) as f64;
     let mut taken: Option<(Vec<f32>, f64, f64)> = None;
-    for k in 0..PROFILE_RIDGES {
+    for k in 0..tries {
         let r = ridge * 2f64.powi(-k);
         let inv = AbelInversion::with_ridge(det, nr, dr, lambda, r).map_err(xerr)?;
         let prof = inv.invert(&bar).map_err(xerr)?;
         let after = chi2(&inv.project(&prof).map_err(xerr)?);
         // The misfit falls as the ridge does: the first under the goal ends the search, the
         // one before it (or `ridge` itself) is the weakest at or over it.
-        if after < tau && k > 0 {
+        if after < goal && k > 0 {
             break;
         }
         taken = Some((prof, r, after));
-        if after < tau {
+        if after < goal {
             break;
         }
     }
@@ -402,7 +423,8 @@ mod tests {
     /// error far over their noise, it takes a weaker ridge than the prior's, one whose misfit
     /// is at the goal or over it while the next weaker one's is under it, and recovers the
     /// error better than the fixed ridge; where they hold noise only, under the goal, it keeps
-    /// the prior's ridge and its inversion (that of [`abel_profile`]).
+    /// the prior's ridge and its inversion (that of [`abel_profile`]); where the views
+    /// disagree (3D content) or there is one view, it keeps the prior's ridge too.
     #[test]
     fn the_profile_discrepancy_hands_an_axisymmetric_error_to_the_views_and_keeps_noise_out() {
         let views = 4;
@@ -483,6 +505,30 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0f32, f32::max);
         assert!(worst < 1e-6, "the fixed ridge's inversion: off by {worst}");
+        // Views that disagree (a 3D perturbation, independent from view to view, 30 times
+        // the noise): their mean's excess is what the spread predicts, and the prior's
+        // ridge stays, where the goal of the noise alone would hand the mean to the data.
+        let three_d: Vec<f32> = (0..views * n)
+            .map(|_| 30.0 * sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt())
+            .collect();
+        let (_, taken, before, _) = abel_profile_discrepancy(
+            &beam, &g, &three_d, &var, views, nr, 1.0, lambda, ridge, tau,
+        )
+        .unwrap();
+        assert!(
+            before > 100.0 * tau,
+            "the mean view is far over its noise: {before}"
+        );
+        assert_eq!(
+            taken, ridge,
+            "a 3D perturbation's mean is not handed to the profile"
+        );
+        // One view has no spread to judge by: the prior's ridge, whatever the error.
+        let one = &b[..n];
+        let (_, taken, _, _) =
+            abel_profile_discrepancy(&beam, &g, one, &var[..n], 1, nr, 1.0, lambda, ridge, tau)
+                .unwrap();
+        assert_eq!(taken, ridge);
         // Bad variances are refused.
         assert!(
             abel_profile_discrepancy(&beam, &g, &b, &var[1..], views, nr, 1.0, lambda, ridge, tau)

@@ -597,15 +597,18 @@ pub struct FinetuneConfig {
     /// discrepancy principle on the mean of the frame's residual views when the sequence's
     /// detector noise is known (`τ` > 0; 0 = the fixed ridge `profile_solve` everywhere). Of
     /// the ridges `profile_solve · 2^−k` (k = 0 … 15), each frame takes the weakest whose
-    /// inversion leaves the mean residual view a noise-weighted misfit of at least `τ` times
-    /// its pixels (the noise of a mean of the views: `var` from the `project` stage's noise
-    /// model over the views' count); `profile_solve` itself where its misfit is already under
-    /// that. The views' spread about their mean is the same whatever the axisymmetric
-    /// correction, so only the mean is judged. A fit whose axisymmetric part is off by more
-    /// than the noise (the paper experiment's A ≥ 0.5 fits at 128³) hands that part to the
-    /// views, as the Abel baseline does; one that already matches keeps the prior's ridge.
-    /// Noise-free data take the fixed ridge. Range [0, 100]. Left out of the serialised form
-    /// at its default (0).
+    /// inversion leaves the mean residual view a noise-weighted misfit (against the noise a
+    /// mean of the views keeps: `var` from the `project` stage's noise model over the views'
+    /// count) of at least `τ + max(0, S − 1)` times its pixels, `S` the views' spread about
+    /// their mean in units of their noise (1 for noise alone; more where the views disagree,
+    /// as a 3D perturbation's do); `profile_solve` itself where its misfit is already under
+    /// that, and for a frame with one view. So a frame whose views agree and whose
+    /// axisymmetric part is off by more than the noise hands that part to the views, as the
+    /// Abel baseline does, and one that already matches keeps the prior's ridge. Off by
+    /// default: on `pipelines/recon64.toml`'s validation point τ = 0.9 loses 0.19 to 0.26 dB
+    /// on the symmetric, sphere and density-noise families at 4 views (BENCHMARKS.md, "The
+    /// paper experiment under `finetune` version 15"). Noise-free data take the fixed ridge.
+    /// Range [0, 100]. Left out of the serialised form at its default (0).
     #[serde(skip_serializing_if = "is_zero_f64")]
     #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 100.0))]
     pub profile_solve_discrepancy: f64,

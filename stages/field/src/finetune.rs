@@ -64,7 +64,7 @@ pub struct ProfileSolve {
     pub misfit_after: f64,
 }
 
-/// What a fit's closing solves did (see [`crate::FieldModel::finish_fit`]).
+/// What a fit's closing solves did (the model's `finish_fit`).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct FitSolves {
     /// The residual solve's, per fitted frame.
