@@ -387,9 +387,9 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use sdt_xray::{Detector, ParallelBeam, VolumeGrid};
 
-    /// A 4-row frame seen in `views` parallel views, the profile's exact projection of a
-    /// step of height `jump` at radius 0.4 (every view the same: an axisymmetric object).
-    fn setup(views: usize) -> (ParallelBeam, VolumeGrid, AbelInversion, Vec<f32>, Vec<f32>) {
+    /// A 4-row frame seen in `views` parallel views, and the exact projection of a profile
+    /// that steps from 1 to 0 at radius 0.4 (every view the same: an axisymmetric object).
+    fn setup(views: usize) -> (ParallelBeam, VolumeGrid, Vec<f32>, Vec<f32>) {
         let g = VolumeGrid {
             nx: 48,
             ny: 48,
@@ -416,7 +416,7 @@ mod tests {
             })
             .collect();
         let view = inv.project(&prof).unwrap();
-        (beam, g, inv, prof, view)
+        (beam, g, prof, view)
     }
 
     /// The profile solve's discrepancy rule: where the residual views hold an axisymmetric
@@ -428,7 +428,7 @@ mod tests {
     #[test]
     fn the_profile_discrepancy_hands_an_axisymmetric_error_to_the_views_and_keeps_noise_out() {
         let views = 4;
-        let (beam, g, _, prof, view) = setup(views);
+        let (beam, g, prof, view) = setup(views);
         let nr = 25;
         let n = beam.detector.len();
         let mut rng = ChaCha8Rng::seed_from_u64(7);

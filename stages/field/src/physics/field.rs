@@ -472,13 +472,7 @@ impl PhysicsLayout {
                 let pred = self.render_views(ops, weights, seq, 0, t, v, device)?;
                 let data = crate::problem::truth_views(seq, t, v);
                 let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
-                let variance: Option<Vec<f64>> = (tau > 0.0)
-                    .then(|| {
-                        data.iter()
-                            .map(|&p| seq.noise.variance(f64::from(p)))
-                            .collect()
-                    })
-                    .flatten();
+                let variance = (tau > 0.0).then(|| pixel_variances(seq, &data)).flatten();
                 let per_view = v.len() as f64;
                 if let Some(var) = variance {
                     let (prof, taken, before, after) = crate::baseline::abel_profile_discrepancy(
@@ -686,12 +680,8 @@ impl PhysicsLayout {
             let data = crate::problem::truth_views(seq, t, v);
             let residual: Vec<f32> = data.iter().zip(&pred).map(|(&d, &p)| d - p).collect();
             let w = poisson.then(|| poisson_weights(data.iter().copied()));
-            let variance: Option<Vec<f64>> = (cfg.residual_solve_discrepancy > 0.0)
-                .then(|| {
-                    data.iter()
-                        .map(|&p| seq.noise.variance(f64::from(p)))
-                        .collect()
-                })
+            let variance = (cfg.residual_solve_discrepancy > 0.0)
+                .then(|| pixel_variances(seq, &data))
                 .flatten();
             Ok::<_, FieldError>(FrameData {
                 terms,
@@ -763,6 +753,14 @@ impl PhysicsLayout {
         })?;
         Ok(Some((solved, log)))
     }
+}
+
+/// The noise variance of each of `data`'s pixels under `seq`'s noise model (`None` where it
+/// is not known, e.g. noise-free data), for the closing solves' discrepancy rules.
+fn pixel_variances(seq: &Sequence, data: &ndarray::Array3<f32>) -> Option<Vec<f64>> {
+    data.iter()
+        .map(|&p| seq.noise.variance(f64::from(p)))
+        .collect()
 }
 
 /// What a fitted frame's residual solve starts from (see [`PhysicsLayout::residual_solve`]).
