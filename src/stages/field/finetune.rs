@@ -68,7 +68,10 @@ impl Stage for Finetune {
     /// 15: with terms shared by a sequence's fitted frames, solved over all of them at once (a
     /// density fluctuation and a displacement fixed in space, `shared_relative = 2`,
     /// `shared_displacement = 10`; no per-frame relative term).
-    const VERSION: u32 = 15;
+    /// 16: the closing profile solve chooses its ridge per frame by the discrepancy principle
+    /// on the mean residual view where the noise is known (`profile_solve_discrepancy = 0.9`),
+    /// with the mean view's odd part counted as 3D content (`profile_solve_mirror`).
+    const VERSION: u32 = 16;
     const SEEDED: bool = true;
     const METRICS: bool = true;
     const SUMMARY: &'static str = "fits the latent codes of held-out (validation, or training) sequences to their fine-tuning (training) views, network frozen";

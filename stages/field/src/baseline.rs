@@ -280,6 +280,33 @@ pub(crate) fn abel_profile(
 /// How many ridges [`abel_profile_discrepancy`] tries: `ridge · 2^−k`, `k < PROFILE_RIDGES`.
 pub(crate) const PROFILE_RIDGES: i32 = 16;
 
+/// How [`abel_profile_discrepancy`] sets its goal: the noise share `tau`, and whether the mean
+/// view's part that is odd about the axis counts as 3D content (`mirror`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ProfileGoal {
+    /// The misfit per pixel a mean view of noise alone is left (about 1 is its expectation).
+    pub tau: f64,
+    /// Estimate the 3D content of the mean view from its odd part as well as from the views'
+    /// spread (where the detector is centred on the axis, `offset_u = 0`).
+    pub mirror: bool,
+}
+
+/// What [`abel_profile_discrepancy`] chose.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct ProfileChoice {
+    /// The inversion, as a `[z, r]` profile on the grid's rows.
+    pub profile: Vec<f32>,
+    /// The ridge taken.
+    pub ridge: f64,
+    /// The mean view's misfit per pixel (`χ² / pixels`) before the inversion.
+    pub before: f64,
+    /// The same after it.
+    pub after: f64,
+    /// The misfit per pixel of the mean view's odd part (about 1/2 for noise alone), under
+    /// `mirror` on a detector centred on the axis.
+    pub odd: Option<f64>,
+}
+
 /// [`abel_profile`] of residual views with its ridge chosen by the discrepancy principle on
 /// their mean: of the ridges `ridge · 2^−k` (`k < PROFILE_RIDGES`), from `ridge` down, the
 /// weakest whose inversion `f` leaves the mean view `b̄` a misfit `Σ (b̄ − A f)² / var̄` of at
@@ -295,8 +322,19 @@ pub(crate) const PROFILE_RIDGES: i32 = 16;
 /// whose views agree (an axisymmetric error) hands that error to the data, as the Abel
 /// baseline does; one whose views disagree keeps that much misfit for the residual solve; and
 /// a fit that already explains its views keeps the prior `ridge` gives it. One view has no
-/// spread to judge by and keeps `ridge`. Also returns the ridge taken and the mean view's
-/// misfit (`χ² / pixels`) before and after.
+/// spread to judge by and keeps `ridge`.
+///
+/// Views from nearby directions agree on a 3D perturbation's smooth part too, and so the
+/// spread misses it. Under `mirror`, the mean view's odd part about the axis says how much of
+/// it there is: no profile projects to an odd view, and a perturbation off the axis splits
+/// about evenly between the odd and even parts. With `O` the odd part's misfit per pixel
+/// (`Σ (b̄(u) − b̄(−u))² / (2 (var̄(u) + var̄(−u))) / pixels`, 1/2 for noise alone), the even
+/// part is to keep its noise share `tau − 1/2` and the 3D content estimated as the larger of
+/// `O − 1/2` and `(S − 1) / 2`: `goal = tau − 1/2 + O + max(0, O − 1/2, (S − 1) / 2)`, which
+/// is `tau + max(0, S − 1)` where both estimates agree.
+///
+/// A detector off the axis (`offset_u ≠ 0`) has no mirror column, and there the spread alone
+/// sets the goal (`odd` is `None`).
 ///
 /// # Errors
 /// As [`abel_profile`], or variances of the wrong length.
@@ -311,8 +349,8 @@ pub(crate) fn abel_profile_discrepancy(
     radius: f64,
     lambda: f64,
     ridge: f64,
-    tau: f64,
-) -> Result<(Vec<f32>, f64, f64, f64), FieldError> {
+    goal: ProfileGoal,
+) -> Result<ProfileChoice, FieldError> {
     let det = &beam.detector;
     let n = det.len();
     if count == 0 || b.len() != count * n || var.len() != b.len() || nr < 2 {
@@ -357,7 +395,22 @@ pub(crate) fn abel_profile_discrepancy(
             .sum::<f64>()
             / (pixels * (c - 1.0))
     });
-    let goal = tau + spread.map_or(0.0, |s| (s - 1.0).max(0.0));
+    // The mean view's odd part about the axis (column iu mirrors to nu − 1 − iu).
+    let odd = (goal.mirror && det.offset_u == 0.0).then(|| {
+        let nu = det.nu;
+        (0..n)
+            .map(|i| {
+                let j = i - i % nu + (nu - 1 - i % nu);
+                (mean[i] - mean[j]).powi(2) / (2.0 * (mean_var[i] + mean_var[j]))
+            })
+            .sum::<f64>()
+            / pixels
+    });
+    let content = spread.map_or(0.0, |s| (s - 1.0).max(0.0));
+    let target = match odd {
+        Some(o) if spread.is_some() => goal.tau - 0.5 + o + (o - 0.5).max(content / 2.0).max(0.0),
+        _ => goal.tau + content,
+    };
     let tries = if spread.is_some() { PROFILE_RIDGES } else { 1 };
     let dr = radius / (nr - 1) as f64;
     let mut taken: Option<(Vec<f32>, f64, f64)> = None;
@@ -368,16 +421,22 @@ pub(crate) fn abel_profile_discrepancy(
         let after = chi2(&inv.project(&prof).map_err(xerr)?);
         // The misfit falls as the ridge does: the first under the goal ends the search, the
         // one before it (or `ridge` itself) is the weakest at or over it.
-        if after < goal && k > 0 {
+        if after < target && k > 0 {
             break;
         }
         taken = Some((prof, r, after));
-        if after < goal {
+        if after < target {
             break;
         }
     }
     let (prof, r, after) = taken.expect("the first ridge is always taken");
-    Ok((rows_to_grid(&prof, det, g, nr), r, before, after))
+    Ok(ProfileChoice {
+        profile: rows_to_grid(&prof, det, g, nr),
+        ridge: r,
+        before,
+        after,
+        odd,
+    })
 }
 
 #[cfg(test)]
@@ -419,6 +478,32 @@ mod tests {
         (beam, g, prof, view)
     }
 
+    /// [`abel_profile_discrepancy`] at `tau`, with or without `mirror`.
+    #[allow(clippy::too_many_arguments)]
+    fn choose(
+        beam: &ParallelBeam,
+        g: &VolumeGrid,
+        b: &[f32],
+        var: &[f64],
+        views: usize,
+        ridge: f64,
+        tau: f64,
+        mirror: bool,
+    ) -> Result<ProfileChoice, FieldError> {
+        abel_profile_discrepancy(
+            beam,
+            g,
+            b,
+            var,
+            views,
+            25,
+            1.0,
+            1e-3,
+            ridge,
+            ProfileGoal { tau, mirror },
+        )
+    }
+
     /// The profile solve's discrepancy rule: where the residual views hold an axisymmetric
     /// error far over their noise, it takes a weaker ridge than the prior's, one whose misfit
     /// is at the goal or over it while the next weaker one's is under it, and recovers the
@@ -452,87 +537,109 @@ mod tests {
         };
         // A strong axisymmetric error.
         let b = noisy(1.0, &mut rng);
-        let (f, taken, before, after) =
-            abel_profile_discrepancy(&beam, &g, &b, &var, views, nr, 1.0, lambda, ridge, tau)
-                .unwrap();
-        assert!(
-            before > 100.0 * tau,
-            "the error is far over the noise: {before}"
-        );
-        assert!(taken < ridge / 100.0, "a much weaker ridge: {taken}");
-        assert!(after >= tau, "the goal is not undershot: {after}");
         let fixed = abel_profile(&beam, &g, &b, views, nr, 1.0, lambda, ridge).unwrap();
-        assert!(
-            err(&f) < 0.1 * err(&fixed),
-            "{} against {}",
-            err(&f),
-            err(&fixed)
-        );
-        // The next weaker ridge would go under the goal (unless this is the weakest tried).
-        if taken > ridge * 2f64.powi(-(PROFILE_RIDGES - 1)) * 1.5 {
-            let (_, next, _, a2) = abel_profile_discrepancy(
-                &beam,
-                &g,
-                &b,
-                &var,
-                views,
-                nr,
-                1.0,
-                lambda,
-                taken / 2.0,
-                tau,
-            )
-            .unwrap();
-            assert_eq!(next, taken / 2.0);
+        for mirror in [false, true] {
+            let c = choose(&beam, &g, &b, &var, views, ridge, tau, mirror).unwrap();
             assert!(
-                a2 < tau,
-                "the next weaker ridge's misfit {a2} is under the goal"
+                c.before > 100.0 * tau,
+                "the error is far over the noise: {}",
+                c.before
             );
+            assert!(c.ridge < ridge / 100.0, "a much weaker ridge: {}", c.ridge);
+            assert!(c.after >= tau, "the goal is not undershot: {}", c.after);
+            assert!(
+                err(&c.profile) < 0.1 * err(&fixed),
+                "{} against {}",
+                err(&c.profile),
+                err(&fixed)
+            );
+            // An axisymmetric error has no odd part: what is left there is the noise's half.
+            if let Some(o) = c.odd {
+                assert!((o - 0.5).abs() < 0.1, "the odd part is noise: {o}");
+            }
+            assert_eq!(c.odd.is_some(), mirror);
+            // The next weaker ridge would go under the goal (unless this is the weakest
+            // tried).
+            if c.ridge > ridge * 2f64.powi(-(PROFILE_RIDGES - 1)) * 1.5 {
+                let next = choose(&beam, &g, &b, &var, views, c.ridge / 2.0, tau, mirror).unwrap();
+                assert_eq!(next.ridge, c.ridge / 2.0);
+                assert!(
+                    next.after < tau,
+                    "the next weaker ridge's misfit {} is under the goal",
+                    next.after
+                );
+            }
         }
         // Noise only, half what the noise model says: the mean view's misfit is about 0.5,
         // under the goal.
         let quiet: Vec<f32> = noisy(0.0, &mut rng);
         let loud: Vec<f64> = var.iter().map(|v| 2.0 * v).collect();
-        let (f, taken, before, _) =
-            abel_profile_discrepancy(&beam, &g, &quiet, &loud, views, nr, 1.0, lambda, ridge, tau)
-                .unwrap();
-        assert!(before < tau, "{before}");
-        assert_eq!(taken, ridge);
-        let fixed = abel_profile(&beam, &g, &quiet, views, nr, 1.0, lambda, ridge).unwrap();
-        let worst = f
-            .iter()
-            .zip(&fixed)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
-        assert!(worst < 1e-6, "the fixed ridge's inversion: off by {worst}");
+        for mirror in [false, true] {
+            let c = choose(&beam, &g, &quiet, &loud, views, ridge, tau, mirror).unwrap();
+            assert!(c.before < tau, "{}", c.before);
+            assert_eq!(c.ridge, ridge);
+            let fixed = abel_profile(&beam, &g, &quiet, views, nr, 1.0, lambda, ridge).unwrap();
+            let worst = c
+                .profile
+                .iter()
+                .zip(&fixed)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(worst < 1e-6, "the fixed ridge's inversion: off by {worst}");
+        }
         // Views that disagree (a 3D perturbation, independent from view to view, 30 times
         // the noise): their mean's excess is what the spread predicts, and the prior's
         // ridge stays, where the goal of the noise alone would hand the mean to the data.
         let three_d: Vec<f32> = (0..views * n)
             .map(|_| 30.0 * sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt())
             .collect();
-        let (_, taken, before, _) = abel_profile_discrepancy(
-            &beam, &g, &three_d, &var, views, nr, 1.0, lambda, ridge, tau,
-        )
-        .unwrap();
+        for mirror in [false, true] {
+            let c = choose(&beam, &g, &three_d, &var, views, ridge, tau, mirror).unwrap();
+            assert!(
+                c.before > 100.0 * tau,
+                "the mean view is far over its noise: {}",
+                c.before
+            );
+            assert_eq!(
+                c.ridge, ridge,
+                "a 3D perturbation's mean is not handed to the profile"
+            );
+        }
+        // 3D content that every view sees alike (nearby directions, a smooth perturbation):
+        // the spread does not see it and hands it to the profile; the odd part does, and the
+        // prior's ridge stays.
+        let common: Vec<f32> = (0..n)
+            .map(|_| 30.0 * sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt())
+            .collect();
+        let alike: Vec<f32> = (0..views * n)
+            .map(|i| common[i % n] + sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt())
+            .collect();
+        let blind = choose(&beam, &g, &alike, &var, views, ridge, tau, false).unwrap();
+        assert!(blind.ridge < ridge, "the spread alone misses it");
+        let seen = choose(&beam, &g, &alike, &var, views, ridge, tau, true).unwrap();
+        let odd = seen.odd.unwrap();
         assert!(
-            before > 100.0 * tau,
-            "the mean view is far over its noise: {before}"
+            odd > 0.3 * seen.before,
+            "the odd part holds about half: {odd} of {}",
+            seen.before
         );
-        assert_eq!(
-            taken, ridge,
-            "a 3D perturbation's mean is not handed to the profile"
-        );
+        assert_eq!(seen.ridge, ridge, "the odd part keeps it for the views");
         // One view has no spread to judge by: the prior's ridge, whatever the error.
         let one = &b[..n];
-        let (_, taken, _, _) =
-            abel_profile_discrepancy(&beam, &g, one, &var[..n], 1, nr, 1.0, lambda, ridge, tau)
-                .unwrap();
-        assert_eq!(taken, ridge);
-        // Bad variances are refused.
-        assert!(
-            abel_profile_discrepancy(&beam, &g, &b, &var[1..], views, nr, 1.0, lambda, ridge, tau)
-                .is_err()
+        for mirror in [false, true] {
+            let c = choose(&beam, &g, one, &var[..n], 1, ridge, tau, mirror).unwrap();
+            assert_eq!(c.ridge, ridge);
+        }
+        // Bad variances are refused; a detector off the axis has no mirror, and the spread
+        // alone sets the goal there.
+        assert!(choose(&beam, &g, &b, &var[1..], views, ridge, tau, false).is_err());
+        let mut shifted = beam.clone();
+        shifted.detector.offset_u = 0.5 * beam.detector.du;
+        let off = choose(&shifted, &g, &alike, &var, views, ridge, tau, true).unwrap();
+        assert_eq!(off.odd, None);
+        assert_eq!(
+            off,
+            choose(&shifted, &g, &alike, &var, views, ridge, tau, false).unwrap()
         );
     }
 }

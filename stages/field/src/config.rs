@@ -601,17 +601,33 @@ pub struct FinetuneConfig {
     /// mean of the views keeps: `var` from the `project` stage's noise model over the views'
     /// count) of at least `τ + max(0, S − 1)` times its pixels, `S` the views' spread about
     /// their mean in units of their noise (1 for noise alone; more where the views disagree,
-    /// as a 3D perturbation's do); `profile_solve` itself where its misfit is already under
-    /// that, and for a frame with one view. So a frame whose views agree and whose
-    /// axisymmetric part is off by more than the noise hands that part to the views, as the
-    /// Abel baseline does, and one that already matches keeps the prior's ridge. Off by
-    /// default: on `pipelines/recon64.toml`'s validation point τ = 0.9 loses 0.19 to 0.26 dB
-    /// on the symmetric, sphere and density-noise families at 4 views (BENCHMARKS.md, "The
-    /// paper experiment under `finetune` version 15"). Noise-free data take the fixed ridge.
-    /// Range [0, 100]. Left out of the serialised form at its default (0).
-    #[serde(skip_serializing_if = "is_zero_f64")]
-    #[schemars(extend("default" = 0.0, "minimum" = 0.0, "maximum" = 100.0))]
+    /// as a 3D perturbation's do; see `profile_solve_mirror` for the goal by default);
+    /// `profile_solve` itself where its misfit is already under that, and for a frame with one
+    /// view. So a frame whose views agree and whose axisymmetric part is off by more than the
+    /// noise hands that part to the views, as the Abel baseline does, and one that already
+    /// matches keeps the prior's ridge. Default 0.9 (finetune version 16), chosen on the
+    /// validation sequences of `pipelines/recon64.toml`, `recon128.toml` and
+    /// `paper-experiment.toml` against 0 (BENCHMARKS.md, "The profile solve's ridge by the
+    /// discrepancy principle"). Noise-free data take the fixed ridge. Range [0, 100]. Left out
+    /// of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_default_profile_discrepancy")]
+    #[schemars(extend("default" = 0.9, "minimum" = 0.0, "maximum" = 100.0))]
     pub profile_solve_discrepancy: f64,
+    /// Under `profile_solve_discrepancy > 0` (it has no effect at the fixed ridge): also judge
+    /// how much of the mean residual view is 3D content by its odd part about the axis, which
+    /// no profile projects to (a perturbation off the axis splits about evenly between the odd
+    /// and the even part), and not only by the views' spread, which views from nearby
+    /// directions keep small. The goal is then `τ − 1/2 + O + max(0, O − 1/2, (S − 1)/2)`, `O`
+    /// the odd part's misfit per pixel (1/2 for noise alone): the even part keeps its noise
+    /// share and the 3D content either estimate finds, which is `τ + max(0, S − 1)` where the
+    /// two agree. A detector off the axis (`offset_u ≠ 0`) has no mirror column to compare,
+    /// and there the spread alone sets the goal (the fit's `profile_solve` records have no
+    /// `misfit_odd`). Default true: on `recon64.toml`'s validation point the spread alone
+    /// handed the density-noise family's smooth perturbation (odd part 11 times the noise) to
+    /// the profile and lost 0.26 dB. Left out of the serialised form at its default.
+    #[serde(skip_serializing_if = "is_true")]
+    #[schemars(extend("default" = true))]
+    pub profile_solve_mirror: bool,
     /// The default model: the ridge weight of a closed-form solve for the residual latent after
     /// the last iteration (and after the profile solve), the rest of the fit held (0 = none).
     /// Each fitted frame's residual views (its data minus the fit's projections) are solved
@@ -885,8 +901,11 @@ fn is_default_profile_rate(v: &f64) -> bool {
     *v == FINETUNE_PROFILE_RATE
 }
 
-fn is_zero_f64(v: &f64) -> bool {
-    *v == 0.0
+/// The profile solve's default discrepancy goal (`profile_solve_discrepancy`).
+pub const FINETUNE_PROFILE_DISCREPANCY: f64 = 0.9;
+
+fn is_default_profile_discrepancy(v: &f64) -> bool {
+    *v == FINETUNE_PROFILE_DISCREPANCY
 }
 
 fn is_zero_usize(v: &usize) -> bool {
@@ -942,7 +961,8 @@ impl Default for FinetuneConfig {
             batch: 0,
             projection: FitProjection::Coarse,
             profile_solve: FINETUNE_PROFILE_SOLVE,
-            profile_solve_discrepancy: 0.0,
+            profile_solve_discrepancy: FINETUNE_PROFILE_DISCREPANCY,
+            profile_solve_mirror: true,
             residual_solve: FINETUNE_RESIDUAL_SOLVE,
             residual_solve_poisson: true,
             residual_solve_discrepancy: FINETUNE_RESIDUAL_DISCREPANCY,

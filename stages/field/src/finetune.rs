@@ -62,6 +62,10 @@ pub struct ProfileSolve {
     pub misfit_before: f64,
     /// The same after it, as the Abel inversion's own projection has it.
     pub misfit_after: f64,
+    /// The misfit per pixel of the mean view's odd part about the axis (1/2 for noise
+    /// alone), under `profile_solve_mirror` on a detector centred on the axis.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub misfit_odd: Option<f64>,
 }
 
 /// What a fit's closing solves did (the model's `finish_fit`).

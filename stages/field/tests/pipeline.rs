@@ -893,13 +893,19 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
         relative: 1.0,
         ..plain
     };
-    let run_with = |seq: &Sequence, discrepancy: f64, prior: sdt_field::ResidualPrior| {
+    // The profile solve at its fixed ridge (version 15's), so that only the residual solve's
+    // rule differs from run to run.
+    let run_full = |seq: &Sequence,
+                    discrepancy: f64,
+                    prior: sdt_field::ResidualPrior,
+                    profile_discrepancy: f64| {
         let ft = FinetuneConfig {
             iterations: 20,
             num_views: 4,
             residual_solve: 1e-3,
             residual_solve_discrepancy: discrepancy,
             residual_solve_prior: prior,
+            profile_solve_discrepancy: profile_discrepancy,
             ..FinetuneConfig::default()
         };
         ft.validate().unwrap();
@@ -914,6 +920,9 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
             fit.latents,
             fit.residual_solve,
         )
+    };
+    let run_with = |seq: &Sequence, discrepancy: f64, prior: sdt_field::ResidualPrior| {
+        run_full(seq, discrepancy, prior, 0.0)
     };
     let run = |seq: &Sequence, discrepancy: f64| run_with(seq, discrepancy, plain);
     let (mse_fixed, vol_fixed, fixed, _) = run(&noisy, 0.0);
@@ -994,6 +1003,14 @@ fn the_discrepancy_principle_keeps_the_residual_solve_out_of_the_noise() {
         "volume {vol_fixed:.3} → {vol_rule:.3} dB"
     );
     assert_eq!(fixed, told_nothing, "no known noise, no discrepancy rule");
+    // Nor the profile solve's (the default's goal): the fixed profile ridge to the bit.
+    let default_goal = FinetuneConfig::default().profile_solve_discrepancy;
+    assert!(default_goal > 0.0);
+    let (_, _, profile_told_nothing, _) = run_full(&unknown, 1.0, plain, default_goal);
+    assert_eq!(
+        profile_told_nothing, told_nothing,
+        "no known noise, no profile discrepancy rule"
+    );
     let err = FinetuneConfig {
         residual_solve_discrepancy: -1.0,
         ..FinetuneConfig::default()

@@ -451,8 +451,9 @@ impl PhysicsLayout {
     /// least squares over the time nodes as [`PhysicsLayout::abel_start`]'s; `ridge` is
     /// `cfg.profile_solve`. Under `cfg.profile_solve_discrepancy > 0`, where the sequence's
     /// noise is known, each frame's ridge is the one
-    /// [`crate::baseline::abel_profile_discrepancy`] picks from `ridge / views` down, and the
-    /// frames' choices are returned (empty otherwise).
+    /// [`crate::baseline::abel_profile_discrepancy`] picks from `ridge / views` down (its goal
+    /// counting the mean view's odd part under `cfg.profile_solve_mirror`), and the frames'
+    /// choices are returned (empty otherwise).
     ///
     /// # Errors
     /// A cone beam, or views it cannot render or invert.
@@ -475,7 +476,7 @@ impl PhysicsLayout {
                 let variance = (tau > 0.0).then(|| pixel_variances(seq, &data)).flatten();
                 let per_view = v.len() as f64;
                 if let Some(var) = variance {
-                    let (prof, taken, before, after) = crate::baseline::abel_profile_discrepancy(
+                    let choice = crate::baseline::abel_profile_discrepancy(
                         beam,
                         &self.grid,
                         &residual,
@@ -485,15 +486,19 @@ impl PhysicsLayout {
                         self.radius,
                         ABEL_START_LAMBDA,
                         ridge / per_view,
-                        tau,
+                        crate::baseline::ProfileGoal {
+                            tau,
+                            mirror: cfg.profile_solve_mirror,
+                        },
                     )?;
                     log.push(crate::ProfileSolve {
                         frame: t,
-                        ridge: taken * per_view,
-                        misfit_before: before,
-                        misfit_after: after,
+                        ridge: choice.ridge * per_view,
+                        misfit_before: choice.before,
+                        misfit_after: choice.after,
+                        misfit_odd: choice.odd,
                     });
-                    return Ok(prof);
+                    return Ok(choice.profile);
                 }
                 crate::baseline::abel_profile(
                     beam,
