@@ -446,6 +446,15 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use sdt_xray::{Detector, ParallelBeam, VolumeGrid};
 
+    /// The radial nodes and the smoothing of the tests' inversions.
+    const NR: usize = 25;
+    const LAMBDA: f64 = 1e-3;
+
+    /// A uniform draw of zero mean and standard deviation `std`.
+    fn uniform(rng: &mut ChaCha8Rng, std: f32) -> f32 {
+        std * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt()
+    }
+
     /// A 4-row frame seen in `views` parallel views, and the exact projection of a profile
     /// that steps from 1 to 0 at radius 0.4 (every view the same: an axisymmetric object).
     fn setup(views: usize) -> (ParallelBeam, VolumeGrid, Vec<f32>, Vec<f32>) {
@@ -463,7 +472,7 @@ mod tests {
             angles: (0..views).map(|k| k as f64 * 0.7).collect(),
             detector: det.clone(),
         };
-        let nr = 25;
+        let nr = NR;
         let inv = AbelInversion::new(&det, nr, 1.0 / (nr - 1) as f64, 0.0).unwrap();
         let prof: Vec<f32> = (0..g.nz * nr)
             .map(|i| {
@@ -496,9 +505,9 @@ mod tests {
             b,
             var,
             views,
-            25,
+            NR,
             1.0,
-            1e-3,
+            LAMBDA,
             ridge,
             ProfileGoal { tau, mirror },
         )
@@ -514,19 +523,17 @@ mod tests {
     fn the_profile_discrepancy_hands_an_axisymmetric_error_to_the_views_and_keeps_noise_out() {
         let views = 4;
         let (beam, g, prof, view) = setup(views);
-        let nr = 25;
+        let nr = NR;
         let n = beam.detector.len();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let sigma = 1e-3f32;
         let noisy = |scale: f32, rng: &mut ChaCha8Rng| -> Vec<f32> {
             (0..views * n)
-                .map(|i| {
-                    scale * view[i % n] + sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt()
-                })
+                .map(|i| scale * view[i % n] + uniform(rng, sigma))
                 .collect()
         };
         let var = vec![f64::from(sigma * sigma); views * n];
-        let (ridge, tau, lambda) = (10.0 / views as f64, 0.9, 1e-3);
+        let (ridge, tau, lambda) = (10.0 / views as f64, 0.9, LAMBDA);
         let to_rows = |p: &[f32]| rows_to_grid(p, &beam.detector, &g, nr);
         let err = |f: &[f32]| -> f64 {
             let t = to_rows(&prof);
@@ -591,7 +598,7 @@ mod tests {
         // the noise): their mean's excess is what the spread predicts, and the prior's
         // ridge stays, where the goal of the noise alone would hand the mean to the data.
         let three_d: Vec<f32> = (0..views * n)
-            .map(|_| 30.0 * sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt())
+            .map(|_| uniform(&mut rng, 30.0 * sigma))
             .collect();
         for mirror in [false, true] {
             let c = choose(&beam, &g, &three_d, &var, views, ridge, tau, mirror).unwrap();
@@ -608,11 +615,9 @@ mod tests {
         // 3D content that every view sees alike (nearby directions, a smooth perturbation):
         // the spread does not see it and hands it to the profile; the odd part does, and the
         // prior's ridge stays.
-        let common: Vec<f32> = (0..n)
-            .map(|_| 30.0 * sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt())
-            .collect();
+        let common: Vec<f32> = (0..n).map(|_| uniform(&mut rng, 30.0 * sigma)).collect();
         let alike: Vec<f32> = (0..views * n)
-            .map(|i| common[i % n] + sigma * (rng.random::<f32>() * 2.0 - 1.0) * 3f32.sqrt())
+            .map(|i| common[i % n] + uniform(&mut rng, sigma))
             .collect();
         let blind = choose(&beam, &g, &alike, &var, views, ridge, tau, false).unwrap();
         assert!(blind.ridge < ridge, "the spread alone misses it");
